@@ -47,8 +47,11 @@ mkdir -p "$stamps"
 deps_key="$mode $(cat requirements*.txt "$constraints" | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$stamps/deps" 2>/dev/null)" != "$deps_key" ]; then
   log "installing pinned dependencies ($requirements, $constraints)"
+  # This workplace's pip configuration names find-links folders that do not
+  # exist; pip warns about each for every package: those lines are dropped.
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-      -c "$constraints" -r "$requirements"
+      -c "$constraints" -r "$requirements" \
+      2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
   if [ "$mode" = wheels ]; then
     log "rewriting the wheels' CMake include paths for this interpreter"
     "$venv/bin/python" "$root/scripts/fix_wheel_cmake_paths.py" "$venv"
@@ -78,4 +81,8 @@ if [ "$(cat "$stamps/build" 2>/dev/null)" != "$build_key" ] || [ ! -f install/se
 else
   log "workspace build up to date"
 fi
+# Compile the model kernels and build the default velocity map into the caches
+# (capsubot prepare), so no node does it while the suite comes up; returns at
+# once when they are ready.
+( set +u; source "$root/env.sh" && capsubot prepare )
 log "done; 'source env.sh' for a shell with the workspace"

@@ -721,10 +721,66 @@ def velocity_commands(path, topic: str = CMD_VEL_TOPIC) -> list[tuple[float, flo
     return commands
 
 
+def output_changes(path, topic: str = SCHEDULE_TOPIC) -> list[tuple[float, bool, str]]:
+    """(start s, output_enabled, reason) of every schedule in the bag, in start order (none if absent)."""
+    return sorted((_stamp_s(m.start_time), bool(m.output_enabled), str(m.reason))
+                  for _, _, m in decoded_messages(path, [topic]))
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandStretch:
+    """A stretch of one velocity command: [start, end] (s) and what ended it."""
+
+    start: float
+    end: float
+    commanded: float
+    ended_by: str
+
+
+def command_stretches(commands: Sequence[tuple[float, float]],
+                      schedules: Sequence[tuple[float, bool, str]],
+                      last_sample: float) -> list[CommandStretch]:
+    """Cut the time into stretches of constant velocity command (s, m/s).
+
+    A stretch ends at the next command, or earlier where the output went off
+    for good: for a moving command, at the first output-off after the last
+    output-on of the stretch (a watchdog or fault the output came back from is
+    part of the stretch; a stretch in which the output never came on keeps its
+    whole length, so a command the suite did not follow shows as such); for
+    the final stop command, at the output-off that closed the run (deactivate,
+    shutdown). Only a stretch that nothing ended runs to the last tracking
+    sample, and says so ('end of recording').
+    """
+    stretches = []
+    for index, (start, commanded) in enumerate(commands):
+        following = commands[index + 1][0] if index + 1 < len(commands) else math.inf
+        inside = [(t, on, reason) for t, on, reason in schedules if start < t < following]
+        end, ended_by = following, 'next command'
+        if commanded != 0.0:
+            last_on = max((t for t, on, _ in inside if on), default=None)
+            if last_on is not None:
+                off = next(((t, reason) for t, on, reason in inside if not on and t > last_on), None)
+                if off is not None:
+                    end, ended_by = off[0], f'output off ({off[1]})'
+        elif following == math.inf:
+            off = next(((t, reason) for t, on, reason in inside if not on and reason != 'stop'),
+                       None)
+            if off is not None:
+                end, ended_by = off[0], f'output off ({off[1]})'
+        if end >= last_sample:
+            end, ended_by = last_sample, ended_by if end == last_sample else 'end of recording'
+        if end > start:
+            stretches.append(CommandStretch(start, end, commanded, ended_by))
+    return stretches
+
+
 def command_tracking_report(bag, out_dir=None, settle: float = 0.0, cmd_topic: str = CMD_VEL_TOPIC,
                             tracking_topic: str = TRACKING_TOPIC, plots: bool = True) -> TrackingReport:
     """Per stretch of constant velocity command: commanded, measured x_t/t (after `settle` s),
-    its uncertainty and the least-squares slope; writes tracking.csv/.md/.json and a PNG."""
+    its uncertainty and the least-squares slope; writes tracking.csv/.md/.json and a PNG.
+
+    Stretches end as command_stretches() says (never at the end of the bag while
+    a command or an output-off ends them)."""
     if not settle >= 0.0:
         raise ValueError(f'settle {settle} must be >= 0 s')
     samples = [(_stamp_s(m.header.stamp), m.housing)
@@ -737,15 +793,13 @@ def command_tracking_report(bag, out_dir=None, settle: float = 0.0, cmd_topic: s
     data = np.array(sorted(samples), dtype=float)
     time_s, housing = data[:, 0], data[:, 1]
     rows = []
-    for index, (start, commanded) in enumerate(commands):
-        end = commands[index + 1][0] if index + 1 < len(commands) else float(time_s[-1])
-        if end <= start:
-            continue
-        estimate = measure_velocity(time_s, housing, start + settle, end, None)
+    for stretch in command_stretches(commands, output_changes(bag), float(time_s[-1])):
+        estimate = measure_velocity(time_s, housing, stretch.start + settle, stretch.end, None)
         measured = estimate.velocity if estimate else math.nan
+        commanded = stretch.commanded
         rows.append({
-            'stretch': len(rows), 'start_s': start, 'end_s': end, 'commanded_m_s': commanded,
-            'measured_m_s': measured,
+            'stretch': len(rows), 'start_s': stretch.start, 'end_s': stretch.end,
+            'ended_by': stretch.ended_by, 'commanded_m_s': commanded, 'measured_m_s': measured,
             'uncertainty_m_s': estimate.velocity_uncertainty if estimate else math.nan,
             'slope_m_s': estimate.slope if estimate else math.nan,
             'error_m_s': measured - commanded,
@@ -758,7 +812,7 @@ def command_tracking_report(bag, out_dir=None, settle: float = 0.0, cmd_topic: s
     (out / 'tracking.csv').write_text(csv_text(rows), encoding='utf-8')
     (out / 'tracking.md').write_text(markdown, encoding='utf-8')
     report = TrackingReport(str(bag), settle, rows, markdown, files)
-    if plots:
+    if plots and rows:
         plot_tracking(time_s, housing, rows, out / 'tracking.png')
         files.append(str(out / 'tracking.png'))
     (out / 'tracking.json').write_text(json.dumps(report.as_dict(), indent=2), encoding='utf-8')
@@ -770,10 +824,16 @@ VELOCITY_TRACE_WINDOW_S = 0.5
 
 
 def plot_tracking(time_s: np.ndarray, housing: np.ndarray, rows: Sequence[dict], path) -> None:
-    """Housing position, and commanded against measured velocity, over time (PNG)."""
+    """Housing position, and commanded against measured velocity, over the commanded stretches (PNG).
+
+    The time axis starts at the first command (idle time before it is left out)
+    and ends with the last stretch.
+    """
     plt = _pyplot()
     figure, (ax_position, ax_velocity) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
-    t0 = float(time_s[0])
+    t0, t_end = rows[0]['start_s'], rows[-1]['end_s']
+    shown = (time_s >= t0) & (time_s <= t_end)
+    time_s, housing = time_s[shown], housing[shown]
     ax_position.plot(time_s - t0, housing, lw=0.8)
     ax_position.set_ylabel('housing position (m)')
     for row in rows:
@@ -783,7 +843,7 @@ def plot_tracking(time_s: np.ndarray, housing: np.ndarray, rows: Sequence[dict],
         if math.isfinite(row['measured_m_s']):
             ax_velocity.plot(span, [row['measured_m_s']] * 2, color='C1', lw=2,
                              label='measured x_t/t' if row['stretch'] == 0 else None)
-    if time_s[-1] - time_s[0] > 2 * VELOCITY_TRACE_WINDOW_S:
+    if len(time_s) > 1 and time_s[-1] - time_s[0] > 2 * VELOCITY_TRACE_WINDOW_S:
         # Displacement over a window of several PWM periods: the velocity as it
         # evolves, without the oscillation inside each period.
         half = VELOCITY_TRACE_WINDOW_S / 2
@@ -794,7 +854,7 @@ def plot_tracking(time_s: np.ndarray, housing: np.ndarray, rows: Sequence[dict],
                          label=f'measured, {VELOCITY_TRACE_WINDOW_S:g} s window')
     ax_velocity.axhline(0.0, color='0.5', lw=0.5)
     ax_velocity.set_ylabel('velocity (m/s)')
-    ax_velocity.set_xlabel(f'time since {t0:.3f} s (s)' if t0 else 'time (s)')
+    ax_velocity.set_xlabel(f'time since the first command at {t0:.3f} s (s)')
     ax_velocity.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)

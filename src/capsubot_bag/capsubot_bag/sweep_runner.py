@@ -5,7 +5,8 @@ point's command and re-publishes it at `keepalive_rate` (Hz, node clock) so the
 driver's command watchdog (0.5 s) never stops the output, holds it for the
 point's dwell measured on the node clock (simulated seconds when use_sim_time
 is true, so the dwell follows the simulation however fast it runs), and ends
-with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM.
+with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM, and
+exits only once every subscriber acknowledged it (or says it did not).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from typing import Callable, Sequence
 
 import rclpy
 from capsubot_msgs.msg import PwmCommand
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -25,6 +27,8 @@ from rclpy.signals import SignalHandlerOptions
 from .sweep import SweepPoint
 
 PWM_TOPIC = '/capsubot/pwm'
+DELIVERY_TIMEOUT_S = 5.0
+"""Longest wait (s) for every subscriber to acknowledge the final stop before exiting."""
 
 
 class SweepRunner(Node):
@@ -108,10 +112,11 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
             if code:
                 break
         node.stop()
+        if not node.publisher.wait_for_all_acked(Duration(seconds=DELIVERY_TIMEOUT_S)):
+            report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
+                   f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
+            return code or 1
         report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
-        linger = time.monotonic() + 0.2
-        while time.monotonic() < linger:
-            executor.spin_once(timeout_sec=0.05)
         return code
     finally:
         for sig, handler in previous.items():

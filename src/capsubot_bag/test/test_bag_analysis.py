@@ -183,5 +183,81 @@ def test_velocity_commands_against_achieved_velocity(tmp_path, typestore):
     report = analysis.command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=0.1)
     assert [row['commanded_m_s'] for row in report.rows] == [0.02, 0.0, -0.01]
     assert [row['measured_m_s'] for row in report.rows] == pytest.approx([0.02, 0.0, -0.01], abs=1e-3)
-    assert report.markdown.startswith('| stretch | start_s | end_s | commanded_m_s | measured_m_s |')
+    assert report.markdown.startswith('| stretch | start_s | end_s | ended_by | commanded_m_s | '
+                                      'measured_m_s |')
+    assert [row['ended_by'] for row in report.rows] == ['next command', 'next command',
+                                                        'end of recording']
     assert all(open(p, 'rb').read(1) for p in report.files)
+
+
+def _write_schedule(bag, types, typestore, start: float, on: bool, reason: str, sequence: int):
+    stamp = types['builtin_interfaces/msg/Time'](sec=int(start), nanosec=int(round((start % 1) * 1e9)))
+    message = types['capsubot_msgs/msg/VoltageSchedule'](
+        header=types['std_msgs/msg/Header'](stamp=stamp, frame_id=''), sequence=sequence,
+        start_time=stamp, step=0.001, voltages=np.array([12.0, 0.0] if on else [], dtype=np.float64),
+        output_enabled=on, reason=reason, requested_period=0.002 if on else 0.0,
+        requested_duty=0.5 if on else 0.0, amplitude=12.0 if on else 0.0,
+        period=0.002 if on else 0.0, duty=0.5 if on else 0.0, on_steps=1 if on else 0)
+    bag.write('/capsubot/schedule', bytes(typestore.serialize_cdr(
+        message, 'capsubot_msgs/msg/VoltageSchedule')), int(start * 1e9))
+
+
+def test_last_moving_stretch_ends_at_the_output_off_not_at_the_end_of_the_bag(tmp_path, typestore):
+    # +0.02 m/s from 0 s, the final stop at 4 s, the suite stopped (deactivate)
+    # at 4.5 s, then 5 s of idle recording: the moving stretch is measured up to
+    # the stop command only, and the table ends with the final stop, which
+    # ends where the suite turned the output off.
+    types = typestore.types
+    with rosbag2.BagWriter(tmp_path / 'bag') as bag:
+        for topic, kind in (('/cmd_vel', 'geometry_msgs/msg/Twist'),
+                            ('/capsubot/tracking', 'capsubot_msgs/msg/Tracking'),
+                            ('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule')):
+            bag.add_topic(rosbag2.TopicMetadata(topic, kind, []))
+        for start, value in ((0.0, 0.02), (4.0, 0.0)):
+            twist = types['geometry_msgs/msg/Twist'](
+                linear=types['geometry_msgs/msg/Vector3'](x=value, y=0.0, z=0.0),
+                angular=types['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0))
+            bag.write('/cmd_vel', bytes(typestore.serialize_cdr(twist, 'geometry_msgs/msg/Twist')),
+                      int(start * 1e9))
+        for sequence, (start, on, reason) in enumerate(
+                ((0.01, True, 'command'), (4.01, False, 'stop'), (4.5, False, 'deactivate')), 1):
+            _write_schedule(bag, types, typestore, start, on, reason, sequence)
+        position = 0.0
+        for k in range(1000):
+            t = k * 0.01
+            stamp = types['builtin_interfaces/msg/Time'](sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+            message = types['capsubot_msgs/msg/Tracking'](
+                header=types['std_msgs/msg/Header'](stamp=stamp, frame_id=''), housing=position, core=0.0)
+            bag.write('/capsubot/tracking', bytes(typestore.serialize_cdr(message, 'capsubot_msgs/msg/Tracking')),
+                      int(t * 1e9))
+            position += (0.02 if t < 4.01 else 0.0) * 0.01
+    report = analysis.command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=1.0)
+    moving, stop = report.rows
+    assert moving['commanded_m_s'] == 0.02 and moving['ended_by'] == 'next command'
+    assert moving['end_s'] == pytest.approx(4.0)
+    assert moving['measured_m_s'] == pytest.approx(0.02, rel=1e-3)
+    assert stop['commanded_m_s'] == 0.0 and stop['ended_by'] == 'output off (deactivate)'
+    assert stop['end_s'] == pytest.approx(4.5)
+
+
+def _stretches(commands, schedules, last=100.0):
+    return [(s.start, s.end, s.ended_by) for s in analysis.command_stretches(commands, schedules, last)]
+
+
+def test_a_watchdog_the_output_came_back_from_does_not_end_a_stretch():
+    schedules = [(1.0, True, 'command'), (3.0, False, 'watchdog'), (3.5, True, 'command'),
+                 (8.0, False, 'stop')]
+    assert _stretches([(0.9, 0.01), (8.0, 0.0)], schedules, 9.0) == [
+        (0.9, 8.0, 'next command'), (8.0, 9.0, 'end of recording')]
+
+
+def test_a_watchdog_that_stopped_the_output_for_good_ends_the_stretch():
+    schedules = [(1.0, True, 'command'), (3.0, False, 'watchdog')]
+    assert _stretches([(0.9, 0.01), (6.0, -0.01)], schedules) == [
+        (0.9, 3.0, 'output off (watchdog)'), (6.0, 100.0, 'end of recording')]
+
+
+def test_a_command_the_output_never_followed_keeps_its_whole_stretch():
+    # e.g. a velocity below the slowest reachable point: the table must show it.
+    assert _stretches([(0.0, 1e-6), (5.0, 0.0)], [(0.01, False, 'stop')], 6.0) == [
+        (0.0, 5.0, 'next command'), (5.0, 6.0, 'end of recording')]

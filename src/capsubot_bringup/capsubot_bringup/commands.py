@@ -1,11 +1,11 @@
-"""Subcommands of capsubot_bringup: `up`, `drive` and `demo`."""
+"""Subcommands of capsubot_bringup: `up`, `drive`, `demo` and `prepare`."""
 from __future__ import annotations
 
 import argparse
 
 
 def add_subcommands(subparsers) -> None:
-    """Register `capsubot up`, `capsubot drive` and `capsubot demo`."""
+    """Register `capsubot up`, `capsubot drive`, `capsubot demo` and `capsubot prepare`."""
     up = subparsers.add_parser(
         'up', help='start the whole suite (simulator or supply, driver, controller, recorder)',
         description='Start the suite as separate processes, activate the driver, and stop '
@@ -68,6 +68,19 @@ def add_subcommands(subparsers) -> None:
                       help='seconds excluded at the start of each stretch (default 3)')
     demo.set_defaults(func=_run_demo)
 
+    prepare = subparsers.add_parser(
+        'prepare', help='compile the model kernels and build the default velocity map (make '
+                        'setup runs it)',
+        description='Fill the caches the nodes load at start: the numba-compiled model kernels '
+                    '($NUMBA_CACHE_DIR, else <cache>/numba) and the default velocity map '
+                    '(<cache>/maps; <cache> is $CAPSUBOT_CACHE_DIR, else '
+                    '$XDG_CACHE_HOME/capsubot, else ~/.cache/capsubot). Returns at once when '
+                    'they are ready for the installed model sources.')
+    prepare.add_argument('--force', action='store_true',
+                         help='run the kernels and load or build the map even when the stamp '
+                              'says they are ready')
+    prepare.set_defaults(func=_run_prepare)
+
 
 def _positive(value: float, name: str) -> None:
     if not value > 0:
@@ -104,3 +117,8 @@ def _run_drive(args: argparse.Namespace) -> int:
 def _run_demo(args: argparse.Namespace) -> int:
     from capsubot_bringup import demo
     return demo.run(args)
+
+
+def _run_prepare(args: argparse.Namespace) -> int:
+    from capsubot_bringup import prepare
+    return prepare.run(force=args.force)

@@ -2,7 +2,8 @@
 
 Publishes geometry_msgs/Twist (linear.x in m/s) at a steady rate, so the
 controller's command timeout never fires while driving; at the end (or on
-Ctrl-C) it sends zero velocity. With --sim-time the profile's durations are
+Ctrl-C) it sends zero velocity and exits only once every matched subscriber
+(controller, recorder) has acknowledged it, or says that one did not. With --sim-time the profile's durations are
 simulated seconds (the node follows /clock).
 """
 from __future__ import annotations
@@ -15,6 +16,8 @@ import tty
 
 from capsubot_bringup.profile import Stretch, profile_duration, velocity_at
 
+DELIVERY_TIMEOUT_S = 5.0
+"""Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
 KEY_HELP = ('keys: w/up faster forward, s/down faster backward, space or 0 stop, '
             'q quit (Ctrl-C too)')
 
@@ -71,12 +74,18 @@ class CmdVelPublisher:
         message.linear.x = float(velocity)
         self.publisher.publish(message)
 
-    def close(self) -> None:
-        for _ in range(3):
+    def stop_and_close(self, timeout: float = DELIVERY_TIMEOUT_S) -> bool:
+        """Send 0 m/s, wait until every matched subscriber acknowledged it, shut down.
+
+        True when all did within `timeout` s (a recorder then holds the final stop).
+        """
+        from rclpy.duration import Duration
+        try:
             self.send(0.0)
-            time.sleep(0.02)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown()
+            return bool(self.publisher.wait_for_all_acked(Duration(seconds=timeout)))
+        finally:
+            self.node.destroy_node()
+            self._rclpy.try_shutdown()
 
 
 def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys.stdout,
@@ -113,11 +122,21 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             driver.send(velocity)
             _sleep_on_clock(driver, 1.0 / rate)
         out.write('drive: profile done, sending 0 m/s\n')
-        return 0
+        code = 0
     except KeyboardInterrupt:
-        return 130
+        code = 130
     finally:
-        driver.close()
+        delivered = driver.stop_and_close()
+    return _exit_code(code, delivered, out)
+
+
+def _exit_code(code: int, delivered: bool, out) -> int:
+    """`code`, or 1 (said) when the final 0 m/s was not acknowledged by every subscriber."""
+    if delivered:
+        return code
+    out.write(f'drive: the final 0 m/s was not acknowledged by every /cmd_vel subscriber '
+              f'within {DELIVERY_TIMEOUT_S:g} s\n')
+    return code or 1
 
 
 def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
@@ -155,10 +174,11 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout) -> int:
                 out.flush()
             driver.send(velocity)
             driver.spin_for(0.0)
-        return 0
+        code = 0
     except KeyboardInterrupt:
-        return 130
+        code = 130
     finally:
         termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)
         out.write('\n')
-        driver.close()
+        delivered = driver.stop_and_close()
+    return _exit_code(code, delivered, out)

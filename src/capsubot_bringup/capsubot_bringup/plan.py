@@ -66,7 +66,12 @@ def config_directory() -> pathlib.Path:
 
 
 def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
-    """The suite's nodes in start order (recorder first so it misses nothing).
+    """The suite's nodes in start order.
+
+    The recorder comes first so it misses nothing, the controller next: it may
+    load (or, for parameters other than the prepared defaults, build) its
+    velocity map, and does so before the simulator runs and competes for the
+    CPU; then the simulator and the driver.
 
     Every node reads its own commented YAML file from `config_dir`, then the
     user's `params_file` (if any, with per-node sections), then the overrides
@@ -86,6 +91,13 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.record:
         specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml'),
                               {**sim_time, 'output': str(pathlib.Path(options.record).resolve())}))
+    controller = dict(sim_time)
+    if options.closed_loop is not None:
+        controller['closed_loop'] = options.closed_loop
+    if options.map_file:
+        controller['map_file'] = str(pathlib.Path(options.map_file).resolve())
+    specs.append(NodeSpec('controller_node', 'capsubot_controller', 'controller_node',
+                          files('controller.yaml'), controller, ready_subscription='/cmd_vel'))
     if options.backend == 'sim':
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml'),
                               {'publish_clock': options.sim_time,
@@ -101,13 +113,6 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         driver['resource'] = options.resource
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml'),
                           driver, lifecycle=True))
-    controller = dict(sim_time)
-    if options.closed_loop is not None:
-        controller['closed_loop'] = options.closed_loop
-    if options.map_file:
-        controller['map_file'] = str(pathlib.Path(options.map_file).resolve())
-    specs.append(NodeSpec('controller_node', 'capsubot_controller', 'controller_node',
-                          files('controller.yaml'), controller, ready_subscription='/cmd_vel'))
     return specs
 
 

@@ -44,8 +44,10 @@ class ManagedProcess:
         self._pump: threading.Thread | None = None
         self._sink_lock = threading.Lock()
         self.lines: list[str] = []
+        self.last_output = time.monotonic()  # when it last printed a line (or started)
 
     def start(self) -> None:
+        self.last_output = time.monotonic()
         self.process = subprocess.Popen(
             self.command, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, bufsize=1, text=True,
@@ -58,6 +60,7 @@ class ManagedProcess:
         prefix = f'{self.colour}[{self.name}]{RESET if self.colour else ""} '
         for line in self.process.stdout:
             self.lines.append(line.rstrip('\n'))
+            self.last_output = time.monotonic()
             with self._sink_lock:
                 self.sink.write(prefix + line)
                 self.sink.flush()

@@ -20,7 +20,11 @@ from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan, r
 from capsubot_bringup.supervisor import Supervisor
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
-NODE_START_TIMEOUT = 120.0  # s; the first start on a fresh clone compiles the model kernel
+# A node that is not ready yet is waited for as long as it keeps printing
+# (e.g. the controller's map-build progress); silent and not ready for this
+# long, it is taken for hung and the suite stops.
+NODE_SILENCE_TIMEOUT = 60.0  # s
+WAITING_REPORT_INTERVAL = 10.0  # s between "still waiting for" lines
 
 
 def executable_path(spec: NodeSpec) -> pathlib.Path:
@@ -106,16 +110,21 @@ def run(options: UpOptions, out=sys.stdout) -> int:
         for spec in specs:
             command = [str(executable_path(spec)), *ros_arguments(spec)]
             child = supervisor.start(spec.name, command)
-            deadline = time.monotonic() + NODE_START_TIMEOUT
+            started = next_report = time.monotonic()
             while not session.node_ready(spec):
                 dead = supervisor.first_unexpected_exit()
                 if dead or stop_requested.is_set():
                     break
-                if time.monotonic() > deadline:
-                    say(f'{spec.name} was not ready within {NODE_START_TIMEOUT:.0f} s; '
-                        'stopping the suite')
+                now = time.monotonic()
+                if now - child.last_output > NODE_SILENCE_TIMEOUT:
+                    say(f'{spec.name} is not ready after {now - started:.0f} s and has printed '
+                        f'nothing for {NODE_SILENCE_TIMEOUT:.0f} s; stopping the suite')
                     failed = True
                     break
+                if now - next_report >= WAITING_REPORT_INTERVAL:
+                    next_report = now
+                    last = child.lines[-1].strip() if child.lines else 'nothing yet'
+                    say(f'waiting for {spec.name} ({now - started:.0f} s; it last said: {last})')
                 time.sleep(0.05)
             if dead or failed or stop_requested.is_set():
                 break

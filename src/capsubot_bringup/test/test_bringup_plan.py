@@ -12,23 +12,23 @@ def names(specs):
     return [s.name for s in specs]
 
 
-def test_sim_plan_starts_recorder_first_and_all_nodes_follow_sim_time():
+def test_sim_plan_starts_recorder_then_controller_before_the_simulator_runs():
     specs = plan(UpOptions(sim_time=True, real_time_factor=0.0, record='bag'), CONFIG)
-    assert names(specs) == ['recorder', 'sim_node', 'driver_node', 'controller_node']
-    sim = specs[1]
+    assert names(specs) == ['recorder', 'controller_node', 'sim_node', 'driver_node']
+    recorder, controller, sim, driver = specs
     assert sim.parameters == {'publish_clock': True, 'real_time_factor': 0.0}
-    for spec in (specs[0], specs[2], specs[3]):
+    for spec in (recorder, controller, driver):
         assert spec.parameters['use_sim_time'] is True
-    assert specs[2].lifecycle and specs[2].parameters['autostart'] is False
-    assert specs[2].parameters['schedule_lead_time'] == 0.1
-    assert specs[0].parameters['output'] == str(pathlib.Path('bag').resolve())
+    assert driver.lifecycle and driver.parameters['autostart'] is False
+    assert driver.parameters['schedule_lead_time'] == 0.1
+    assert recorder.parameters['output'] == str(pathlib.Path('bag').resolve())
 
 
 def test_scpi_plan_has_no_simulator_and_passes_the_resource():
     specs = plan(UpOptions(backend='scpi', resource='TCPIP::127.0.0.1::5025::SOCKET'), CONFIG)
-    assert names(specs) == ['driver_node', 'controller_node']
-    assert specs[0].parameters['backend'] == 'scpi'
-    assert specs[0].parameters['resource'] == 'TCPIP::127.0.0.1::5025::SOCKET'
+    assert names(specs) == ['controller_node', 'driver_node']
+    assert specs[1].parameters['backend'] == 'scpi'
+    assert specs[1].parameters['resource'] == 'TCPIP::127.0.0.1::5025::SOCKET'
 
 
 def test_user_params_file_comes_after_the_node_defaults(tmp_path):
@@ -53,7 +53,7 @@ def test_bad_options_are_rejected_naming_the_field(options, field):
 
 
 def test_ros_arguments_render_booleans_and_floats_for_the_command_line():
-    spec = plan(UpOptions(sim_time=True, real_time_factor=5.0), CONFIG)[0]
+    spec = plan(UpOptions(sim_time=True, real_time_factor=5.0), CONFIG)[1]
     args = ros_arguments(spec)
     assert args[:3] == ['--ros-args', '-r', '__node:=sim_node']
     assert '--params-file' in args and '/cfg/sim.yaml' in args

@@ -84,6 +84,22 @@ class Decision:
     message: str
 
 
+def _progress_logger(log, total: int, every: float = 0.1):
+    """progress(points_done) for a map build that logs each further `every` of `total`.
+
+    `capsubot up` waits for a node as long as it keeps printing, so a long
+    build is reported, never mistaken for a hung node.
+    """
+    reported = [0.0]
+
+    def progress(done: int) -> None:
+        fraction = done / total if total else 1.0
+        if fraction >= reported[0] + every or (done == total and reported[0] < 1.0):
+            reported[0] = fraction
+            log(f'building the velocity map: {100 * fraction:.0f} % ({done} of {total} points)')
+    return progress
+
+
 class ControllerNode(Node):
     """Velocity command -> PWM point of the map, open or closed loop."""
 
@@ -254,9 +270,11 @@ class ControllerNode(Node):
                                    f'{velocity_map.created} by {velocity_map.code_version}')
             return velocity_map
         jobs = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else 1
+        grid = vm.MapGrid()
         velocity_map, path = vm.load_or_build_cached(
-            self.model_params, vm.MapGrid(), amplitude=self.amplitude,
-            nominal_voltage=self.nominal_voltage, jobs=jobs, log=self.get_logger().info)
+            self.model_params, grid, amplitude=self.amplitude,
+            nominal_voltage=self.nominal_voltage, jobs=jobs, log=self.get_logger().info,
+            progress=_progress_logger(self.get_logger().info, grid.size))
         self.get_logger().info(f'default map {path}: {len(velocity_map)} points')
         return velocity_map
 

@@ -407,14 +407,9 @@ def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: f
 
 
 def default_cache_dir() -> pathlib.Path:
-    """Where default maps are cached.
-
-    $CAPSUBOT_CACHE_DIR, else $XDG_CACHE_HOME/capsubot, else ~/.cache/capsubot.
-    """
-    if os.environ.get('CAPSUBOT_CACHE_DIR'):
-        return pathlib.Path(os.environ['CAPSUBOT_CACHE_DIR'])
-    base = os.environ.get('XDG_CACHE_HOME') or pathlib.Path.home() / '.cache'
-    return pathlib.Path(base) / 'capsubot'
+    """Where default maps are cached: the project's cache directory (capsubot_sim.cache)."""
+    from capsubot_sim.cache import cache_dir
+    return cache_dir()
 
 
 def _model_source_digest() -> str:
@@ -443,9 +438,13 @@ def load_or_build_cached(params=None, grid: MapGrid | None = None, *,
                          amplitude: float = DEFAULT_AMPLITUDE,
                          nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE, jobs: int = 1,
                          cache_dir: os.PathLike | str | None = None,
-                         log: Callable[[str], None] | None = None
+                         log: Callable[[str], None] | None = None,
+                         progress: Callable[[int], None] | None = None
                          ) -> tuple[VelocityMap, pathlib.Path]:
-    """The map for these inputs from the cache, built and cached first when absent or unreadable."""
+    """The map for these inputs from the cache, built and cached first when absent or unreadable.
+
+    log(text) is told what happens; progress(points_done) is called while building.
+    """
     from capsubot_sim.model import ModelParams
 
     params = ModelParams() if params is None else params
@@ -461,6 +460,6 @@ def load_or_build_cached(params=None, grid: MapGrid | None = None, *,
     if log:
         log(f'building the velocity map ({grid.size} points, {jobs} job(s)) into {path}')
     velocity_map = build(params, grid, amplitude=amplitude, nominal_voltage=nominal_voltage,
-                         jobs=jobs)
+                         jobs=jobs, progress=progress)
     velocity_map.save(path)
     return velocity_map, path

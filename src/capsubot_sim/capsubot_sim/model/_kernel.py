@@ -27,7 +27,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from capsubot_sim.cache import configure_numba_cache
+
+configure_numba_cache()  # before the first @njit(cache=True): a writable cache on every install
+
+from numba import njit  # noqa: E402
 
 _M, _m, _C, _N, _OMEGA, _OMEGA_STICK, _A_SLIDE, _XI_SLIDE, _V_GAIN, _U_STICK = range(10)
 
