@@ -65,6 +65,23 @@ class ManagedProcess:
                 self.sink.write(prefix + line)
                 self.sink.flush()
 
+    def cpu_seconds(self) -> float:
+        """CPU time (s) used so far by the process and its live descendants (0 when gone)."""
+        import psutil
+        try:
+            root = psutil.Process(self.process.pid)
+            processes = [root, *root.children(recursive=True)]
+        except (psutil.NoSuchProcess, AttributeError):
+            return 0.0
+        total = 0.0
+        for process in processes:
+            try:
+                times = process.cpu_times()
+            except psutil.NoSuchProcess:
+                continue
+            total += times.user + times.system
+        return total
+
     @property
     def returncode(self) -> int | None:
         return None if self.process is None else self.process.poll()

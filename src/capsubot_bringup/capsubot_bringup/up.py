@@ -20,10 +20,12 @@ from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan, r
 from capsubot_bringup.supervisor import Supervisor
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
-# A node that is not ready yet is waited for as long as it keeps printing
-# (e.g. the controller's map-build progress); silent and not ready for this
-# long, it is taken for hung and the suite stops.
-NODE_SILENCE_TIMEOUT = 60.0  # s
+# A node that is not ready yet is waited for as long as it works: it prints
+# (e.g. the controller's map-build progress) or its processes use CPU (e.g.
+# compiling the model kernels). Idle and silent for this long while not
+# ready, it is taken for hung and the suite stops.
+NODE_STALL_TIMEOUT = 60.0  # s
+STALL_CPU_SECONDS = 0.5  # s of CPU per WAITING_REPORT_INTERVAL that count as working
 WAITING_REPORT_INTERVAL = 10.0  # s between "still waiting for" lines
 
 
@@ -31,6 +33,34 @@ def executable_path(spec: NodeSpec) -> pathlib.Path:
     """Where `ros2 run <package> <executable>` would find the node."""
     from ament_index_python.packages import get_package_prefix
     return pathlib.Path(get_package_prefix(spec.package)) / 'lib' / spec.package / spec.executable
+
+
+class StartProgress:
+    """Whether a node that is not ready yet is still working (printing or computing)."""
+
+    STALLED = 'stalled'
+
+    def __init__(self, child, now: float | None = None):
+        self.child = child
+        self.started = self.last_work = self.last_check = (
+            time.monotonic() if now is None else now)
+        self.cpu = child.cpu_seconds()
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
+
+    def check(self, now: float) -> str:
+        """'' while nothing to say, a progress line every WAITING_REPORT_INTERVAL, or STALLED."""
+        if now - self.last_check < WAITING_REPORT_INTERVAL:
+            return ''
+        cpu = self.child.cpu_seconds()
+        used, self.cpu, self.last_check = cpu - self.cpu, cpu, now
+        if used >= STALL_CPU_SECONDS:
+            self.last_work = now
+        if now - max(self.last_work, self.child.last_output) > NODE_STALL_TIMEOUT:
+            return self.STALLED
+        last = self.child.lines[-1].strip() if self.child.lines else 'nothing yet'
+        return (f'{now - self.started:.0f} s, {cpu:.0f} s of CPU so far; it last said: {last}')
 
 
 class SuiteSession:
@@ -110,21 +140,20 @@ def run(options: UpOptions, out=sys.stdout) -> int:
         for spec in specs:
             command = [str(executable_path(spec)), *ros_arguments(spec)]
             child = supervisor.start(spec.name, command)
-            started = next_report = time.monotonic()
+            progress = StartProgress(child)
             while not session.node_ready(spec):
                 dead = supervisor.first_unexpected_exit()
                 if dead or stop_requested.is_set():
                     break
-                now = time.monotonic()
-                if now - child.last_output > NODE_SILENCE_TIMEOUT:
-                    say(f'{spec.name} is not ready after {now - started:.0f} s and has printed '
-                        f'nothing for {NODE_SILENCE_TIMEOUT:.0f} s; stopping the suite')
+                report = progress.check(time.monotonic())
+                if report == StartProgress.STALLED:
+                    say(f'{spec.name} is not ready after {progress.elapsed():.0f} s and has '
+                        f'neither printed nor computed for {NODE_STALL_TIMEOUT:.0f} s; '
+                        'stopping the suite')
                     failed = True
                     break
-                if now - next_report >= WAITING_REPORT_INTERVAL:
-                    next_report = now
-                    last = child.lines[-1].strip() if child.lines else 'nothing yet'
-                    say(f'waiting for {spec.name} ({now - started:.0f} s; it last said: {last})')
+                if report:
+                    say(f'waiting for {spec.name}: {report}')
                 time.sleep(0.05)
             if dead or failed or stop_requested.is_set():
                 break

@@ -271,6 +271,15 @@ class ControllerNode(Node):
             return velocity_map
         jobs = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else 1
         grid = vm.MapGrid()
+        if not vm.cached_map_path(self.model_params, grid, self.amplitude,
+                                  self.nominal_voltage).exists():
+            # Compiled here first, so the build's worker processes load the
+            # kernels from numba's cache instead of each compiling them.
+            from capsubot_sim.warm_up import warm_up
+            self.get_logger().info('no cached map for these parameters (capsubot prepare builds '
+                                   'the default one ahead): loading or compiling the model '
+                                   'kernels first (first use: 20-60 s)')
+            self.get_logger().info(f'model kernels ready ({warm_up():.1f} s)')
         velocity_map, path = vm.load_or_build_cached(
             self.model_params, grid, amplitude=self.amplitude,
             nominal_voltage=self.nominal_voltage, jobs=jobs, log=self.get_logger().info,
