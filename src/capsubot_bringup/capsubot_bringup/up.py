@@ -10,12 +10,14 @@ bag is closed last so it holds the final output-off state).
 """
 from __future__ import annotations
 
+import math
 import pathlib
 import signal
 import sys
 import threading
 import time
 
+from capsubot_bringup.keep_up import KeepUpMonitor
 from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan, ros_arguments
 from capsubot_bringup.supervisor import Supervisor
 
@@ -27,6 +29,10 @@ STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 NODE_STALL_TIMEOUT = 60.0  # s
 STALL_CPU_SECONDS = 0.5  # s of CPU per WAITING_REPORT_INTERVAL that count as working
 WAITING_REPORT_INTERVAL = 10.0  # s between "still waiting for" lines
+SIMULATOR_DIAGNOSTIC = 'capsubot_sim: simulator'  # the status name sim_node publishes
+KEEP_UP_DIAGNOSTIC = 'capsubot_up: keeping up with the clock'
+KEEP_UP_PUBLISH_INTERVAL = 1.0  # s between /diagnostics verdicts
+KEEP_UP_LOG_INTERVAL = 10.0  # s: each kind of problem is logged at most this often
 
 
 def executable_path(spec: NodeSpec) -> pathlib.Path:
@@ -115,6 +121,45 @@ class SuiteSession:
         from rclpy.duration import Duration
         return publisher.wait_for_all_acked(Duration(seconds=2.0))
 
+    def watch_keeping_up(self, monitor: KeepUpMonitor) -> None:
+        """Feed `monitor` from the simulator's diagnostics, the schedules and the controller."""
+        from capsubot_msgs.msg import ControllerStatus, VoltageSchedule
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        def on_diagnostics(array) -> None:
+            for status in array.status:
+                if status.name == SIMULATOR_DIAGNOSTIC:
+                    monitor.simulator_diagnostics({kv.key: kv.value for kv in status.values})
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        self.node.create_subscription(
+            VoltageSchedule, '/capsubot/schedule',
+            lambda msg: monitor.schedule(msg.output_enabled, msg.reason), latched)
+        self.node.create_subscription(
+            ControllerStatus, '/capsubot/controller_status',
+            lambda msg: monitor.controller_status(
+                msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.message), 10)
+        self._keep_up_pub = self.node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def publish_keep_up(self, monitor: KeepUpMonitor) -> None:
+        """The monitor's verdict on /diagnostics (OK, or WARN with each problem)."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        status = DiagnosticStatus(
+            name=KEEP_UP_DIAGNOSTIC, hardware_id='capsubot_up',
+            level=DiagnosticStatus.OK if monitor.keeping_up else DiagnosticStatus.WARN,
+            message=monitor.summary(),
+            values=[KeyValue(key=p.key, value=f'{p.count} time(s), worst {p.worst:.3g}: {p.text}')
+                    for p in monitor.problems.values()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self._keep_up_pub.publish(array)
+
+    def spin_once(self, timeout: float) -> None:
+        self._rclpy.spin_once(self.node, timeout_sec=timeout)
+
     def close(self) -> None:
         self.node.destroy_node()
         self._rclpy.try_shutdown()
@@ -133,6 +178,8 @@ def run(options: UpOptions, out=sys.stdout) -> int:
 
     supervisor = Supervisor(out)
     session = SuiteSession()
+    monitor = KeepUpMonitor(options.sim_time, options.real_time_factor)
+    session.watch_keeping_up(monitor)
     dead = None
     failed = False
     driver_active = False
@@ -170,13 +217,35 @@ def run(options: UpOptions, out=sys.stdout) -> int:
                 say('driver_node activated: supply output under control')
         if not (dead or failed or stop_requested.is_set()):
             say('suite ready (Ctrl-C stops it: output off, recording closed)')
-            dead = supervisor.watch(stop_requested.is_set)
+            dead = _watch(supervisor, session, monitor, stop_requested, say)
         if dead:
             say(f'node {dead.name} died (exit code {dead.returncode}); stopping the suite '
                 'with the output off')
     finally:
+        say(monitor.summary())
         _shutdown(supervisor, session, options, driver_active, say)
     return 1 if dead or failed else 0
+
+
+def _watch(supervisor: Supervisor, session: SuiteSession, monitor: KeepUpMonitor,
+           stop_requested: threading.Event, say):
+    """Until a stop is asked for or a node dies (returned): serve the keep-up monitor."""
+    next_publish = time.monotonic()
+    last_said: dict[str, float] = {}
+    while not stop_requested.is_set():
+        dead = supervisor.first_unexpected_exit()
+        if dead:
+            return dead
+        session.spin_once(0.1)
+        now = time.monotonic()
+        for problem in monitor.take_new():
+            if now - last_said.get(problem.key, -math.inf) >= KEEP_UP_LOG_INTERVAL:
+                last_said[problem.key] = now
+                say(f'warning: cannot keep up: {problem.text} ({problem.count} so far)')
+        if now >= next_publish:
+            next_publish = now + KEEP_UP_PUBLISH_INTERVAL
+            session.publish_keep_up(monitor)
+    return None
 
 
 def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,

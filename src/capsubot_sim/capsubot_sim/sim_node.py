@@ -245,6 +245,7 @@ class SimNode(Node):
         self._last_submission: Submission | None = None
         self._last_rejection = ''
         self._last_late = ''
+        self._new_problem = False  # a rejection or late start since the last diagnostics
         self._end_reported = False
         self._rate_mark = (time.monotonic_ns(), self._simulator.time_ns)
         self._achieved_factor = math.nan
@@ -399,12 +400,16 @@ class SimNode(Node):
         log = self.get_logger()
         if not result.accepted:
             self._counts['rejected'] += 1
+            self._new_problem = True
             self._last_rejection = f'schedule {result.sequence} rejected: {result.reason}'
             log.warning(self._last_rejection)
         else:
             self._counts['accepted'] += 1
-            if result.late:
+            if result.late and msg.output_enabled:
+                # A PWM change planned for an instant that had passed when it
+                # arrived; a stop is always "late" (immediate by design).
                 self._counts['late'] += 1
+                self._new_problem = True
                 self._last_late = f'schedule {result.sequence} late: {result.reason}'
                 log.info(self._last_late)
             else:
@@ -503,9 +508,9 @@ class SimNode(Node):
             self._achieved_factor = (sim_now - sim_mark) / (wall_now - wall_mark)
             self._rate_mark = (wall_now, sim_now)
         last = self._last_submission
-        if last is not None and not last.accepted:
+        if self._new_problem and last is not None and not last.accepted:
             level, message = DiagnosticStatus.WARN, self._last_rejection
-        elif last is not None and last.late:
+        elif self._new_problem:
             level, message = DiagnosticStatus.WARN, self._last_late
         else:
             level = DiagnosticStatus.OK
@@ -541,6 +546,7 @@ class SimNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = _time_msg(sim_now)
         self._diagnostics_pub.publish(array)
+        self._new_problem = False
 
 
 SIMULATED_TIME_ONLY = {'real_time_factor', 'end_time', 'start_paused'}
