@@ -474,7 +474,10 @@ def _format(value) -> str:
     if isinstance(value, bool):
         return 'yes' if value else 'no'
     if isinstance(value, float):
-        return '' if math.isnan(value) else f'{value:.6g}'
+        if math.isnan(value):
+            return ''
+        # Times since the epoch (real-time recordings) keep their milliseconds.
+        return f'{value:.3f}' if abs(value) >= 1e4 else f'{value:.6g}'
     return str(value)
 
 

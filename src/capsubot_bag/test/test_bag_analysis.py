@@ -261,3 +261,8 @@ def test_a_command_the_output_never_followed_keeps_its_whole_stretch():
     # e.g. a velocity below the slowest reachable point: the table must show it.
     assert _stretches([(0.0, 1e-6), (5.0, 0.0)], [(0.01, False, 'stop')], 6.0) == [
         (0.0, 5.0, 'next command'), (5.0, 6.0, 'end of recording')]
+
+
+def test_tables_show_epoch_times_to_the_millisecond():
+    table = analysis.markdown_table([{'start_s': 1797427654.9549, 'velocity_m_s': 0.0079901234}])
+    assert '| 1797427654.955 | 0.00799012 |' in table
