@@ -179,7 +179,6 @@ def run(options: UpOptions, out=sys.stdout) -> int:
     supervisor = Supervisor(out)
     session = SuiteSession()
     monitor = KeepUpMonitor(options.sim_time, options.real_time_factor)
-    session.watch_keeping_up(monitor)
     dead = None
     failed = False
     driver_active = False
@@ -217,6 +216,7 @@ def run(options: UpOptions, out=sys.stdout) -> int:
                 say('driver_node activated: supply output under control')
         if not (dead or failed or stop_requested.is_set()):
             say('suite ready (Ctrl-C stops it: output off, recording closed)')
+            session.watch_keeping_up(monitor)  # from now on: start-up is not falling behind
             dead = _watch(supervisor, session, monitor, stop_requested, say)
         if dead:
             say(f'node {dead.name} died (exit code {dead.returncode}); stopping the suite '
