@@ -179,6 +179,7 @@ def run(options: UpOptions, out=sys.stdout) -> int:
     supervisor = Supervisor(out)
     session = SuiteSession()
     monitor = KeepUpMonitor(options.sim_time, options.real_time_factor)
+    watching = False
     dead = None
     failed = False
     driver_active = False
@@ -217,12 +218,14 @@ def run(options: UpOptions, out=sys.stdout) -> int:
         if not (dead or failed or stop_requested.is_set()):
             say('suite ready (Ctrl-C stops it: output off, recording closed)')
             session.watch_keeping_up(monitor)  # from now on: start-up is not falling behind
+            watching = True
             dead = _watch(supervisor, session, monitor, stop_requested, say)
         if dead:
             say(f'node {dead.name} died (exit code {dead.returncode}); stopping the suite '
                 'with the output off')
     finally:
-        say(monitor.summary())
+        if watching:
+            say(monitor.summary())
         _shutdown(supervisor, session, options, driver_active, say)
     return 1 if dead or failed else 0
 
