@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from . import playback, recording, rosbag2
-from .ros_interop import message_class, parameter_value, qos_from_dict, spin_until_stopped
+from .ros_interop import StopSignals, message_class, parameter_value, qos_from_dict, spin_until_stopped
 
 CLOCK_TOPIC = '/clock'
 LINGER_S = 0.3
@@ -86,6 +86,8 @@ class Player(Node):
         if value['start_paused']:
             self.clock.pause()
 
+        for warning in rosbag2.check_bag(self.bag).warnings:
+            self.get_logger().warn(warning)
         recorded = {t.name: t for t in rosbag2.read_topics(self.bag)}
         wanted = [recording.normalize_topic(t) for t in (value['topics'] or []) if t.strip()]
         missing = [t for t in wanted if t not in recorded]
@@ -183,30 +185,32 @@ class Player(Node):
 
 def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
     """Replay until done or SIGINT/SIGTERM; exit code 0, 1 on bad parameters or a damaged bag."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
-    try:
-        node = Player(parameter_overrides=parameter_overrides or [])
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_stopped(executor, node.context, done=node.done.is_set)
-        if node.done.is_set():
-            deadline = time.monotonic() + LINGER_S
-            while time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-        if node.error is not None:
+    with StopSignals() as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = Player(parameter_overrides=parameter_overrides or [])
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spin_until_stopped(executor, node.context, stop.requested, done=node.done.is_set)
+            if node.done.is_set() and node.error is None:
+                deadline = time.monotonic() + LINGER_S
+                while time.monotonic() < deadline:
+                    executor.spin_once(timeout_sec=0.05)
+            if node.error is not None:
+                print(f'player: replay stopped: {node.error}', file=sys.stderr)
+                code = 1
+        except ExternalShutdownException:
+            pass
+        except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
+            print(f'player: {error}', file=sys.stderr)
             code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
-        print(f'player: {error}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        finally:
+            if node is not None:
+                node.stop()
+                node.destroy_node()
+            rclpy.try_shutdown()
     return code
 
 

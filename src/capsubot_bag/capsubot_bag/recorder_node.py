@@ -1,20 +1,34 @@
 """The `recorder` node: records topics to a rosbag2 MCAP bag, as `ros2 bag record -s mcap`.
 
-Every `discovery_interval` seconds it looks for topics that match its selection
-(all, or `topics` + `regex`, minus `exclude`; /clock too when use_sim_time is
-true) and that have a publisher, and subscribes with a QoS every publisher serves
-(best effort if one is, transient local if all are; depth
-recording.SUBSCRIPTION_DEPTH) and raw=True, so messages arrive as CDR bytes and
-are never deserialised. Callbacks only queue the bytes with their receive time
-(wall clock, or the node clock with use_sim_time); a writer thread writes the bag
-(recording.QueuedBagWriter). The executor is rclpy's EventsExecutor (C++): on
-the development machine it took in about 33 000 small messages per second where
-the SingleThreadedExecutor managed 16 000 and lost some (bench/bench_recorder.py
-measures the whole recorder).
+Topics: the `declared_topics` (name, type and the publishers' QoS, e.g. the suite's
+topics from `capsubot up`'s node plan) are subscribed to at start, before any publisher
+exists, so nothing they publish is missed; besides, every `discovery_interval` seconds
+it looks for further topics that match its selection (all, or `topics` + `regex`, minus
+`exclude`; /clock always with use_sim_time) and have a publisher, and subscribes with a
+QoS every publisher serves (best effort if one is, transient local if all are). A
+publisher that appears later with a QoS the subscription cannot serve (best effort to a
+reliable subscription, volatile to a transient-local one) is reported, as rosbag2 does.
 
-On SIGINT/SIGTERM it stops subscribing, writes what is queued, closes the bag
-whole (summary, metadata.yaml) and logs what each topic received, wrote and
-dropped. Parameters are read at start.
+Subscriptions are raw (CDR bytes, never deserialised), with history depth
+recording.SUBSCRIPTION_DEPTH, and take MessageInfo: log time = DDS reception time,
+publish time = the publisher's source timestamp, and gaps in the publication sequence
+numbers count the messages that never arrived. Callbacks only queue; a writer thread
+writes the bag (recording.QueuedBagWriter) and puts it on disk (fsync) at least every
+`flush_interval`. The executor is rclpy's EventsExecutor (C++): about twice the
+messages per second of the SingleThreadedExecutor (bench/bench_recorder.py).
+
+Simulated time (use_sim_time): log time is the latest /clock the recorder received;
+messages received before the first /clock are held and written with its time, so no
+message has a time before the first /clock (recording.SimulatedTime).
+
+Drops are counted per topic and reason (recording.DROP_REASONS) and reported in the
+log (as they happen and at the end), on /diagnostics (every second, status
+'capsubot_bag: recorder') and in the bag (metadata.yaml custom_data
+'capsubot_recording_report', JSON).
+
+On SIGINT/SIGTERM it stops subscribing, writes what is queued, closes the bag whole
+(summary, metadata.yaml) and logs what each topic received, wrote and dropped; further
+signals while it closes are ignored. Parameters are read at start.
 """
 from __future__ import annotations
 
@@ -23,30 +37,46 @@ import sys
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from . import recording, rosbag2, schemas
-from .ros_interop import (message_class, parameter_value, qos_from_dict, qos_to_dict, spin_until_stopped,
-                          type_hash_text)
+from .ros_interop import (StopSignals, message_class, parameter_value, qos_from_dict, qos_to_dict,
+                          spin_until_stopped, type_hash_text)
+
+POLL_INTERVAL_S = 0.02
+"""Seconds between takes from the subscriptions (DDS holds the messages meanwhile, and their
+log time is their DDS reception time, so polling changes no time stamp)."""
+SERVICE_INTERVAL_S = 0.1
+"""Seconds between turns of the executor, which serves the node's parameter services."""
+DIAGNOSTICS_PERIOD_S = 1.0
+DIAGNOSTIC_NAME = 'capsubot_bag: recorder'
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 
 PARAMETERS = {
     'output': ('', 'Bag directory to create; empty: rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory.'),
     'topics': ([], 'Topics to record (empty list: all, unless regex is set).'),
     'regex': ('', 'Also record topics whose name matches this regular expression (re.search).'),
     'exclude': ('', 'Do not record topics whose name matches this regular expression.'),
+    'declared_topics': ([], "Topics subscribed to at start, before they have a publisher: "
+                            "'NAME TYPE RELIABILITY DURABILITY' each (reliable|best_effort, "
+                            "volatile|transient_local: the QoS their publishers offer)."),
     'discovery_interval': (0.1, 'Seconds between looks for new topics.'),
     'max_bag_size': (0, 'Bytes per .mcap file before a new one is started (0: no split; else >= 1024).'),
     'max_bag_duration': (0.0, 'Seconds of recording per .mcap file before a new one (0: no split).'),
     'storage_chunk_size': (rosbag2.DEFAULT_CHUNK_SIZE, 'Bytes of messages per zstd chunk of the MCAP file.'),
-    'flush_interval': (1.0, 'Seconds after which an unfilled chunk is put on disk anyway, bounding '
-                            'what a hard kill loses (0: only full chunks).'),
+    'flush_interval': (recording.DEFAULT_FLUSH_INTERVAL,
+                       'Seconds after which the chunk in progress is written and fsynced even if not '
+                       'full, bounding what a hard kill or a power loss can take (0: only full chunks).'),
     'max_queue': (200_000, 'Messages waiting for the writer thread before new ones are dropped.'),
 }
 _RANGES = {
@@ -64,8 +94,25 @@ def default_bag_name(now: datetime.datetime | None = None) -> str:
     return (now or datetime.datetime.now()).strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
 
 
+class _Polled(CallbackGroup):
+    """The recorder's subscriptions: taken by its own poll loop (Recorder.take), never by an executor."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _taken_by_poll(_message) -> None:
+    """Callback of the recorder's subscriptions; never called (Recorder.take takes the messages)."""
+
+
 class Recorder(Node):
-    """Subscribes to the selected topics and writes every message to the bag."""
+    """Subscribes to the declared and the discovered topics and writes every message to the bag."""
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
@@ -84,39 +131,57 @@ class Recorder(Node):
         value = {name: parameter_value(self, name, default)
                  for name, (default, _) in PARAMETERS.items()}
         topics = [t for t in (value['topics'] or []) if t.strip()]
+        declared = recording.parse_declared_topics(value['declared_topics'] or [])
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        if use_sim_time and recording.CLOCK_TOPIC not in {d.name for d in declared}:
+            declared.append(recording.CLOCK_DECLARATION)
         self.selection = recording.TopicSelection(
-            topics, value['regex'], value['exclude'], always=['/clock'] if use_sim_time else [])
+            topics, value['regex'], value['exclude'],
+            always=[recording.CLOCK_TOPIC] if use_sim_time else [])
         output = value['output'] or default_bag_name()
         bag = rosbag2.BagWriter(output, chunk_size=value['storage_chunk_size'],
                                 max_bag_size=value['max_bag_size'],
                                 max_bag_duration=value['max_bag_duration'])
         self.writer = recording.QueuedBagWriter(bag, max_queue=value['max_queue'],
                                                 flush_interval=value['flush_interval']).start()
-        self._now_ns = self._sim_now_ns if use_sim_time else time.time_ns
         self._subscriptions_by_topic: dict = {}
+        self._polled = _Polled()
+        self._taken: list[tuple] = []  # (subscription, counters) of each recorded topic
+        self._intake = recording.Intake(self.writer, simulated=use_sim_time)
+        # With use_sim_time rclpy's time source subscribes to /clock for the node's clock. The
+        # recorder keeps simulated time from its own /clock subscription (the Intake), by DDS
+        # reception time; a second subscription would only cost CPU at the /clock rate.
+        for subscription in list(self.subscriptions):
+            self.destroy_subscription(subscription)
+        self.discovery_interval = float(value['discovery_interval'])
+        self._subscription_qos: dict[str, dict] = {}
         self._skipped: set[str] = set()
         self._reported_errors: set[str] = set()
+        self._incompatible: set[tuple] = set()
+        self._logged_drops: dict[str, int] = {}
         self._closed = False
-        # Discovery is a wall-clock matter: with use_sim_time a timer on the ROS
-        # clock would not fire before the first /clock message.
-        self._discovery_timer = self.create_timer(value['discovery_interval'], self._discover,
-                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self.get_logger().info(
             f'recording to {bag.path} ({"all topics" if self.selection.records_all else "selected topics"}'
-            f'{", log time = simulated time" if use_sim_time else ""})')
+            f'{", log time = simulated time (held until the first /clock)" if use_sim_time else ""}'
+            f'; on disk every {value["flush_interval"]:g} s)')
+        for topic in declared:
+            self._subscribe_declared(topic)
         self._discover()
-
-    def _sim_now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
 
     def _reject_changes(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
-            if parameter.name in PARAMETERS:
+            if parameter.name in PARAMETERS or parameter.name == 'use_sim_time':
                 return SetParametersResult(
                     successful=False,
                     reason=f'{parameter.name} is read when the recorder starts; restart it to change it')
         return SetParametersResult(successful=True)
+
+    # -- subscriptions ----------------------------------------------------------
+    def _subscribe_declared(self, topic: recording.DeclaredTopic) -> None:
+        if not self.selection.matches(topic.name):
+            return
+        self._subscribe(topic.name, topic.type, [topic.offered_qos()], '')
 
     def _discover(self) -> None:
         """Subscribe to new matching topics that have a publisher."""
@@ -134,12 +199,15 @@ class Recorder(Node):
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
                 continue
-            self._subscribe(name, types, publishers)
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warn(f'{name} has several types {types}; recording {type_name}')
+            offered = [qos_to_dict(info.qos_profile) for info in publishers]
+            type_hash = next((type_hash_text(info.topic_type_hash) for info in publishers
+                              if type_hash_text(info.topic_type_hash)), '')
+            self._subscribe(name, type_name, offered, type_hash)
 
-    def _subscribe(self, name: str, types: list[str], publishers) -> None:
-        type_name = types[0]
-        if len(types) > 1:
-            self.get_logger().warn(f'{name} has several types {types}; recording {type_name}')
+    def _subscribe(self, name: str, type_name: str, offered: list[dict], type_hash: str) -> None:
         try:
             msg_class = message_class(type_name)
             definition = schemas.message_definition(type_name)
@@ -147,24 +215,124 @@ class Recorder(Node):
             self._skipped.add(name)
             self.get_logger().warn(f'not recording {name}: type {type_name} is not installed ({error})')
             return
-        offered = [qos_to_dict(info.qos_profile) for info in publishers]
-        type_hash = next((type_hash_text(info.topic_type_hash) for info in publishers
-                          if type_hash_text(info.topic_type_hash)), '') or schemas.type_hash(type_name) or ''
         counters = self.writer.add_topic(
-            rosbag2.TopicMetadata(name, type_name, offered, type_hash), definition)
+            rosbag2.TopicMetadata(name, type_name, offered, type_hash or schemas.type_hash(type_name) or ''),
+            definition)
         qos = recording.subscription_qos(offered)
-        self._subscriptions_by_topic[name] = self.create_subscription(
-            msg_class, name, self.writer.make_callback(counters, self._now_ns),
-            qos_from_dict(qos), raw=True)
+        subscription = self.create_subscription(msg_class, name, _taken_by_poll, qos_from_dict(qos),
+                                                raw=True, callback_group=self._polled)
+        self._subscriptions_by_topic[name] = subscription
+        self._taken.append((subscription, counters))
+        self._subscription_qos[name] = qos
         self.get_logger().info(f'subscribed to {name} [{type_name}] ({qos["reliability"]}, '
                                f'{qos["durability"]})')
+
+    # -- taking messages -------------------------------------------------------
+    def take(self) -> int:
+        """Take everything the subscriptions hold (with MessageInfo) and hand it to the intake."""
+        taken = []
+        append = taken.append
+        for subscription, counters in self._taken:
+            with subscription.handle:
+                take_message = subscription.handle.take_message
+                message_type = subscription.msg_type
+                while (item := take_message(message_type, True)) is not None:
+                    append((counters, item[0], item[1]))
+        if taken:
+            self._intake.receive(taken, time.time_ns())
+        return len(taken)
+
+    def spin(self, executor, stop) -> None:
+        """Until `stop` is set: take messages every POLL_INTERVAL_S, look for new topics every
+        discovery_interval, report every DIAGNOSTICS_PERIOD_S, and let the executor serve the
+        node's services (parameters) every SERVICE_INTERVAL_S (one executor turn costs about
+        0.4 ms of CPU, more than taking a thousand messages)."""
+        next_discovery = next_report = next_service = time.monotonic()
+        while not stop.is_set() and self.context.ok():
+            self.take()
+            now = time.monotonic()
+            if now >= next_discovery:
+                self._discover()
+                next_discovery = now + self.discovery_interval
+            if now >= next_report:
+                self._report_progress()
+                next_report = now + DIAGNOSTICS_PERIOD_S
+            if now >= next_service:
+                executor.spin_once(timeout_sec=0.0)
+                next_service = now + SERVICE_INTERVAL_S
+            stop.wait(POLL_INTERVAL_S)
+
+    def _check_publishers(self) -> None:
+        """Report publishers whose QoS the subscription cannot serve (their messages are not recorded)."""
+        for name, qos in self._subscription_qos.items():
+            for info in self.get_publishers_info_by_topic(name):
+                offered = qos_to_dict(info.qos_profile)
+                reason = recording.incompatibility(offered, qos)
+                key = (name, info.node_namespace, info.node_name, reason)
+                if reason and key not in self._incompatible:
+                    self._incompatible.add(key)
+                    node = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                    self.get_logger().warn(
+                        f'{name}: publisher {node} offers {reason}; the recorder subscribed '
+                        f'{qos["reliability"]} {qos["durability"]}: its messages are NOT recorded')
+
+    # -- reporting ---------------------------------------------------------------
+    def _report_progress(self) -> None:
+        """Log new drops, check publishers' QoS, publish the recorder's diagnostics."""
+        self._check_publishers()
+        logger = self.get_logger()
+        for counters in self.writer.counters.values():
+            before = self._logged_drops.get(counters.topic, 0)
+            if counters.dropped > before:
+                self._logged_drops[counters.topic] = counters.dropped
+                reasons = ', '.join(f'{reason} {n}' for reason, n in counters.dropped_by_reason().items() if n)
+                logger.warn(f'{counters.topic}: {counters.dropped - before} messages dropped in the last '
+                            f'{DIAGNOSTICS_PERIOD_S:g} s; {counters.dropped} so far ({reasons})')
+        self._diagnostics.publish(self._diagnostic_array())
+
+    def _diagnostic_array(self) -> DiagnosticArray:
+        totals = self.writer.totals()
+        values = [KeyValue(key='bag', value=str(self.writer.bag.path)),
+                  KeyValue(key='queued', value=str(self.writer.queued)),
+                  KeyValue(key='received', value=str(totals['received'])),
+                  KeyValue(key='written', value=str(totals['written'])),
+                  KeyValue(key='dropped', value=str(totals['dropped'])),
+                  KeyValue(key='incompatible publishers', value=str(len(self._incompatible)))]
+        for counters in self.writer.counters.values():
+            topic = counters.topic
+            values += [KeyValue(key=f'{topic} received', value=str(counters.received)),
+                       KeyValue(key=f'{topic} written', value=str(counters.written)),
+                       KeyValue(key=f'{topic} dropped', value=str(counters.dropped)),
+                       KeyValue(key=f'{topic} longest wait ms',
+                                value=f'{counters.take_max_delay() / 1e6:.1f}')]
+            values += [KeyValue(key=f'{topic} dropped {reason}', value=str(n))
+                       for reason, n in counters.dropped_by_reason().items() if n]
+        if self.writer.error is not None:
+            level, message = DiagnosticStatus.ERROR, f'writing the bag failed: {self.writer.error!r}'
+        elif totals['dropped'] or self._incompatible:
+            level = DiagnosticStatus.WARN
+            message = (f'dropped {totals["dropped"]} of {totals["received"] + self._missed()} messages'
+                       + (f'; {len(self._incompatible)} publishers not recorded (QoS)' if self._incompatible else ''))
+        else:
+            level, message = DiagnosticStatus.OK, f'recording {len(self.writer.counters)} topics, nothing dropped'
+        status = DiagnosticStatus(level=level, name=DIAGNOSTIC_NAME, message=message,
+                                  hardware_id=self.get_fully_qualified_name(), values=values)
+        array = DiagnosticArray(status=[status])
+        stamp = self._intake.now_ns if self._intake.simulated else time.time_ns()
+        array.header.stamp.sec, array.header.stamp.nanosec = divmod(stamp or 0, 1_000_000_000)
+        return array
+
+    def _missed(self) -> int:
+        return sum(c.missed_in_dds for c in self.writer.counters.values())
 
     def close(self) -> dict:
         """Stop subscribing, write what is queued, close the bag; log and return the counts."""
         if self._closed:
             return self.report()
         self._closed = True
-        self.destroy_timer(self._discovery_timer)
+        if self.context.ok():
+            while self.take():  # what DDS still holds, up to the last message
+                pass
         for subscription in self._subscriptions_by_topic.values():
             self.destroy_subscription(subscription)
         self.writer.close()
@@ -173,51 +341,59 @@ class Recorder(Node):
         for counters in self.writer.counters.values():
             line = (f'{counters.topic}: received {counters.received}, written {counters.written}, '
                     f'dropped {counters.dropped}')
-            (logger.warn if counters.dropped else logger.info)(line)
+            if counters.dropped:
+                reasons = ', '.join(f'{reason} {n}' for reason, n in counters.dropped_by_reason().items() if n)
+                logger.warn(f'{line} ({reasons})')
+            else:
+                logger.info(line)
         totals = report['totals']
         summary = (f'recorded {totals["written"]} of {totals["received"]} received messages on '
                    f'{len(report["topics"])} topics to {report["bag"]}; dropped {totals["dropped"]}')
         if self.writer.error is not None:
             logger.error(f'{summary}; the bag is incomplete: {self.writer.error!r}')
+        elif totals['dropped']:
+            logger.warn(summary)
         else:
-            (logger.warn if totals['dropped'] else logger.info)(summary)
+            logger.info(summary)
+        if self.context.ok():
+            self._diagnostics.publish(self._diagnostic_array())
         return report
 
     def report(self) -> dict:
         return {
             'bag': str(self.writer.bag.path),
             'files': [str(p) for p in self.writer.bag.files],
-            'topics': [c.as_dict() for c in self.writer.counters.values()],
-            'totals': self.writer.totals(),
+            **self.writer.report(),
             'error': repr(self.writer.error) if self.writer.error is not None else None,
         }
 
 
 def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; exit code 0, 1 for bad parameters or a failed write."""
-    from rclpy.experimental import EventsExecutor
+    def repeated(_signum: int) -> None:
+        print('recorder: still closing the bag; signal ignored', file=sys.stderr, flush=True)
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
-    try:
-        node = Recorder(parameter_overrides=parameter_overrides or [])
-        executor = EventsExecutor()
-        executor.add_node(node)
-        # EventsExecutor.spin() of rclpy 7.1 neither fires timers nor sees signals; spin_once does.
-        spin_until_stopped(executor, node.context)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
-        print(f'recorder: {error}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            report = node.close()
-            if report['error']:
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with StopSignals(on_repeat=repeated) as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = Recorder(parameter_overrides=parameter_overrides or [])
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            node.spin(executor, stop.requested)
+        except ExternalShutdownException:
+            pass
+        except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
+            print(f'recorder: {error}', file=sys.stderr)
+            code = 1
+        finally:
+            if node is not None:
+                report = node.close()
+                if report['error']:
+                    code = 1
+                node.destroy_node()
+            rclpy.try_shutdown()
     return code
 
 

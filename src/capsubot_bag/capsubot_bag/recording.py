@@ -1,27 +1,95 @@
 """What the recorder does apart from ROS: choosing topics, QoS towards publishers, a writer thread (no rclpy).
 
-The recorder node receives serialized messages in executor callbacks and hands
-them to `QueuedBagWriter.put` (a deque append: the executor is never blocked by
-compression or disk writes); a thread takes them from the queue and writes the
-bag. Every topic has counters: received (callbacks), written (in the bag) and
-dropped (the queue was full, or the topic could not be written).
+The recorder node receives serialized messages with their MessageInfo in executor
+callbacks (`QueuedBagWriter.make_callback`: a deque append, so the executor is never
+blocked by compression or disk writes); a thread takes them from the queue and writes
+the bag. Every topic has counters: received (callbacks), written (in the bag) and
+dropped, by reason (DROP_REASONS): messages the publisher sent that never arrived
+(from gaps in the publication sequence numbers), a full queue, no /clock in simulated
+time, a topic that cannot be written, a failed write.
 """
 from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import re
+import struct
 import threading
 import time
 from typing import Callable, Iterable, Mapping, Sequence
 
 from . import rosbag2
 
-SUBSCRIPTION_DEPTH = 1000
-"""History depth of the recorder's subscriptions: what DDS holds for it while it is busy
-(1 s of a 1 kHz topic; memory is used only when messages wait)."""
+SUBSCRIPTION_DEPTH = 10_000
+"""History depth of the recorder's subscriptions: what DDS holds for it while its Python thread
+does not run (10 s of the 1 kHz state; DDS allocates memory only for messages that wait).
+Measured: under CPU overload a recorder's thread went 2-4 s without taking, which a depth of
+1000 turned into lost messages (bench/bench_recorder.py, README)."""
 PLAYBACK_DEFAULT_DEPTH = 10
 """Depth of a replay publisher when the recording does not know the publishers' depth."""
+DEFAULT_FLUSH_INTERVAL = 0.2
+"""Seconds between puts on disk (chunk closed, written, fsynced) when chunks do not fill."""
+CLOCK_TOPIC = '/clock'
+RELIABILITIES = ('reliable', 'best_effort')
+DURABILITIES = ('volatile', 'transient_local')
+
+
+@dataclasses.dataclass(frozen=True)
+class DeclaredTopic:
+    """A topic to subscribe to before it has a publisher: name, type, and the reliability and
+    durability its publishers offer."""
+
+    name: str
+    type: str
+    reliability: str
+    durability: str
+
+    def offered_qos(self) -> dict:
+        """The publishers' QoS as rosbag2 stores a remote endpoint's (history and depth unknown)."""
+        return rosbag2.qos_profile(history='unknown', depth=0, reliability=self.reliability,
+                                   durability=self.durability)
+
+    def text(self) -> str:
+        """The `declared_topics` item: 'NAME TYPE RELIABILITY DURABILITY'."""
+        return f'{self.name} {self.type} {self.reliability} {self.durability}'
+
+
+CLOCK_DECLARATION = DeclaredTopic(CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
+
+
+def parse_declared_topics(items: Iterable[str]) -> list[DeclaredTopic]:
+    """DeclaredTopics from 'NAME TYPE RELIABILITY DURABILITY' items; ValueError naming the bad one."""
+    declared: list[DeclaredTopic] = []
+    for item in items:
+        fields = item.split()
+        if not fields:
+            continue
+        if len(fields) != 4:
+            raise ValueError(f"declared_topics item {item!r} must be 'NAME TYPE RELIABILITY "
+                             f"DURABILITY', e.g. '/cmd_vel geometry_msgs/msg/Twist reliable volatile'")
+        name, type_name, reliability, durability = fields
+        if reliability not in RELIABILITIES:
+            raise ValueError(f'declared_topics item {item!r}: reliability must be one of {RELIABILITIES}')
+        if durability not in DURABILITIES:
+            raise ValueError(f'declared_topics item {item!r}: durability must be one of {DURABILITIES}')
+        declared.append(DeclaredTopic(normalize_topic(name), type_name, reliability, durability))
+    names = [d.name for d in declared]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ValueError(f'declared_topics names {duplicates} more than once')
+    return declared
+
+
+def incompatibility(offered: Mapping, requested: Mapping) -> str:
+    """'' if a publisher offering `offered` serves a subscription with `requested` QoS, else the
+    offered policies that it cannot serve (e.g. 'best_effort')."""
+    problems = []
+    if requested.get('reliability') == 'reliable' and offered.get('reliability') == 'best_effort':
+        problems.append('best_effort')
+    if requested.get('durability') == 'transient_local' and offered.get('durability') == 'volatile':
+        problems.append('volatile')
+    return ' and '.join(problems)
 
 
 def normalize_topic(name: str) -> str:
@@ -101,29 +169,211 @@ def playback_qos(offered: Sequence[Mapping]) -> dict:
                                reliability=reliability, durability=durability)
 
 
+DROP_REASONS = {
+    'missed_in_dds': 'published while the recorder was subscribed but never delivered to it '
+                     '(gaps in the publisher sequence numbers: lost in transport, or the '
+                     "subscription's history overflowed)",
+    'queue_full': "the writer thread's queue was full (max_queue)",
+    'no_clock': 'received before the first /clock, and no /clock ever came (simulated time)',
+    'not_writable': 'the topic could not be added to the bag (e.g. no schema)',
+    'write_failed': 'still waiting to be written when writing the bag failed',
+}
+"""Why a message that should be in the bag is not; each is counted per topic."""
+
+
 @dataclasses.dataclass
 class TopicCounters:
-    """Messages of one topic: received by the recorder, written to the bag, dropped."""
+    """Messages of one topic: received by the recorder, written to the bag, and dropped by reason
+    (DROP_REASONS). `max_delay_ns`: the longest time a message waited in the subscription
+    (DDS reception to callback) since `take_max_delay()` was last called."""
 
     topic: str
     type: str
     received: int = 0
     written: int = 0
-    dropped: int = 0
+    missed_in_dds: int = 0
+    queue_full: int = 0
+    no_clock: int = 0
+    not_writable: int = 0
+    write_failed: int = 0
+    max_delay_ns: int = 0
+
+    @property
+    def dropped(self) -> int:
+        return (self.missed_in_dds + self.queue_full + self.no_clock + self.not_writable
+                + self.write_failed)
+
+    def dropped_by_reason(self) -> dict[str, int]:
+        return {reason: getattr(self, reason) for reason in DROP_REASONS}
+
+    def take_max_delay(self) -> int:
+        delay, self.max_delay_ns = self.max_delay_ns, 0
+        return delay
 
     def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return {'topic': self.topic, 'type': self.type, 'received': self.received,
+                'written': self.written, 'dropped': self.dropped,
+                'dropped_by_reason': self.dropped_by_reason()}
+
+
+class PublisherSequences:
+    """Counts the messages of a topic that never reached the subscription, from the publishers'
+    sequence numbers (rclpy MessageInfo `publication_sequence_number`: +1 per message a
+    publisher sends).
+
+    MessageInfo does not say which publisher sent a message, so with several publishers the
+    numbers of several runs interleave: each number extends the run whose last number is the
+    largest below it, or starts a new run, and a jump within a run counts the numbers
+    skipped. Exact for one publisher (the suite's topics have one each); an estimate with
+    several. The first number of a run is not a gap: what a publisher sent before the
+    recorder matched it was never meant for the recorder.
+    """
+
+    MAX_RUNS = 32
+    __slots__ = ('_runs',)
+
+    def __init__(self):
+        self._runs: list[int] = []  # last number of each run, most recently extended first
+
+    def missed(self, number: int) -> int:
+        """Numbers skipped before `number`; call it for every message, in arrival order."""
+        runs = self._runs
+        if runs and runs[0] == number - 1:
+            runs[0] = number
+            return 0
+        best = -1
+        for index, last in enumerate(runs):
+            if last < number and (best < 0 or last > runs[best]):
+                best = index
+        if best < 0:
+            runs.insert(0, number)
+            del runs[self.MAX_RUNS:]
+            return 0
+        skipped = number - runs[best] - 1
+        del runs[best]
+        runs.insert(0, number)
+        return skipped
+
+
+def clock_time_ns(data: bytes) -> int:
+    """Time (ns) of a serialized rosgraph_msgs/Clock (CDR: encapsulation, int32 sec, uint32 nanosec)."""
+    if len(data) < 12:
+        raise ValueError(f'a serialized Clock has at least 12 bytes, got {len(data)}')
+    sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+class Intake:
+    """Counts, time-stamps and queues the messages the recorder takes from its subscriptions.
+
+    The node takes, every poll, whatever each subscription holds, with MessageInfo, and
+    passes the lot to `receive`, which handles them in order of DDS reception:
+    - log time: the DDS reception time (wall clock); in simulated time the value of the
+      latest /clock received before the message (by reception time, so how often the node
+      polls does not matter). Messages received before the first /clock are held and written
+      with that first clock's time ('hold and stamp at the first clock': no message has a
+      time before the first /clock, and none is lost for want of one); if no /clock ever
+      comes they count as dropped (no_clock) at close;
+    - publish time: the publisher's source timestamp;
+    - gaps in the publication sequence numbers count as missed_in_dds (PublisherSequences);
+    - `delay` of a topic: the longest wait between DDS reception and the take.
+    """
+
+    def __init__(self, writer: 'QueuedBagWriter', simulated: bool = False):
+        self.writer = writer
+        self.simulated = bool(simulated)
+        self.now_ns: int | None = None
+        """Simulated time (ns): the latest /clock taken; None before the first."""
+        self.first_clock_ns: int | None = None
+        self.stamped_at_first_clock = 0
+        self._held: list[tuple[TopicCounters, int, bytes]] = []
+        self._sequences: dict[str, PublisherSequences] = {}
+        writer.intake = self
+
+    def receive(self, taken: list[tuple[TopicCounters, bytes, Mapping]], now_ns: int) -> None:
+        """Handle messages taken at wall time `now_ns`: (counters, serialized message, MessageInfo)."""
+        if len(taken) > 1:
+            taken.sort(key=_reception_time)
+        writer = self.writer
+        queue = writer._queue
+        limit = writer.max_queue
+        sequences = self._sequences
+        simulated = self.simulated
+        for counters, data, info in taken:
+            counters.received += 1
+            number = info['publication_sequence_number']
+            if number is not None:
+                runs = sequences.get(counters.topic)
+                if runs is None:
+                    runs = sequences[counters.topic] = PublisherSequences()
+                skipped = runs.missed(number)
+                if skipped:
+                    counters.missed_in_dds += skipped
+            received = info['received_timestamp'] or now_ns
+            if now_ns - received > counters.max_delay_ns:
+                counters.max_delay_ns = now_ns - received
+            published = info['source_timestamp'] or received
+            if not simulated:
+                log_time = received
+            else:
+                if counters.topic == CLOCK_TOPIC:
+                    self._set_clock(data)
+                log_time = self.now_ns
+                if log_time is None:
+                    if len(queue) + len(self._held) < limit:
+                        self._held.append((counters, published, data))
+                    else:
+                        counters.queue_full += 1
+                    continue
+            if len(queue) < limit:
+                queue.append((counters, log_time, published, data))
+            else:
+                counters.queue_full += 1
+
+    def _set_clock(self, data: bytes) -> None:
+        try:
+            clock = clock_time_ns(data)
+        except ValueError:
+            return
+        if self.now_ns is None:
+            self.first_clock_ns = clock
+            self.stamped_at_first_clock = len(self._held)
+            queue = self.writer._queue
+            for counters, published, held in self._held:
+                if len(queue) < self.writer.max_queue:
+                    queue.append((counters, clock, published, held))
+                else:
+                    counters.queue_full += 1
+            self._held = []
+        self.now_ns = clock
+
+    def drop_held(self) -> None:
+        """Count what still waits for a first /clock as dropped (no_clock)."""
+        for counters, *_ in self._held:
+            counters.no_clock += 1
+        self._held = []
+
+    @property
+    def held(self) -> int:
+        return len(self._held)
+
+
+def _reception_time(item) -> int:
+    return item[2]['received_timestamp']
 
 
 class QueuedBagWriter:
     """A BagWriter fed from any thread through a queue and written by its own thread.
 
-    max_queue: messages the queue holds before new ones are dropped (and counted).
-    flush_interval: seconds after which the chunk in progress is closed and put on
-        disk even if not full, bounding what a hard kill can lose (0: only full chunks).
+    max_queue: messages the queue holds (with those held for the first /clock) before new
+        ones are dropped (and counted).
+    flush_interval: seconds after which the chunk in progress is closed, handed to the OS
+        and fsynced even if not full, bounding what a hard kill or a power loss can take
+        (0: only full chunks, no fsync until close).
     """
 
-    _IDLE_WAIT_S = 0.002
+    _IDLE_WAIT_S = 0.01
+    """Seconds the writer thread sleeps when the queue is empty (it then writes what came meanwhile)."""
 
     def __init__(self, bag: rosbag2.BagWriter, *, max_queue: int = 100_000,
                  flush_interval: float = 0.0, clock: Callable[[], float] = time.monotonic):
@@ -138,12 +388,15 @@ class QueuedBagWriter:
         self.error: BaseException | None = None
         self.topic_errors: dict[str, str] = {}
         """Topics that cannot be written (e.g. no schema), with the reason; their messages count as dropped."""
+        self.flushes = 0
+        self.longest_flush_s = 0.0
         self._clock = clock
         self._queue: collections.deque = collections.deque()
-        self._pending_topics: collections.deque = collections.deque()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='bag_writer', daemon=True)
         self._closed = False
+        self.intake: Intake | None = None
+        """The Intake feeding this writer, if any (its clock goes into the report)."""
 
     def start(self) -> 'QueuedBagWriter':
         if not self.bag.is_open:
@@ -157,30 +410,18 @@ class QueuedBagWriter:
             raise ValueError(f'topic {topic.name} already added')
         counters = TopicCounters(topic.name, topic.type)
         self.counters[topic.name] = counters
-        self._queue.append((None, topic, definition))
+        self._queue.append((None, topic, definition, None))
         return counters
 
-    def put(self, counters: TopicCounters, log_time: int, data: bytes) -> None:
-        """Queue one message (log time in ns); counts it dropped if the queue is full."""
+    def put(self, counters: TopicCounters, log_time: int, data: bytes,
+            publish_time: int | None = None) -> None:
+        """Queue one message (times in ns); counts it dropped if the queue is full."""
         counters.received += 1
         if len(self._queue) < self.max_queue:
-            self._queue.append((counters, log_time, data))
+            self._queue.append((counters, log_time, log_time if publish_time is None else publish_time,
+                                data))
         else:
-            counters.dropped += 1
-
-    def make_callback(self, counters: TopicCounters, now_ns: Callable[[], int] = time.time_ns):
-        """A one-argument callback queueing serialized messages stamped with `now_ns()`."""
-        queue = self._queue
-        append = queue.append
-        limit = self.max_queue
-
-        def callback(data: bytes) -> None:
-            counters.received += 1
-            if len(queue) < limit:
-                append((counters, now_ns(), data))
-            else:
-                counters.dropped += 1
-        return callback
+            counters.queue_full += 1
 
     @property
     def queued(self) -> int:
@@ -191,24 +432,46 @@ class QueuedBagWriter:
         return self._thread.is_alive()
 
     def close(self) -> dict:
-        """Write everything queued, close the bag; returns its metadata (idempotent)."""
+        """Write everything queued, close the bag; returns its metadata (idempotent).
+
+        Messages still held for a first /clock that never came are counted as no_clock drops.
+        """
         if not self._closed:
             self._closed = True
+            if self.intake is not None:
+                self.intake.drop_held()
             self._stop.set()
             if self._thread.is_alive():
                 self._thread.join()
             if self.error is None:
+                self.bag.custom_data.update(self.custom_data())
                 self.bag.close()
             else:
                 self._drop_queued()
         return self.bag.metadata()
 
     def totals(self) -> dict:
+        counters = self.counters.values()
         return {
-            'received': sum(c.received for c in self.counters.values()),
-            'written': sum(c.written for c in self.counters.values()),
-            'dropped': sum(c.dropped for c in self.counters.values()),
+            'received': sum(c.received for c in counters),
+            'written': sum(c.written for c in counters),
+            'dropped': sum(c.dropped for c in counters),
         }
+
+    def report(self) -> dict:
+        """Per topic and in total: received, written, dropped (with reasons)."""
+        return {'topics': [c.as_dict() for c in self.counters.values()], 'totals': self.totals()}
+
+    def custom_data(self) -> dict[str, str]:
+        """What goes into the bag's custom_data (metadata.yaml): the drop report as JSON."""
+        report = self.report()
+        intake = self.intake
+        simulated = intake is not None and intake.simulated
+        report['log_time'] = 'simulated' if simulated else 'wall'
+        if simulated:
+            report['first_clock_ns'] = intake.first_clock_ns
+            report['stamped_at_first_clock'] = intake.stamped_at_first_clock
+        return {RECORDING_REPORT_KEY: json.dumps(report, separators=(',', ':'))}
 
     def _run(self) -> None:
         queue = self._queue
@@ -218,34 +481,40 @@ class QueuedBagWriter:
         try:
             while True:
                 try:
-                    counters, stamp, data = queue.popleft()
+                    counters, stamp, published, data = queue.popleft()
                 except IndexError:
                     if self._stop.is_set():
                         break
                     if self.flush_interval and self._clock() - last_flush >= self.flush_interval:
-                        bag.flush()
+                        self._flush()
                         last_flush = self._clock()
                     time.sleep(self._IDLE_WAIT_S)
                     continue
                 if counters is None:
-                    topic = stamp
+                    topic, definition = stamp, published
                     try:
-                        bag.add_topic(topic, data)
+                        bag.add_topic(topic, definition)
                     except (LookupError, ValueError, rosbag2.BagError) as error:
                         failed.add(topic.name)
                         self.topic_errors[topic.name] = str(error)
                     continue
                 if counters.topic in failed:
-                    counters.dropped += 1
+                    counters.not_writable += 1
                     continue
-                bag.write(counters.topic, data, stamp)
+                bag.write(counters.topic, data, stamp, published)
                 counters.written += 1
                 if self.flush_interval and self._clock() - last_flush >= self.flush_interval:
-                    bag.flush()
+                    self._flush()
                     last_flush = self._clock()
         except BaseException as error:  # disk full, ...: keep the reason, stop writing
             self.error = error
             self._drop_queued()
+
+    def _flush(self) -> None:
+        started = self._clock()
+        self.bag.flush()
+        self.flushes += 1
+        self.longest_flush_s = max(self.longest_flush_s, self._clock() - started)
 
     def _drop_queued(self) -> None:
         while True:
@@ -254,4 +523,9 @@ class QueuedBagWriter:
             except IndexError:
                 return
             if counters is not None:
-                counters.dropped += 1
+                counters.write_failed += 1
+
+
+RECORDING_REPORT_KEY = 'capsubot_recording_report'
+"""custom_data key of the recorder's report: JSON with per-topic received, written, dropped
+(and reasons), totals, the log-time clock and, in simulated time, the first /clock."""

@@ -75,18 +75,43 @@ def parameter_value(node, name: str, default):
         return default
 
 
-def spin_until_stopped(executor, context, done: Callable[[], bool] = lambda: False,
-                       period_s: float = 0.1) -> None:
-    """Spin until SIGINT or SIGTERM arrives, the context shuts down or `done()` is true.
+class StopSignals:
+    """SIGINT and SIGTERM end spinning, and only that, for as long as the `with` block lasts.
 
-    The signals are handled here (initialise rclpy with SignalHandlerOptions.NO), so
-    the context is still valid afterwards: the node can close its files and log.
+    The first signal sets `requested`; later ones (a second Ctrl-C, a launcher's own SIGINT
+    after the terminal's, SIGTERM after SIGINT) are counted and `on_repeat` is called, but
+    nothing is interrupted: files are closed whole. The previous handlers come back at the
+    end of the block. Enter it before rclpy.init (with SignalHandlerOptions.NO), so a signal
+    during start-up is not a KeyboardInterrupt either.
     """
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        while not stop.is_set() and context.ok() and not done():
-            executor.spin_once(timeout_sec=period_s)
-    finally:
-        for sig, handler in previous.items():
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, on_repeat: Callable[[int], None] | None = None):
+        self.requested = threading.Event()
+        self.received: list[int] = []
+        self._on_repeat = on_repeat
+        self._previous: dict = {}
+
+    def _handle(self, signum, _frame) -> None:
+        self.received.append(signum)
+        if self.requested.is_set():
+            if self._on_repeat is not None:
+                self._on_repeat(signum)
+            return
+        self.requested.set()
+
+    def __enter__(self) -> 'StopSignals':
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+
+
+def spin_until_stopped(executor, context, stop: threading.Event,
+                       done: Callable[[], bool] = lambda: False, period_s: float = 0.1) -> None:
+    """Spin until `stop` is set (StopSignals.requested), the context shuts down or `done()` is true."""
+    while not stop.is_set() and context.ok() and not done():
+        executor.spin_once(timeout_sec=period_s)

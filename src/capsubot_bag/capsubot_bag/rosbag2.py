@@ -7,39 +7,55 @@ when a size or duration limit is reached). Each file has the `ros2` profile, one
 (`schemas.message_definition`), one `cdr` channel per topic carrying the
 publishers' `offered_qos_profiles` (YAML text) and the `topic_type_hash` (RIHS01)
 in its metadata, zstd-compressed chunks with message indexes, a `rosbag2` metadata
-record (ROS_DISTRO at the start; at close also `serialized_metadata`, the bag
-information as YAML) and, at close, the summary (schemas, channels, statistics,
-chunk indexes). Log time is the time the recorder received a message.
+record with ROS_DISTRO and `serialized_metadata` (the bag information as YAML) when
+the file is opened and again when it is closed, and, at close, the summary (schemas,
+channels, statistics, chunk indexes). As in rosbag2, a topic is registered (schema and
+channel) when it is added, so a topic that never got a message is still listed, with
+message_count 0. metadata.yaml is written the way yaml-cpp writes it (sequences
+indented, empty strings as "", an empty custom_data as ~); `custom_data` holds what
+the writer's user puts there (the recorder: its drop counts). Log time is the time
+the recorder received a message; publish time the publisher's source timestamp (the
+log time where it is not known).
 
-A channel (and its schema) is registered when its first message is written, so
-no file lists a channel without messages, which `mcap doctor` would reject;
-metadata.yaml lists the same topics.
+Durability: bytes reach the OS only as whole records: when a chunk is complete and on
+flush() (which closes the chunk in progress and, by default, fsyncs). A hard kill
+(SIGKILL) or a power loss therefore leaves a file that ends at a record boundary, with
+every message up to the last flush; only a kill in the middle of that one write call
+can cut a record.
 
-Reading a bag after a hard kill: the data section is valid up to the last whole
-chunk the writer put on disk, but the file has no summary and no footer, and no
-metadata.yaml may exist yet. `read_messages(bag)` and `read_topics(bag)` fall
-back to a sequential scan (mcap's StreamReader, as `mcap.reader.NonSeekingReader`
-does) that returns every message of the complete chunks and stops at the cut;
-`recover(bag)` rewrites such files complete (summary, indexes) and writes
-metadata.yaml, after which any reader (rosbags, `ros2 bag`, Foxglove) opens the
-bag. The Go CLI `mcap recover FILE -o OUT` does the same for one file.
+Reading (`read_messages`, `read_topics`, `check_bag`): a closed file is read through its
+summary. A file without summary (the recorder was killed, or the power went) is read by
+scanning its records; `check_bag` names it in its warnings. Anything else is an error
+(DamagedFileError, a BagError): not an MCAP file, a file that ends inside a record (cut:
+a truncated copy, or a kill in the middle of a write), a record that does not parse, a
+chunk that does not decompress or fails its CRC. `recover(bag)` makes a bag whole: every
+file that was not closed is rewritten with all the messages before its end or its
+damage, then metadata.yaml is written, after which any reader (rosbags, `ros2 bag`,
+Foxglove) opens it. The Go CLI `mcap recover FILE -o OUT` does the same for one file.
 
 The writer is not thread-safe: use one thread (the recorder's writer thread).
 """
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 import pathlib
 import re
 import struct
+import zlib
 from typing import Iterable, Iterator, Mapping, Sequence
 
 import yaml
-from mcap.exceptions import EndOfFile, McapError
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer,
+                          Header, Message, MessageIndex, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
+from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 from mcap.writer import __version__ as MCAP_VERSION
 
@@ -75,16 +91,43 @@ class BagError(RuntimeError):
     """A bag that cannot be written or read as asked."""
 
 
-class _IndentedDumper(yaml.SafeDumper):
-    """Indents sequences inside mappings, as yaml-cpp (rosbag2) does."""
+class DamagedFileError(BagError):
+    """An .mcap file that cannot be read to its end: not MCAP, cut inside a record, or a record
+    that does not parse, decompress or match its CRC. `offset`: the byte where reading stopped."""
+
+    def __init__(self, file: os.PathLike | str, offset: int, reason: str):
+        self.file = pathlib.Path(file)
+        self.offset = int(offset)
+        self.reason = reason
+        super().__init__(f'{self.file}: {reason} (at byte {self.offset}); `capsubot recover` '
+                         'keeps the messages before that point')
+
+
+class _YamlCppDumper(yaml.SafeDumper):
+    """YAML as yaml-cpp (rosbag2) emits it: sequences indented inside mappings, empty
+    strings as "", null as ~, no line folding."""
 
     def increase_indent(self, flow: bool = False, indentless: bool = False):
         return super().increase_indent(flow, False)
 
 
+def _represent_str(dumper: yaml.SafeDumper, data: str):
+    if data == '':
+        return dumper.represent_scalar('tag:yaml.org,2002:str', '', style='"')
+    return dumper.represent_str(data)
+
+
+def _represent_none(dumper: yaml.SafeDumper, _data):
+    return dumper.represent_scalar('tag:yaml.org,2002:null', '~')
+
+
+_YamlCppDumper.add_representer(str, _represent_str)
+_YamlCppDumper.add_representer(type(None), _represent_none)
+
+
 def _dump_yaml(data) -> str:
-    return yaml.dump(data, Dumper=_IndentedDumper, sort_keys=False, default_flow_style=False,
-                     allow_unicode=True)
+    return yaml.dump(data, Dumper=_YamlCppDumper, sort_keys=False, default_flow_style=False,
+                     allow_unicode=True, width=2 ** 31 - 1)
 
 
 def duration_dict(nanoseconds: int) -> dict:
@@ -189,14 +232,54 @@ class _FileStats:
         }
 
 
+class _DurableFile:
+    """A new file written only in whole pieces: writes are buffered and handed to the OS on
+    flush(), all of it; sync() fsyncs. (The mcap writer needs write, tell and flush.)"""
+
+    def __init__(self, path: pathlib.Path):
+        try:
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            raise BagError(f'{path} already exists') from None
+        self._buffer = bytearray()
+        self._written = 0
+
+    def write(self, data) -> int:
+        self._buffer += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self._written + len(self._buffer)
+
+    def flush(self) -> None:
+        if not self._buffer:
+            return
+        buffer, self._buffer = self._buffer, bytearray()
+        with memoryview(buffer) as view:
+            done = 0
+            while done < len(view):
+                done += os.write(self._fd, view[done:])
+        self._written += len(buffer)
+
+    def sync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        self.flush()
+        self.sync()
+        os.close(self._fd)
+
+
 class BagWriter:
     """Writes a rosbag2 MCAP bag; see the module docstring for the layout.
 
     path: the bag directory to create (it must not exist, as for `ros2 bag record -o`).
     chunk_size: bytes of messages per zstd chunk (a chunk is on disk once full).
-    max_bag_size: bytes per file before a new one is started (0: no limit; else >= 1024);
-        checked at chunk boundaries, so a file may exceed it by up to one chunk.
+    max_bag_size: bytes of chunks per file before a new one is started (0: no limit; else
+        >= 1024), besides the file's header and metadata record; checked at chunk boundaries,
+        so a file may exceed it by up to one chunk.
     max_bag_duration: seconds of log time per file before a new one (0: no limit).
+    custom_data: str -> str written as metadata.yaml's custom_data (set it before close()).
     """
 
     def __init__(self, path: os.PathLike | str, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
@@ -211,21 +294,21 @@ class BagWriter:
         self.chunk_size = int(chunk_size)
         self.max_bag_size = int(max_bag_size)
         self.max_bag_duration_ns = int(round(float(max_bag_duration) * 1e9))
+        self.custom_data: dict[str, str] = {}
         self._topics: dict[str, TopicMetadata] = {}
         self._definitions: dict[str, str] = {}
         self._counts: dict[str, int] = {}
         self._files: list[_FileStats] = []
-        self._stream = None
+        self._stream: _DurableFile | None = None
         self._writer: Writer | None = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
+        self._head_size = 0
         self._closed = False
-        self._start = TIME_MAX
-        self._end = 0
 
     # -- lifecycle -------------------------------------------------------
     def open(self) -> 'BagWriter':
-        """Create the directory and the first file."""
+        """Create the directory and the first file (its header and metadata record on disk)."""
         if self._writer is not None or self._closed:
             raise BagError(f'bag {self.path} already opened')
         if self.path.exists():
@@ -245,7 +328,8 @@ class BagWriter:
         return self._writer is not None
 
     def close(self) -> dict:
-        """Finish the current file (summary, indexes, footer) and write metadata.yaml; idempotent."""
+        """Finish the current file (summary, indexes, footer; fsync) and write metadata.yaml;
+        idempotent."""
         if self._writer is not None:
             self._finish_file()
             self._write_metadata_file()
@@ -254,7 +338,8 @@ class BagWriter:
 
     # -- topics and messages ----------------------------------------------
     def add_topic(self, topic: TopicMetadata, definition: str | None = None) -> None:
-        """Declare a topic before writing to it; its schema text is looked up if not given.
+        """Declare a topic (registered in the file at once, as rosbag2's create_topic does);
+        its schema text is looked up if not given.
 
         Raises schemas.SchemaNotFoundError if the type is not installed and no text is given.
         """
@@ -269,6 +354,8 @@ class BagWriter:
             topic = dataclasses.replace(topic, type_description_hash=schemas.type_hash(topic.type) or '')
         self._topics[topic.name] = topic
         self._counts[topic.name] = 0
+        if self._writer is not None:
+            self._register_channel(topic.name)
 
     def has_topic(self, name: str) -> bool:
         return name in self._topics
@@ -285,12 +372,10 @@ class BagWriter:
             self._split()
             writer = self._writer
             current = self._files[-1]
-        channel_id = self._channel_ids.get(topic)
-        if channel_id is None:
-            channel_id = self._register_channel(topic)
         stream = self._stream
         position = stream.tell()
-        writer.add_message(channel_id, log_time, data, log_time if publish_time is None else publish_time)
+        writer.add_message(self._channel_ids[topic], log_time, data,
+                           log_time if publish_time is None else publish_time)
         if stream.tell() != position:
             # A chunk was completed: hand it to the OS now, so a hard kill cannot lose it.
             stream.flush()
@@ -301,10 +386,13 @@ class BagWriter:
         if log_time > current.end:
             current.end = log_time
 
-    def flush(self) -> None:
-        """Close the chunk in progress and push it to disk, so a hard kill cannot lose it."""
+    def flush(self, sync: bool = True) -> None:
+        """Close the chunk in progress and hand it to the OS, then (sync) fsync the file, so
+        neither a hard kill nor a power loss can take what was written before."""
         if self._writer is not None:
             self._writer.flush()
+            if sync:
+                self._stream.sync()
 
     # -- information -----------------------------------------------------
     @property
@@ -330,37 +418,44 @@ class BagWriter:
             'message_count': count,
             'topics_with_message_count': [
                 {'topic_metadata': topic.as_yaml_dict(), 'message_count': self._counts[name]}
-                for name, topic in self._topics.items() if self._counts[name]],
+                for name, topic in self._topics.items()],
             'compression_format': '',
             'compression_mode': '',
             'relative_file_paths': [f.path.name for f in files],
             'files': [f.as_yaml_dict() for f in files],
-            'custom_data': None,
+            'custom_data': {str(k): str(v) for k, v in self.custom_data.items()} or None,
             'ros_distro': ROS_DISTRO,
         }
 
     # -- internals -------------------------------------------------------
     def _should_split(self, current: _FileStats, log_time: int) -> bool:
-        if self.max_bag_size and self._stream.tell() >= self.max_bag_size:
+        if self.max_bag_size and self._stream.tell() - self._head_size >= self.max_bag_size:
             return True
         return bool(self.max_bag_duration_ns and log_time - current.start >= self.max_bag_duration_ns)
+
+    def _metadata_record(self) -> dict[str, str]:
+        return {'ROS_DISTRO': ROS_DISTRO,
+                'serialized_metadata': _dump_yaml(self.metadata()).rstrip('\n')}
 
     def _start_file(self) -> None:
         index = len(self._files)
         path = self.path / f'{self.path.name}_{index}.mcap'
-        self._stream = open(path, 'xb')
+        self._stream = _DurableFile(path)
         self._writer = Writer(self._stream, chunk_size=self.chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=LIBRARY)
-        self._writer.add_metadata('rosbag2', {'ROS_DISTRO': ROS_DISTRO})
+        self._files.append(_FileStats(path))
         self._schema_ids = {}
         self._channel_ids = {}
-        self._files.append(_FileStats(path))
+        self._writer.add_metadata('rosbag2', self._metadata_record())
+        for name in self._topics:
+            self._register_channel(name)
+        self._stream.flush()
+        self._stream.sync()
+        self._head_size = self._stream.tell()  # header and metadata record: not counted for a split
 
     def _finish_file(self) -> None:
-        serialized = _dump_yaml(self.metadata()).rstrip('\n')
-        self._writer.add_metadata('rosbag2', {'ROS_DISTRO': ROS_DISTRO,
-                                              'serialized_metadata': serialized})
+        self._writer.add_metadata('rosbag2', self._metadata_record())
         self._writer.finish()
         self._stream.close()
         self._writer = None
@@ -387,12 +482,135 @@ class BagWriter:
     def _write_metadata_file(self) -> None:
         target = self.path / METADATA_FILE
         temporary = target.with_suffix('.yaml.tmp')
-        temporary.write_text(_dump_yaml({'rosbag2_bagfile_information': self.metadata()}),
-                             encoding='utf-8')
+        with open(temporary, 'w', encoding='utf-8') as stream:
+            stream.write(_dump_yaml({'rosbag2_bagfile_information': self.metadata()}))
+            stream.flush()
+            os.fsync(stream.fileno())
         temporary.replace(target)
 
 
 # -- reading -----------------------------------------------------------------
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+_RECORD_HEAD = struct.Struct('<BQ')
+_RECORD_TYPES = {
+    Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel,
+    Opcode.MESSAGE: Message, Opcode.CHUNK: Chunk, Opcode.MESSAGE_INDEX: MessageIndex,
+    Opcode.CHUNK_INDEX: ChunkIndex, Opcode.ATTACHMENT: Attachment,
+    Opcode.ATTACHMENT_INDEX: AttachmentIndex, Opcode.STATISTICS: Statistics,
+    Opcode.METADATA: Metadata, Opcode.METADATA_INDEX: MetadataIndex,
+    Opcode.SUMMARY_OFFSET: SummaryOffset, Opcode.DATA_END: DataEnd,
+}
+_CHUNK_RECORD_TYPES = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)
+_READ_ERRORS = (McapError, CRCValidationError, zstandard.ZstdError, struct.error, EOFError,
+                UnicodeDecodeError, ValueError, KeyError, IndexError)
+"""What the mcap readers raise on a damaged file."""
+
+
+def _parse(file: pathlib.Path, offset: int, opcode: int, body: bytes):
+    """The record of `opcode` in `body`; DamagedFileError if it does not parse to its length."""
+    stream = ReadDataStream(io.BytesIO(body))
+    kind = _RECORD_TYPES[opcode]
+    try:
+        record = kind.read(stream, len(body)) if kind is Message else kind.read(stream)
+    except _READ_ERRORS as error:
+        raise DamagedFileError(file, offset, f'{Opcode(opcode).name.lower()} record does not '
+                                             f'parse ({error!r})') from None
+    if stream.count > len(body):
+        raise DamagedFileError(file, offset, f'{Opcode(opcode).name.lower()} record is longer '
+                                             'than its length field says')
+    return record
+
+
+def _chunk_records(file: pathlib.Path, offset: int, chunk: Chunk) -> Iterator:
+    """The schemas, channels and messages inside a chunk, decompressed and CRC-checked."""
+    try:
+        if chunk.compression == 'zstd':
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == '':
+            data = chunk.data
+        else:
+            import lz4.frame
+            data = lz4.frame.decompress(chunk.data)
+    except (ImportError, zstandard.ZstdError, RuntimeError, ValueError) as error:
+        raise DamagedFileError(file, offset, f'chunk does not decompress ({error!r})') from None
+    if len(data) != chunk.uncompressed_size:
+        raise DamagedFileError(file, offset, f'chunk holds {len(data)} bytes, its record says '
+                                             f'{chunk.uncompressed_size}')
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise DamagedFileError(file, offset, 'chunk fails its CRC')
+    position = 0
+    while position < len(data):
+        if position + _RECORD_HEAD.size > len(data):
+            raise DamagedFileError(file, offset, 'chunk ends inside a record header')
+        opcode, length = _RECORD_HEAD.unpack_from(data, position)
+        end = position + _RECORD_HEAD.size + length
+        if opcode not in _CHUNK_RECORD_TYPES or end > len(data):
+            raise DamagedFileError(file, offset, f'chunk holds a damaged record at its byte {position}')
+        yield _parse(file, offset, opcode, data[position + _RECORD_HEAD.size:end])
+        position = end
+
+
+class _Scanner:
+    """The records of one .mcap file in order, read sequentially (files without summary).
+
+    Yields Schema, Channel, Message and Metadata records (chunks opened) and a Footer at the
+    end of a closed file. A file that simply ends after a whole record (a writer killed between
+    writes) is read to its end. On anything else DamagedFileError is raised, or, with
+    `salvage`, scanning stops there and `damage` holds the error.
+    """
+
+    def __init__(self, file: pathlib.Path, salvage: bool = False):
+        self.file = file
+        self.salvage = salvage
+        self.damage: DamagedFileError | None = None
+        self.closed = False
+
+    def records(self) -> Iterator:
+        try:
+            yield from self._records()
+        except DamagedFileError as error:
+            if not self.salvage:
+                raise
+            self.damage = error
+
+    def _records(self) -> Iterator:
+        file = self.file
+        size = os.path.getsize(file)
+        with open(file, 'rb') as stream:
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise DamagedFileError(file, 0, 'not an MCAP file (it does not start with the MCAP '
+                                                'magic bytes)' if size else 'empty file, not an MCAP file')
+            offset = len(MCAP_MAGIC)
+            while offset < size:
+                head = stream.read(_RECORD_HEAD.size)
+                if len(head) < _RECORD_HEAD.size:
+                    raise DamagedFileError(file, offset, 'the file ends inside a record header: it was cut')
+                opcode, length = _RECORD_HEAD.unpack(head)
+                if opcode not in _RECORD_TYPES:
+                    raise DamagedFileError(file, offset, f'no MCAP record here (opcode 0x{opcode:02x})')
+                if offset == len(MCAP_MAGIC) and opcode != Opcode.HEADER:
+                    raise DamagedFileError(file, offset, 'the first record is not an MCAP header')
+                left = size - offset - _RECORD_HEAD.size
+                if length > left:
+                    raise DamagedFileError(file, offset, f'the file ends inside a {Opcode(opcode).name.lower()} '
+                                                         f'record ({length} bytes, {left} left): it was cut')
+                record = _parse(file, offset, opcode, stream.read(length))
+                if isinstance(record, Chunk):
+                    yield from _chunk_records(file, offset, record)
+                elif isinstance(record, (Schema, Channel, Message, Metadata)):
+                    yield record
+                offset += _RECORD_HEAD.size + length
+                if isinstance(record, Footer):
+                    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                        raise DamagedFileError(file, offset, 'no MCAP magic after the footer: it was cut')
+                    offset += len(MCAP_MAGIC)
+                    if offset != size:
+                        raise DamagedFileError(file, offset, f'{size - offset} bytes after the end of the file')
+                    self.closed = True
+                    yield record
+                    return
+
 
 def bag_files(path: os.PathLike | str) -> list[pathlib.Path]:
     """The .mcap files of a bag directory (in split order) or [path] for a bare .mcap file."""
@@ -423,8 +641,11 @@ def read_metadata(path: os.PathLike | str) -> dict | None:
     file = pathlib.Path(path) / METADATA_FILE
     if not file.exists():
         return None
-    data = yaml.safe_load(file.read_text(encoding='utf-8'))
-    if not isinstance(data, dict) or 'rosbag2_bagfile_information' not in data:
+    try:
+        data = yaml.safe_load(file.read_text(encoding='utf-8'))
+    except (yaml.YAMLError, UnicodeDecodeError) as error:
+        raise BagError(f'{file} is not valid YAML: {error}') from None
+    if not isinstance(data, dict) or not isinstance(data.get('rosbag2_bagfile_information'), dict):
         raise BagError(f'{file} has no rosbag2_bagfile_information')
     return data['rosbag2_bagfile_information']
 
@@ -434,8 +655,53 @@ def has_summary(file: os.PathLike | str) -> bool:
     try:
         with open(file, 'rb') as stream:
             return SeekingReader(stream).get_summary() is not None
-    except (McapError, ValueError, OSError, EOFError, IndexError, struct.error):
+    except (OSError, *_READ_ERRORS):
         return False
+
+
+@dataclasses.dataclass
+class FileCheck:
+    """One file of a bag: closed whole (summary) or not; messages read from an unclosed one."""
+
+    path: pathlib.Path
+    closed: bool
+    messages: int | None = None
+
+
+@dataclasses.dataclass
+class BagCheck:
+    """What check_bag found: the files, and warnings about what is readable but incomplete."""
+
+    files: list[FileCheck]
+    warnings: list[str]
+
+
+def check_bag(path: os.PathLike | str) -> BagCheck:
+    """Check that every file of a bag can be read to its end; raise BagError if not.
+
+    Closed files (footer and summary) are checked through their summary; files that were
+    not closed are scanned record by record (DamagedFileError at the first damage).
+    Warnings: files not closed (read by scanning: a killed recorder), a bag directory
+    without metadata.yaml.
+    """
+    path = pathlib.Path(path)
+    files = bag_files(path)
+    checks: list[FileCheck] = []
+    warnings: list[str] = []
+    if path.is_dir() and read_metadata(path) is None:
+        warnings.append(f'{path} has no {METADATA_FILE} (the recorder did not close the bag)')
+    for file in files:
+        if has_summary(file):
+            checks.append(FileCheck(file, True))
+            continue
+        scanner = _Scanner(file)
+        count = sum(1 for record in scanner.records() if isinstance(record, Message))
+        checks.append(FileCheck(file, scanner.closed, count))
+        if not scanner.closed:
+            warnings.append(f'{file} was not closed (recorder killed or power lost): read by '
+                            f'scanning, {count} messages up to its end; `capsubot recover '
+                            f'{path}` makes it whole')
+    return BagCheck(checks, warnings)
 
 
 def _topic_from_channel(channel: Channel, schema: Schema | None) -> TopicMetadata:
@@ -447,22 +713,8 @@ def _topic_from_channel(channel: Channel, schema: Schema | None) -> TopicMetadat
         serialization_format=channel.message_encoding)
 
 
-def _scan(file: pathlib.Path) -> Iterator[Schema | Channel | Message]:
-    """Records of a file in order, up to its end or up to a record cut by a hard kill."""
-    size = os.path.getsize(file)
-    with open(file, 'rb') as stream:
-        try:
-            for record in StreamReader(stream).records:
-                if isinstance(record, (Schema, Channel, Message)):
-                    yield record
-        except (EndOfFile, struct.error) as error:
-            # A killed writer leaves no footer and maybe a cut record; all before it is whole.
-            if stream.tell() < size:
-                raise BagError(f'{file} is damaged before its end: {error!r}') from error
-
-
 class _FileReader:
-    """Messages, schemas and channels of one .mcap file, whole or cut."""
+    """Messages, schemas and channels of one .mcap file, closed whole or not."""
 
     def __init__(self, file: pathlib.Path):
         self.file = file
@@ -475,7 +727,7 @@ class _FileReader:
             self.schemas = dict(summary.schemas)
             self.channels = dict(summary.channels)
         else:
-            for record in _scan(file):
+            for record in _Scanner(file).records():
                 if isinstance(record, Schema):
                     self.schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -498,19 +750,26 @@ class _FileReader:
 
         if self.complete:
             with open(self.file, 'rb') as stream:
-                reader = SeekingReader(stream)
-                for _, channel, message in reader.iter_messages(
-                        topics=list(topics) if topics is not None else None,
-                        starting_at=start_time, ending_before=end_time, log_time_order=True):
+                reader = SeekingReader(stream, validate_crcs=True)
+                iterator = reader.iter_messages(
+                    topics=list(topics) if topics is not None else None,
+                    starting_at=start_time, ending_before=end_time, log_time_order=True)
+                while True:
+                    try:
+                        _, channel, message = next(iterator)
+                    except StopIteration:
+                        return
+                    except _READ_ERRORS as error:
+                        raise DamagedFileError(self.file, stream.tell(),
+                                               f'damaged data ({error!r})') from None
                     yield make(channel, message)
-            return
         channels: dict[int, Channel] = {}
-        for record in _scan(self.file):
+        for record in _Scanner(self.file).records():
             if isinstance(record, Schema):
                 self.schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record
-            else:
+            elif isinstance(record, Message):
                 channel = channels.get(record.channel_id)
                 if channel is not None and wanted(channel, record.log_time):
                     yield make(channel, record)
@@ -529,7 +788,8 @@ def read_messages(path: os.PathLike | str, topics: Iterable[str] | None = None,
                   start_time: int | None = None, end_time: int | None = None) -> Iterator[BagMessage]:
     """Messages of a bag in log-time order per file, files in order; times in ns, end exclusive.
 
-    Works on closed bags, bare .mcap files and files cut by a hard kill (see module docstring).
+    Works on closed bags, bare .mcap files and files a killed recorder left; raises
+    DamagedFileError on a file that cannot be read to its end (see module docstring).
     """
     wanted = set(topics) if topics is not None else None
     for file in bag_files(path):
@@ -545,20 +805,40 @@ def message_definitions(path: os.PathLike | str) -> dict[str, str]:
     return found
 
 
-def _file_stats(file: pathlib.Path, counts: dict[str, int]) -> _FileStats:
-    """Message count and time span of one file; adds its messages per topic to `counts`."""
-    stats = _FileStats(file)
-    for message in read_messages(file):
-        stats.message_count += 1
-        stats.start = min(stats.start, message.log_time)
-        stats.end = max(stats.end, message.log_time)
-        counts[message.topic] = counts.get(message.topic, 0) + 1
-    return stats
+@dataclasses.dataclass
+class _Salvage:
+    """What an unclosed or damaged file still holds, in order, and where its damage is."""
+
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
+    damage: DamagedFileError | None
+
+
+def _salvage(file: pathlib.Path) -> _Salvage:
+    scanner = _Scanner(file, salvage=True)
+    schemas_by_id: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for record in scanner.records():
+        if isinstance(record, Schema):
+            schemas_by_id[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+    return _Salvage(schemas_by_id, channels, scanner.damage)
+
+
+def _salvaged_messages(file: pathlib.Path) -> Iterator[tuple[Channel, Message]]:
+    channels: dict[int, Channel] = {}
+    for record in _Scanner(file, salvage=True).records():
+        if isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message) and record.channel_id in channels:
+            yield channels[record.channel_id], record
 
 
 def _rewrite_whole(file: pathlib.Path, topics: Mapping[str, TopicMetadata],
                    definitions: Mapping[str, str]) -> None:
-    """Rewrite a cut file, closed whole, with every message it still holds."""
+    """Rewrite an unclosed or damaged file, closed whole, with every message before its end or
+    its damage."""
     temporary = file.with_name(file.name + '.recovering')
     schema_ids: dict[str, int] = {}
     channel_ids: dict[str, int] = {}
@@ -566,39 +846,70 @@ def _rewrite_whole(file: pathlib.Path, topics: Mapping[str, TopicMetadata],
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile=PROFILE, library=LIBRARY)
         writer.add_metadata('rosbag2', {'ROS_DISTRO': ROS_DISTRO})
-        for message in read_messages(file):
-            if message.topic not in channel_ids:
-                topic = topics[message.topic]
+        for channel, message in _salvaged_messages(file):
+            if channel.topic not in channel_ids:
+                topic = topics[channel.topic]
                 if topic.type not in schema_ids:
                     schema_ids[topic.type] = writer.register_schema(
                         topic.type, 'ros2msg', definitions[topic.type].encode('utf-8'))
-                channel_ids[message.topic] = writer.register_channel(
-                    message.topic, 'cdr', schema_ids[topic.type],
+                channel_ids[channel.topic] = writer.register_channel(
+                    channel.topic, 'cdr', schema_ids[topic.type],
                     {'offered_qos_profiles': dump_qos_profiles(topic.offered_qos_profiles),
                      'topic_type_hash': topic.type_description_hash})
-            writer.add_message(channel_ids[message.topic], message.log_time, message.data,
+            writer.add_message(channel_ids[channel.topic], message.log_time, message.data,
                                message.publish_time)
         writer.finish()
+        stream.flush()
+        os.fsync(stream.fileno())
     temporary.replace(file)
 
 
 def recover(path: os.PathLike | str) -> dict:
-    """Make a hard-killed bag whole: rewrite its cut .mcap files, then write metadata.yaml.
+    """Make a hard-killed or damaged bag whole: rewrite the files that were not closed (or are
+    cut or damaged) with every message before their end or damage, then write metadata.yaml.
 
-    Every message of the complete chunks is kept; files already whole are left as
-    they are. Returns the new `rosbag2_bagfile_information`.
+    Files already whole are left as they are. Returns the new `rosbag2_bagfile_information`
+    with, under 'recovered', what was done per file.
     """
     path = pathlib.Path(path)
     if not path.is_dir():
         raise BagError(f'{path} is not a bag directory')
-    definitions = message_definitions(path)
-    topics = {t.name: t for t in read_topics(path)}
+    files = bag_files(path)
+    topics: dict[str, TopicMetadata] = {}
+    definitions: dict[str, str] = {}
+    salvages: dict[pathlib.Path, _Salvage] = {}
+    for file in files:
+        if has_summary(file):
+            reader = _FileReader(file)
+            found_schemas, found_channels = reader.schemas, reader.channels
+        else:
+            salvages[file] = salvage = _salvage(file)
+            found_schemas, found_channels = salvage.schemas, salvage.channels
+        for schema in found_schemas.values():
+            definitions.setdefault(schema.name, schema.data.decode('utf-8'))
+        for channel in found_channels.values():
+            topics.setdefault(channel.topic, _topic_from_channel(channel, found_schemas.get(channel.schema_id)))
+    previous = read_metadata(path) if (path / METADATA_FILE).exists() else None
     bag = BagWriter(path)
     bag._topics = dict(topics)
     bag._counts = {name: 0 for name in topics}
-    for file in bag_files(path):
-        if not has_summary(file):
+    if previous and previous.get('custom_data'):
+        bag.custom_data = dict(previous['custom_data'])
+    report = []
+    for file in files:
+        salvage = salvages.get(file)
+        if salvage is not None:
             _rewrite_whole(file, topics, definitions)
-        bag._files.append(_file_stats(file, bag._counts))
+            report.append({'file': file.name, 'rewritten': True,
+                           'damage': None if salvage.damage is None else str(salvage.damage)})
+        else:
+            report.append({'file': file.name, 'rewritten': False, 'damage': None})
+        stats = _FileStats(file)
+        for message in _FileReader(file).messages(None, None, None):
+            stats.message_count += 1
+            stats.start = min(stats.start, message.log_time)
+            stats.end = max(stats.end, message.log_time)
+            bag._counts[message.topic] = bag._counts.get(message.topic, 0) + 1
+        bag._files.append(stats)
     bag._write_metadata_file()
-    return bag.metadata()
+    return {**bag.metadata(), 'recovered': report}

@@ -1,4 +1,6 @@
-"""Topic selection, QoS towards publishers and the queued writer thread of the recorder."""
+"""Topic selection, QoS towards publishers, the intake (counting, time stamps) and the queued
+writer thread of the recorder."""
+import json
 import threading
 import time
 
@@ -68,14 +70,33 @@ def _string(typestore, text):
     return bytes(typestore.serialize_cdr(typestore.types['std_msgs/msg/String'](data=text), 'std_msgs/msg/String'))
 
 
+def _clock(typestore, ns):
+    sec, nanosec = divmod(ns, 10 ** 9)
+    types = typestore.types
+    message = types['rosgraph_msgs/msg/Clock'](clock=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec))
+    return bytes(typestore.serialize_cdr(message, 'rosgraph_msgs/msg/Clock'))
+
+
+def _info(received, number=None, source=None):
+    return {'source_timestamp': received - 1000 if source is None else source,
+            'received_timestamp': received, 'publication_sequence_number': number,
+            'reception_sequence_number': None}
+
+
+def _texts(path, topic='/chatter'):
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    return [(m.log_time, m.publish_time, store.deserialize_cdr(m.data, 'std_msgs/msg/String').data)
+            for m in rosbag2.read_messages(path, topics=[topic])]
+
+
 def test_queued_writer_writes_everything_put_from_other_threads(tmp_path, typestore):
     writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
     counters = {name: writer.add_topic(_topic(name)) for name in ('/a', '/b')}
-    callbacks = {name: writer.make_callback(c) for name, c in counters.items()}
 
     def produce(name):
         for i in range(500):
-            callbacks[name](_string(typestore, f'{name} {i}'))
+            writer.put(counters[name], 1000 + i, _string(typestore, f'{name} {i}'))
     threads = [threading.Thread(target=produce, args=(name,)) for name in counters]
     for thread in threads:
         thread.start()
@@ -84,9 +105,7 @@ def test_queued_writer_writes_everything_put_from_other_threads(tmp_path, typest
     information = writer.close()
     assert writer.totals() == {'received': 1000, 'written': 1000, 'dropped': 0}
     assert information['message_count'] == 1000
-    texts = [typestore.deserialize_cdr(m.data, 'std_msgs/msg/String').data
-             for m in rosbag2.read_messages(tmp_path / 'bag', topics=['/a'])]
-    assert texts == [f'/a {i}' for i in range(500)]
+    assert [text for _, _, text in _texts(tmp_path / 'bag', '/a')] == [f'/a {i}' for i in range(500)]
 
 
 def test_a_full_queue_drops_and_counts(tmp_path, typestore):
@@ -97,7 +116,13 @@ def test_a_full_queue_drops_and_counts(tmp_path, typestore):
     writer.start()
     writer.close()
     assert (counters.received, counters.written, counters.dropped) == (25, 9, 16)
-    assert rosbag2.read_metadata(tmp_path / 'bag')['message_count'] == 9
+    assert counters.dropped_by_reason()['queue_full'] == 16
+    information = rosbag2.read_metadata(tmp_path / 'bag')
+    assert information['message_count'] == 9
+    report = json.loads(information['custom_data'][recording.RECORDING_REPORT_KEY])
+    [topic] = report['topics']
+    assert (topic['received'], topic['written'], topic['dropped']) == (25, 9, 16)
+    assert topic['dropped_by_reason']['queue_full'] == 16 and report['totals']['dropped'] == 16
 
 
 def test_a_topic_without_schema_is_counted_as_dropped(tmp_path, typestore):
@@ -105,7 +130,7 @@ def test_a_topic_without_schema_is_counted_as_dropped(tmp_path, typestore):
     counters = writer.add_topic(rosbag2.TopicMetadata('/odd', 'no_pkg/msg/Odd', []))
     writer.put(counters, 5, b'\x00\x01\x00\x00')
     writer.close()
-    assert counters.dropped == 1 and counters.written == 0
+    assert counters.dropped == 1 and counters.not_writable == 1 and counters.written == 0
     assert '/odd' in writer.topic_errors and writer.error is None
 
 
@@ -117,6 +142,7 @@ def test_flush_interval_puts_a_partial_chunk_on_disk(tmp_path, typestore):
     while not list(rosbag2.read_messages(tmp_path / 'bag')) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert [m.log_time for m in rosbag2.read_messages(tmp_path / 'bag')] == [7]
+    assert writer.flushes >= 1
     writer.close()
 
 
@@ -125,3 +151,103 @@ def test_invalid_writer_settings_are_refused(tmp_path):
         recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag'), max_queue=0)
     with pytest.raises(ValueError, match='flush_interval'):
         recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag'), flush_interval=-1.0)
+
+
+# -- the intake -------------------------------------------------------------------------
+
+def test_intake_stamps_reception_and_source_times_in_reception_order(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer)
+    a, b = writer.add_topic(_topic('/chatter')), writer.add_topic(_topic('/other'))
+    taken = [(a, _string(typestore, 'second'), _info(2_000, 2, source=1_500)),
+             (b, _string(typestore, 'other'), _info(1_500, 1)),
+             (a, _string(typestore, 'first'), _info(1_000, 1, source=900))]
+    intake.receive(taken, now_ns=5_000)
+    writer.close()
+    assert _texts(tmp_path / 'bag') == [(1_000, 900, 'first'), (2_000, 1_500, 'second')]
+    assert a.max_delay_ns == 4_000 and a.dropped == 0
+
+
+def test_gaps_in_publication_sequence_numbers_count_as_missed(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer)
+    counters = writer.add_topic(_topic())
+    numbers = [40, 41, 42, 45, 46, 50]  # the recorder matched at 40: 43, 44, 47-49 never came
+    intake.receive([(counters, _string(typestore, str(n)), _info(1_000 + n, n)) for n in numbers], 10_000)
+    writer.close()
+    assert counters.received == 6 and counters.written == 6
+    assert counters.missed_in_dds == 5 and counters.dropped == 5
+
+
+@pytest.mark.parametrize('numbers, missed', [
+    ([1, 2, 3, 4], 0),
+    ([10, 11, 13], 1),
+    ([100, 1, 101, 2, 102, 3], 0),          # two publishers interleaved, nothing lost
+    ([100, 1, 101, 3, 103, 4], 2),          # one lost from each
+    ([5, 6, 1, 2, 7], 0),                   # a publisher starting late (its first number is 1)
+    ([5, 6, 7, 7, 8, 8], 0),                # two publishers at the same count
+])
+def test_publisher_sequences(numbers, missed):
+    sequences = recording.PublisherSequences()
+    assert sum(sequences.missed(n) for n in numbers) == missed
+
+
+def test_simulated_time_holds_messages_until_the_first_clock(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer, simulated=True)
+    chatter = writer.add_topic(_topic())
+    clock = writer.add_topic(rosbag2.TopicMetadata('/clock', 'rosgraph_msgs/msg/Clock', [BEST_EFFORT]))
+    t0 = 1_700_000_000_000_000_000  # wall clock of the receptions
+    intake.receive([(chatter, _string(typestore, 'early'), _info(t0))], t0)
+    intake.receive([(chatter, _string(typestore, 'early too'), _info(t0 + 10))], t0 + 10)
+    assert intake.held == 2 and intake.now_ns is None
+    intake.receive([(clock, _clock(typestore, 500 * 10 ** 9), _info(t0 + 20)),
+                    (chatter, _string(typestore, 'after'), _info(t0 + 40)),
+                    (clock, _clock(typestore, 501 * 10 ** 9), _info(t0 + 30))], t0 + 50)
+    writer.close()
+    assert [(t, text) for t, _, text in _texts(tmp_path / 'bag')] == [
+        (500 * 10 ** 9, 'early'), (500 * 10 ** 9, 'early too'), (501 * 10 ** 9, 'after')]
+    assert [m.log_time for m in rosbag2.read_messages(tmp_path / 'bag', topics=['/clock'])] == [
+        500 * 10 ** 9, 501 * 10 ** 9]
+    assert min(m.log_time for m in rosbag2.read_messages(tmp_path / 'bag')) == 500 * 10 ** 9
+    report = json.loads(rosbag2.read_metadata(tmp_path / 'bag')['custom_data'][recording.RECORDING_REPORT_KEY])
+    assert report['log_time'] == 'simulated' and report['first_clock_ns'] == 500 * 10 ** 9
+    assert report['stamped_at_first_clock'] == 2 and report['totals']['dropped'] == 0
+
+
+def test_without_any_clock_held_messages_are_counted_not_written(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer, simulated=True)
+    chatter = writer.add_topic(_topic())
+    intake.receive([(chatter, _string(typestore, str(i)), _info(1_000 + i)) for i in range(3)], 2_000)
+    writer.close()
+    assert chatter.no_clock == 3 and chatter.written == 0 and chatter.dropped == 3
+    assert rosbag2.read_metadata(tmp_path / 'bag')['message_count'] == 0
+
+
+def test_declared_topics_parse_and_bad_ones_are_named():
+    [cmd, schedule] = recording.parse_declared_topics([
+        '/cmd_vel geometry_msgs/msg/Twist reliable volatile',
+        'capsubot/schedule capsubot_msgs/msg/VoltageSchedule reliable transient_local', ''])
+    assert (cmd.name, cmd.type, cmd.reliability, cmd.durability) == (
+        '/cmd_vel', 'geometry_msgs/msg/Twist', 'reliable', 'volatile')
+    assert schedule.name == '/capsubot/schedule'
+    assert recording.subscription_qos([schedule.offered_qos()])['durability'] == 'transient_local'
+    assert schedule.offered_qos()['history'] == 'unknown'
+    with pytest.raises(ValueError, match="'/x std_msgs/msg/String'"):
+        recording.parse_declared_topics(['/x std_msgs/msg/String'])
+    with pytest.raises(ValueError, match='reliability'):
+        recording.parse_declared_topics(['/x std_msgs/msg/String sometimes volatile'])
+    with pytest.raises(ValueError, match='durability'):
+        recording.parse_declared_topics(['/x std_msgs/msg/String reliable forever'])
+    with pytest.raises(ValueError, match='more than once'):
+        recording.parse_declared_topics(['/x a/msg/B reliable volatile', '/x a/msg/B reliable volatile'])
+
+
+def test_incompatible_publishers_are_recognised():
+    reliable = recording.subscription_qos([RELIABLE])
+    latched = recording.subscription_qos([LATCHED])
+    assert recording.incompatibility(BEST_EFFORT, reliable) == 'best_effort'
+    assert recording.incompatibility(RELIABLE, reliable) == ''
+    assert recording.incompatibility(RELIABLE, latched) == 'volatile'
+    assert recording.incompatibility(BEST_EFFORT, recording.subscription_qos([BEST_EFFORT])) == ''

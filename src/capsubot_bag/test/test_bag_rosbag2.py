@@ -106,7 +106,10 @@ def test_file_layout_is_what_rosbag2_writes(tmp_path, typestore):
     for schema in summary.schemas.values():
         assert schema.data.decode() == schemas.message_definition(schema.name)
     channels = {c.topic: c for c in summary.channels.values()}
-    assert set(channels) == {'/chatter', '/cmd_vel', '/diagnostics'}, 'no channel without messages'
+    assert set(channels) == {'/chatter', '/cmd_vel', '/diagnostics', '/silent'}, \
+        'a topic without messages is listed, as rosbag2 lists it'
+    assert summary.statistics.channel_message_counts.get(
+        next(i for i, c in summary.channels.items() if c.topic == '/silent'), 0) == 0
     for channel in channels.values():
         assert channel.message_encoding == 'cdr'
         assert channel.metadata['topic_type_hash'] == schemas.type_hash(summary.schemas[channel.schema_id].name)
@@ -115,8 +118,12 @@ def test_file_layout_is_what_rosbag2_writes(tmp_path, typestore):
     assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
     assert len(summary.chunk_indexes) > 3
     assert all(c.message_index_length > 0 for c in summary.chunk_indexes)
-    assert [r.name for r in records] == ['rosbag2', 'rosbag2']
+    assert [r.name for r in records] == ['rosbag2', 'rosbag2'], 'one at open, one at close'
     assert all(r.metadata['ROS_DISTRO'] == 'jazzy' for r in records)
+    at_open = yaml.safe_load(records[0].metadata['serialized_metadata'])
+    assert (at_open['version'], at_open['message_count'], at_open['topics_with_message_count']) == (9, 0, [])
+    assert at_open['starting_time']['nanoseconds_since_epoch'] == rosbag2.TIME_MAX
+    assert at_open['relative_file_paths'] == ['bag_0.mcap']
     serialized = yaml.safe_load(records[-1].metadata['serialized_metadata'])
     metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert serialized == metadata
@@ -138,9 +145,13 @@ def test_metadata_yaml_is_version_9_and_matches_the_file(tmp_path, typestore):
     assert information['compression_format'] == '' and information['compression_mode'] == ''
     assert information['ros_distro'] == 'jazzy' and information['custom_data'] is None
     assert information['relative_file_paths'] == ['bag_0.mcap']
+    text = (bag / 'metadata.yaml').read_text()
+    assert '  compression_format: ""\n  compression_mode: ""\n' in text, 'empty strings as yaml-cpp writes them'
+    assert '  custom_data: ~\n  ros_distro: jazzy\n' in text
+    assert '\n  topics_with_message_count:\n    - topic_metadata:\n        name: /chatter\n' in text
     topics = {t['topic_metadata']['name']: t for t in information['topics_with_message_count']}
     assert {name: t['message_count'] for name, t in topics.items()} == {
-        '/chatter': 200, '/cmd_vel': 200, '/diagnostics': 20}
+        '/chatter': 200, '/cmd_vel': 200, '/diagnostics': 20, '/silent': 0}
     cmd_vel = topics['/cmd_vel']['topic_metadata']
     assert cmd_vel == {'name': '/cmd_vel', 'type': TWIST, 'serialization_format': 'cdr',
                        'offered_qos_profiles': [BEST_EFFORT],
@@ -152,7 +163,7 @@ def test_metadata_yaml_is_version_9_and_matches_the_file(tmp_path, typestore):
     try:
         assert reader.message_count == 420
         assert {c.topic: c.msgcount for c in reader.connections} == {
-            '/chatter': 200, '/cmd_vel': 200, '/diagnostics': 20}
+            '/chatter': 200, '/cmd_vel': 200, '/diagnostics': 20, '/silent': 0}
         qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
         assert qos['/cmd_vel'].reliability.name == 'BEST_EFFORT'
         assert qos['/diagnostics'].durability.name == 'TRANSIENT_LOCAL'
@@ -178,10 +189,10 @@ def test_split_files_are_each_complete_and_together_hold_everything(tmp_path, ty
         assert sum(1 for _ in reader.messages()) == len(written)
 
 
-def test_a_cut_file_reads_up_to_its_last_whole_chunk_and_recovers(tmp_path, typestore):
-    """What a hard kill leaves: the bytes the writer had handed to the OS."""
+def _killed(tmp_path, typestore, chunk_size=2048):
+    """What a hard kill leaves: the bytes the writer had handed to the OS, and the messages."""
     messages = _messages(typestore, 200)
-    bag = rosbag2.BagWriter(tmp_path / 'live', chunk_size=2048).open()
+    bag = rosbag2.BagWriter(tmp_path / 'live', chunk_size=chunk_size).open()
     bag.add_topic(rosbag2.TopicMetadata('/chatter', STRING, [rosbag2.qos_profile()]))
     bag.add_topic(rosbag2.TopicMetadata('/cmd_vel', TWIST, [BEST_EFFORT]))
     bag.add_topic(rosbag2.TopicMetadata('/diagnostics', DIAGNOSTICS, [LATCHED]))
@@ -189,24 +200,100 @@ def test_a_cut_file_reads_up_to_its_last_whole_chunk_and_recovers(tmp_path, type
         bag.write(topic, bytes(typestore.serialize_cdr(message, type_name)), stamp)
     on_disk = bag.files[0].read_bytes()
     bag.close()
+    return on_disk, [(topic, stamp) for topic, _, stamp, _ in messages[:300]]
+
+
+def _bag_of(tmp_path, name, data) -> pathlib.Path:
+    path = tmp_path / name
+    path.mkdir()
+    (path / f'{name}_0.mcap').write_bytes(data)
+    return path
+
+
+def test_a_killed_recording_reads_to_its_last_chunk_with_a_warning_and_recovers(tmp_path, typestore):
+    on_disk, expected = _killed(tmp_path, typestore)
     assert len(on_disk) > 10_000
+    killed = _bag_of(tmp_path, 'killed', on_disk)
+    assert not rosbag2.has_summary(killed / 'killed_0.mcap')
+    read = [(m.topic, m.log_time) for m in rosbag2.read_messages(killed)]
+    assert read == expected[:len(read)], 'a prefix, in order, nothing altered'
+    assert len(read) >= 300 - (2048 // 40 + 1), 'all but the chunk in progress'
+    assert {t.name for t in rosbag2.read_topics(killed)} == {'/chatter', '/cmd_vel', '/diagnostics'}
+    check = rosbag2.check_bag(killed)
+    assert [f.closed for f in check.files] == [False] and check.files[0].messages == len(read)
+    assert any('metadata.yaml' in w for w in check.warnings)
+    assert any('was not closed' in w and 'capsubot recover' in w for w in check.warnings)
 
-    for cut_bytes in (0, 700):
-        damaged = tmp_path / f'killed_{cut_bytes}'
-        damaged.mkdir()
-        (damaged / f'{damaged.name}_0.mcap').write_bytes(on_disk[:len(on_disk) - cut_bytes])
-        assert not rosbag2.has_summary(damaged / f'{damaged.name}_0.mcap')
-        read = [(m.topic, m.log_time) for m in rosbag2.read_messages(damaged)]
-        expected = [(topic, stamp) for topic, _, stamp, _ in messages[:300]]
-        assert read == expected[:len(read)], 'a prefix, in order, nothing altered'
-        per_chunk = 2048 // 40 + 1  # a message record here is > 40 bytes
-        assert len(read) >= 300 - (2 if cut_bytes else 1) * per_chunk
-        assert {t.name for t in rosbag2.read_topics(damaged)} == {'/chatter', '/cmd_vel', '/diagnostics'}
+    information = rosbag2.recover(killed)
+    assert information['message_count'] == len(read)
+    assert rosbag2.check_bag(killed).warnings == []
+    with AnyReader([killed]) as reader:
+        assert [(c.topic, t) for c, t, _ in reader.messages()] == read
 
-        information = rosbag2.recover(damaged)
-        assert information['message_count'] == len(read)
-        with AnyReader([damaged]) as reader:
-            assert [(c.topic, t) for c, t, _ in reader.messages()] == read
+
+def test_a_file_cut_inside_a_record_is_an_error_and_recover_keeps_what_is_before(tmp_path, typestore):
+    on_disk, expected = _killed(tmp_path, typestore)
+    cut = _bag_of(tmp_path, 'cut', on_disk[:-700])
+    with pytest.raises(rosbag2.DamagedFileError, match='ends inside a chunk record.*cut') as caught:
+        list(rosbag2.read_messages(cut))
+    assert caught.value.offset > 0 and 'capsubot recover' in str(caught.value)
+    with pytest.raises(rosbag2.BagError):
+        rosbag2.check_bag(cut)
+    information = rosbag2.recover(cut)
+    [report] = information['recovered']
+    assert report['rewritten'] and 'cut' in report['damage']
+    read = [(m.topic, m.log_time) for m in rosbag2.read_messages(cut)]
+    assert read == expected[:len(read)] and len(read) == information['message_count'] > 200
+    with AnyReader([cut]) as reader:
+        assert reader.message_count == len(read)
+
+
+def test_a_truncated_closed_file_is_an_error(tmp_path, typestore):
+    bag = tmp_path / 'bag'
+    _write(bag, typestore, chunk_size=4096)
+    data = (bag / 'bag_0.mcap').read_bytes()
+    truncated = _bag_of(tmp_path, 'truncated', data[:len(data) // 2 + 13])
+    with pytest.raises(rosbag2.DamagedFileError, match='cut'):
+        rosbag2.check_bag(truncated)
+    with pytest.raises(rosbag2.DamagedFileError):
+        list(rosbag2.read_messages(truncated))
+
+
+@pytest.mark.parametrize('content, reason', [
+    (b'', 'empty file'),
+    (b'#!/bin/sh\necho not a bag\n' * 20, 'not an MCAP file'),
+    (rosbag2.MCAP_MAGIC + bytes(range(256)) * 4, 'no MCAP record here|first record'),
+])
+def test_a_file_that_is_not_mcap_is_an_error(tmp_path, content, reason):
+    path = tmp_path / 'random.mcap'
+    path.write_bytes(content)
+    for action in (lambda: rosbag2.check_bag(path), lambda: list(rosbag2.read_messages(path)),
+                   lambda: rosbag2.read_topics(path)):
+        with pytest.raises(rosbag2.DamagedFileError, match=reason):
+            action()
+
+
+def test_a_damaged_chunk_in_a_closed_file_is_an_error(tmp_path, typestore):
+    bag = tmp_path / 'bag'
+    _write(bag, typestore, chunk_size=4096)
+    file = bag / 'bag_0.mcap'
+    with open(file, 'rb') as stream:
+        chunk = make_reader(stream).get_summary().chunk_indexes[2]
+    data = bytearray(file.read_bytes())
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    data[middle:middle + 8] = b'\xff' * 8
+    file.write_bytes(bytes(data))
+    assert rosbag2.has_summary(file)
+    with pytest.raises(rosbag2.DamagedFileError, match='damaged data|CRC|decompress'):
+        list(rosbag2.read_messages(bag))
+
+
+def test_a_garbled_metadata_yaml_is_an_error(tmp_path, typestore):
+    bag = tmp_path / 'bag'
+    _write(bag, typestore, count=5)
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n')
+    with pytest.raises(rosbag2.BagError, match='metadata.yaml is not valid YAML'):
+        rosbag2.check_bag(bag)
 
 
 def test_flush_puts_the_chunk_in_progress_on_disk(tmp_path, typestore):
@@ -214,9 +301,10 @@ def test_flush_puts_the_chunk_in_progress_on_disk(tmp_path, typestore):
     bag.add_topic(rosbag2.TopicMetadata('/chatter', STRING, [rosbag2.qos_profile()]))
     for i in range(5):
         bag.write('/chatter', bytes(typestore.serialize_cdr(typestore.types[STRING](data=str(i)), STRING)), T0 + i)
-    assert list(rosbag2.read_messages(bag.path)) == []
+    assert list(rosbag2.read_messages(bag.path)) == [], 'header and metadata on disk, no chunk yet'
     bag.flush()
     assert [m.log_time for m in rosbag2.read_messages(bag.path)] == [T0 + i for i in range(5)]
+    assert rosbag2.check_bag(bag.path).files[0].closed is False
     bag.close()
 
 
