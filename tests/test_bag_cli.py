@@ -51,7 +51,9 @@ def test_record_on_simulated_time_stamps_with_it_and_keeps_clock(tmp_path, ros_c
     with NodeProcess([CAPSUBOT, 'record', '-o', str(bag), '--topics', '/cli/simtimed', '--sim-time'],
                      tmp_path / 'record.log') as record:
         ros_client.wait_for_subscribers(chosen, timeout=30.0)
-        wait_for(lambda: clock.get_subscription_count() >= 2, 30.0, what='the recorder on /clock')
+        wait_for(lambda: clock.get_subscription_count() >= 1, 30.0, what='the recorder on /clock')
+        chosen.publish(String(data='before any clock'))
+        time.sleep(0.5)
         for second in range(700, 704):
             tick(second)
             time.sleep(0.2)
@@ -63,6 +65,8 @@ def test_record_on_simulated_time_stamps_with_it_and_keeps_clock(tmp_path, ros_c
         stamps[message.topic].append(message.log_time * 1e-9)
     assert set(stamps) == {'/cli/simtimed', '/clock'}, '/clock is recorded without being asked for'
     assert all(700.0 <= t < 705.0 for t in stamps['/cli/simtimed']), stamps['/cli/simtimed']
+    assert len(stamps['/cli/simtimed']) == 5 and stamps['/cli/simtimed'][0] == 700.0, \
+        'the message before the first /clock is kept, stamped with it'
 
 
 def test_record_refuses_bad_settings_and_names_them(tmp_path):

@@ -2,7 +2,11 @@
 
 record  runs the recorder node in this process until Ctrl-C (bag closed whole).
 play    runs the player node until the bag is replayed (or Ctrl-C).
-analyze prints the stretch table and Table 3 of a bag; files go to --out.
+analyze prints the stretch table, Table 3 and the recording's completeness (the recorder's
+        drops, gaps in the stamps of the periodic topics) of a bag; files go to --out.
+        A file that cannot be read to its end (not MCAP, cut inside a record, damaged) is an
+        error (exit code 1); a file the recorder did not close (killed) is read by scanning,
+        with a warning.
 sweep   drives the running suite through a duty or period sweep (sect. 7).
 """
 from __future__ import annotations
@@ -140,6 +144,8 @@ def _analyze(args: argparse.Namespace) -> int:
 
     from . import analysis, rosbag2
     try:
+        for warning in rosbag2.check_bag(args.bag).warnings:
+            print(f'capsubot analyze: warning: {warning}', file=sys.stderr)
         report = analysis.analyze_bag(
             args.bag, args.out, settle=args.settle, tracking_topic=args.tracking_topic,
             schedule_topic=args.schedule_topic, plots=not args.no_plots, model=not args.no_model,
@@ -158,6 +164,9 @@ def _recover(args: argparse.Namespace) -> int:
     except rosbag2.BagError as error:
         print(f'capsubot recover: {error}', file=sys.stderr)
         return 1
+    for file in info['recovered']:
+        if file['damage']:
+            print(f"{file['file']}: kept the messages before the damage: {file['damage']}")
     print(f"recovered {args.bag}: {info['message_count']} messages on "
           f"{len(info['topics_with_message_count'])} topics")
     return 0

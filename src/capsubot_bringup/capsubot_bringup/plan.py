@@ -5,12 +5,45 @@ two always start the same nodes with the same parameter files and overrides.
 """
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 from dataclasses import dataclass, field
 
 BACKENDS = ('sim', 'scpi')
 SIM_TIME_SCHEDULE_LEAD = 0.1  # s of simulated time between a command and its schedule's start
+
+
+@dataclass(frozen=True)
+class SuiteTopic:
+    """A topic of the suite: name, type and the reliability and durability its publishers offer."""
+
+    name: str
+    type: str
+    reliability: str
+    durability: str
+
+    def declaration(self) -> str:
+        """The recorder's `declared_topics` item."""
+        return f'{self.name} {self.type} {self.reliability} {self.durability}'
+
+
+# Every topic the suite's nodes (and a user's /cmd_vel or a tracker) publish, with the QoS
+# their publishers offer (docs/ARCHITECTURE.md). The recorder subscribes to them at start.
+COMMON_TOPICS = (
+    SuiteTopic('/cmd_vel', 'geometry_msgs/msg/Twist', 'reliable', 'volatile'),
+    SuiteTopic('/capsubot/pwm', 'capsubot_msgs/msg/PwmCommand', 'reliable', 'volatile'),
+    SuiteTopic('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule', 'reliable', 'transient_local'),
+    SuiteTopic('/capsubot/supply_state', 'capsubot_msgs/msg/SupplyState', 'reliable', 'transient_local'),
+    SuiteTopic('/capsubot/controller_status', 'capsubot_msgs/msg/ControllerStatus', 'reliable', 'volatile'),
+    SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),
+    SuiteTopic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'reliable', 'volatile'),
+    SuiteTopic('/driver_node/transition_event', 'lifecycle_msgs/msg/TransitionEvent', 'reliable', 'volatile'),
+    SuiteTopic('/rosout', 'rcl_interfaces/msg/Log', 'reliable', 'transient_local'),
+    SuiteTopic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent', 'reliable', 'volatile'),
+)
+SIM_TOPICS = (SuiteTopic('/capsubot/state', 'capsubot_msgs/msg/CapsuleState', 'best_effort', 'volatile'),)
+CLOCK_TOPIC = SuiteTopic('/clock', 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
 
 
 @dataclass(frozen=True)
@@ -53,16 +86,27 @@ class NodeSpec:
     params_files: tuple[str, ...]
     parameters: dict = field(default_factory=dict)
     lifecycle: bool = False
-    # The node counts as ready once it subscribes to this topic (its input),
+    # The node counts as ready once it subscribes to these topics (its inputs),
     # not merely when it appears on the graph (the controller may still be
-    # building its map then).
-    ready_subscription: str | None = None
+    # building its map then; the recorder must be subscribed to every topic).
+    ready_subscriptions: tuple[str, ...] = ()
 
 
 def config_directory() -> pathlib.Path:
     """The installed share/capsubot_bringup/config directory."""
     from ament_index_python.packages import get_package_share_directory
     return pathlib.Path(get_package_share_directory('capsubot_bringup')) / 'config'
+
+
+def suite_topics(options: UpOptions) -> tuple[SuiteTopic, ...]:
+    """The topics of the suite these options start: the common ones, the simulator's state
+    with the sim backend, /clock in simulated time."""
+    topics = COMMON_TOPICS
+    if options.backend == 'sim':
+        topics += SIM_TOPICS
+    if options.sim_time:
+        topics += (CLOCK_TOPIC,)
+    return topics
 
 
 def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
@@ -84,13 +128,16 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     sim_time = {'use_sim_time': options.sim_time}
     specs: list[NodeSpec] = []
     if options.record:
+        topics = suite_topics(options)
         specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml'),
-                              {**sim_time, 'output': str(pathlib.Path(options.record).resolve())}))
+                              {**sim_time, 'output': str(pathlib.Path(options.record).resolve()),
+                               'declared_topics': [t.declaration() for t in topics]},
+                              ready_subscriptions=tuple(t.name for t in topics)))
     if options.backend == 'sim':
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml'),
                               {'publish_clock': options.sim_time,
                                'real_time_factor': float(options.real_time_factor)},
-                              ready_subscription='/capsubot/schedule'))
+                              ready_subscriptions=('/capsubot/schedule',)))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:
         # A schedule must reach the simulator before its start time; in
@@ -107,7 +154,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.map_file:
         controller['map_file'] = str(pathlib.Path(options.map_file).resolve())
     specs.append(NodeSpec('controller_node', 'capsubot_controller', 'controller_node',
-                          files('controller.yaml'), controller, ready_subscription='/cmd_vel'))
+                          files('controller.yaml'), controller, ready_subscriptions=('/cmd_vel',)))
     return specs
 
 
@@ -122,6 +169,8 @@ def ros_arguments(spec: NodeSpec) -> list[str]:
 
 
 def _yaml_scalar(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(json.dumps(item) for item in value) + ']'
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, float):

@@ -41,13 +41,13 @@ class SuiteSession:
         self.node = Node('capsubot_up')
 
     def node_ready(self, spec: NodeSpec) -> bool:
-        """On the graph, and subscribed to its input topic where the spec names one."""
+        """On the graph, and subscribed to each input topic the spec names (the recorder:
+        every topic of the suite, so it misses nothing from the first message on)."""
         if spec.name not in self.node.get_node_names():
             return False
-        if spec.ready_subscription is None:
-            return True
-        return any(info.node_name == spec.name for info in
-                   self.node.get_subscriptions_info_by_topic(spec.ready_subscription))
+        return all(any(info.node_name == spec.name for info in
+                       self.node.get_subscriptions_info_by_topic(topic))
+                   for topic in spec.ready_subscriptions)
 
     def change_driver_state(self, transition_id: int, label: str, timeout: float = 10.0) -> bool:
         """Ask the driver's lifecycle service for a transition; True on success."""

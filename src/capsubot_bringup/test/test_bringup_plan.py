@@ -58,3 +58,30 @@ def test_ros_arguments_render_booleans_and_floats_for_the_command_line():
     assert args[:3] == ['--ros-args', '-r', '__node:=sim_node']
     assert '--params-file' in args and '/cfg/sim.yaml' in args
     assert 'publish_clock:=true' in args and 'real_time_factor:=5.0' in args
+
+
+def test_the_recorder_is_told_every_topic_of_the_suite_and_is_ready_when_subscribed_to_all():
+    from capsubot_bag.recording import parse_declared_topics
+    [recorder, *_] = plan(UpOptions(sim_time=True, record='bag'), CONFIG)
+    declared = parse_declared_topics(recorder.parameters['declared_topics'])
+    by_name = {d.name: d for d in declared}
+    assert {'/cmd_vel', '/capsubot/pwm', '/capsubot/schedule', '/capsubot/supply_state',
+            '/capsubot/controller_status', '/capsubot/state', '/capsubot/tracking', '/diagnostics',
+            '/rosout', '/parameter_events', '/driver_node/transition_event', '/clock'} == set(by_name)
+    assert recorder.ready_subscriptions == tuple(d.name for d in declared)
+    assert (by_name['/capsubot/state'].reliability, by_name['/capsubot/schedule'].durability) == (
+        'best_effort', 'transient_local')
+    assert by_name['/cmd_vel'].type == 'geometry_msgs/msg/Twist'
+    [real_time] = [s for s in plan(UpOptions(record='bag'), CONFIG) if s.name == 'recorder']
+    assert '/clock' not in real_time.ready_subscriptions and '/capsubot/state' in real_time.ready_subscriptions
+    supply = plan(UpOptions(backend='scpi', resource='ASRL1::INSTR', record='bag'), CONFIG)[0]
+    assert '/capsubot/state' not in supply.ready_subscriptions
+    assert '/capsubot/tracking' in supply.ready_subscriptions, 'a tracker may publish it'
+
+
+def test_a_list_parameter_renders_as_a_yaml_sequence():
+    import yaml
+    [recorder, *_] = plan(UpOptions(record='bag'), CONFIG)
+    args = ros_arguments(recorder)
+    [item] = [a for a in args if a.startswith('declared_topics:=')]
+    assert yaml.safe_load(item.split(':=', 1)[1]) == recorder.parameters['declared_topics']
