@@ -132,7 +132,7 @@ def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client)
     assert counts['written'] == len(texts) == counts['received']
     assert counts['dropped'] == counts['dropped_by_reason']['missed_in_dds'] == missing
     assert re.search(rf'{topic}: received {len(texts)}, written {len(texts)}, dropped {missing} '
-                     rf'\(missed_in_dds {missing}\)', recorder.output())
+                     rf'\(dropped: missed_in_dds {missing}\)', recorder.output())
     assert 'messages dropped in the last' in recorder.output()
     statuses = [s for m in ros_client.messages('/diagnostics') for s in m.status
                 if s.name == 'capsubot_bag: recorder']

@@ -303,6 +303,7 @@ class Recorder(Node):
             values += [KeyValue(key=f'{topic} received', value=str(counters.received)),
                        KeyValue(key=f'{topic} written', value=str(counters.written)),
                        KeyValue(key=f'{topic} dropped', value=str(counters.dropped)),
+                       KeyValue(key=f'{topic} sent before matching', value=str(counters.sent_before_matching)),
                        KeyValue(key=f'{topic} longest wait ms',
                                 value=f'{counters.take_max_delay() / 1e6:.1f}')]
             values += [KeyValue(key=f'{topic} dropped {reason}', value=str(n))
@@ -341,9 +342,12 @@ class Recorder(Node):
         for counters in self.writer.counters.values():
             line = (f'{counters.topic}: received {counters.received}, written {counters.written}, '
                     f'dropped {counters.dropped}')
+            if counters.sent_before_matching:
+                line += (f'; its publishers had sent {counters.sent_before_matching} before their first '
+                         'that reached the recorder')
             if counters.dropped:
                 reasons = ', '.join(f'{reason} {n}' for reason, n in counters.dropped_by_reason().items() if n)
-                logger.warn(f'{line} ({reasons})')
+                logger.warn(f'{line} (dropped: {reasons})')
             else:
                 logger.info(line)
         totals = report['totals']

@@ -196,6 +196,11 @@ class TopicCounters:
     no_clock: int = 0
     not_writable: int = 0
     write_failed: int = 0
+    sent_before_matching: int = 0
+    """Not a drop: messages the topic's publishers had sent before their first message that
+    reached the recorder (before the recording started, or, for a publisher that starts
+    later, before DDS discovery had matched it with the recorder: a volatile publisher's
+    messages reach only the subscriptions it has matched)."""
     max_delay_ns: int = 0
 
     @property
@@ -213,13 +218,15 @@ class TopicCounters:
     def as_dict(self) -> dict:
         return {'topic': self.topic, 'type': self.type, 'received': self.received,
                 'written': self.written, 'dropped': self.dropped,
-                'dropped_by_reason': self.dropped_by_reason()}
+                'dropped_by_reason': self.dropped_by_reason(),
+                'sent_before_matching': self.sent_before_matching}
 
 
 class PublisherSequences:
     """Counts the messages of a topic that never reached the subscription, from the publishers'
     sequence numbers (rclpy MessageInfo `publication_sequence_number`: +1 per message a
-    publisher sends).
+    publisher sends). Also counts, apart, what each publisher had sent before its first
+    message that arrived (`before_first`).
 
     MessageInfo does not say which publisher sent a message, so with several publishers the
     numbers of several runs interleave: each number extends the run whose last number is the
@@ -230,10 +237,13 @@ class PublisherSequences:
     """
 
     MAX_RUNS = 32
-    __slots__ = ('_runs',)
+    __slots__ = ('_runs', 'before_first')
 
     def __init__(self):
         self._runs: list[int] = []  # last number of each run, most recently extended first
+        self.before_first = 0
+        """Messages the publishers sent before their first one that reached the subscription
+        (the first number of each run, less one)."""
 
     def missed(self, number: int) -> int:
         """Numbers skipped before `number`; call it for every message, in arrival order."""
@@ -248,6 +258,7 @@ class PublisherSequences:
         if best < 0:
             runs.insert(0, number)
             del runs[self.MAX_RUNS:]
+            self.before_first += max(0, number - 1)
             return 0
         skipped = number - runs[best] - 1
         del runs[best]
@@ -309,6 +320,7 @@ class Intake:
                 skipped = runs.missed(number)
                 if skipped:
                     counters.missed_in_dds += skipped
+                counters.sent_before_matching = runs.before_first
             received = info['received_timestamp'] or now_ns
             if now_ns - received > counters.max_delay_ns:
                 counters.max_delay_ns = now_ns - received

@@ -177,6 +177,7 @@ def test_gaps_in_publication_sequence_numbers_count_as_missed(tmp_path, typestor
     writer.close()
     assert counters.received == 6 and counters.written == 6
     assert counters.missed_in_dds == 5 and counters.dropped == 5
+    assert counters.sent_before_matching == 39, 'numbers 1-39 were sent before the recorder matched'
 
 
 @pytest.mark.parametrize('numbers, missed', [
@@ -190,6 +191,13 @@ def test_gaps_in_publication_sequence_numbers_count_as_missed(tmp_path, typestor
 def test_publisher_sequences(numbers, missed):
     sequences = recording.PublisherSequences()
     assert sum(sequences.missed(n) for n in numbers) == missed
+
+
+def test_what_publishers_sent_before_their_first_arrival_is_counted_apart():
+    sequences = recording.PublisherSequences()
+    for number in (4, 5, 6, 1, 2, 7):  # one publisher matched at its 4th message, one from its 1st
+        assert sequences.missed(number) == 0
+    assert sequences.before_first == 3
 
 
 def test_simulated_time_holds_messages_until_the_first_clock(tmp_path, typestore):
