@@ -10,25 +10,31 @@ publisher that appears later with a QoS the subscription cannot serve (best effo
 reliable subscription, volatile to a transient-local one) is reported, as rosbag2 does.
 
 Subscriptions are raw (CDR bytes, never deserialised), with history depth
-recording.SUBSCRIPTION_DEPTH, and take MessageInfo: log time = DDS reception time,
-publish time = the publisher's source timestamp, and gaps in the publication sequence
-numbers count the messages that never arrived. Callbacks only queue; a writer thread
-writes the bag (recording.QueuedBagWriter) and puts it on disk (fsync) at least every
-`flush_interval`. The executor is rclpy's EventsExecutor (C++): about twice the
-messages per second of the SingleThreadedExecutor (bench/bench_recorder.py).
+recording.SUBSCRIPTION_DEPTH (10 s of the 1 kHz state held by DDS if the recorder's
+thread does not run), and are not served by an executor: every POLL_INTERVAL_S the node
+takes whatever each holds, with MessageInfo (Recorder.take), and hands it to the intake
+(recording.Intake): log time = DDS reception time, publish time = the publisher's source
+timestamp, gaps in the publication sequence numbers = messages that never arrived. A
+writer thread writes the bag (recording.QueuedBagWriter) and puts it on disk (fsync)
+at least every `flush_interval`. Measured (bench/bench_recorder.py, README): this takes
+half the CPU per message of rclpy's EventsExecutor with callbacks, which at 1 kHz woke
+the process for every message; the executor only serves the node's parameter services.
 
-Simulated time (use_sim_time): log time is the latest /clock the recorder received;
-messages received before the first /clock are held and written with its time, so no
-message has a time before the first /clock (recording.SimulatedTime).
+Simulated time (use_sim_time): log time is the latest /clock the recorder received
+before the message (by DDS reception time); messages received before the first /clock
+are held and written with its time, so no message has a time before the first /clock
+(recording.Intake). rclpy's own /clock subscription (its time source) is removed: the
+recorder keeps simulated time itself.
 
 Drops are counted per topic and reason (recording.DROP_REASONS) and reported in the
 log (as they happen and at the end), on /diagnostics (every second, status
 'capsubot_bag: recorder') and in the bag (metadata.yaml custom_data
 'capsubot_recording_report', JSON).
 
-On SIGINT/SIGTERM it stops subscribing, writes what is queued, closes the bag whole
-(summary, metadata.yaml) and logs what each topic received, wrote and dropped; further
-signals while it closes are ignored. Parameters are read at start.
+On SIGINT/SIGTERM it takes what DDS still holds, stops subscribing, writes what is
+queued, closes the bag whole (summary, metadata.yaml) and logs what each topic received,
+wrote and dropped; further signals (a second Ctrl-C, a launcher's SIGINT after the
+terminal's, SIGTERM) are ignored while it closes. Parameters are read at start.
 """
 from __future__ import annotations
 

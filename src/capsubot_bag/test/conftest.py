@@ -30,7 +30,7 @@ def typestore_from_schemas(*type_names: str):
 
 @pytest.fixture(scope='session')
 def typestore():
-    return typestore_from_schemas(TRACKING, SCHEDULE, 'capsubot_msgs/msg/PwmCommand',
+    return typestore_from_schemas(TRACKING, SCHEDULE, 'capsubot_msgs/msg/PwmCommand', 'capsubot_msgs/msg/CapsuleState',
                                   'std_msgs/msg/String', 'geometry_msgs/msg/Twist',
                                   'diagnostic_msgs/msg/DiagnosticArray', 'rosgraph_msgs/msg/Clock')
 

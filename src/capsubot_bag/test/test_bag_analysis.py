@@ -185,3 +185,83 @@ def test_velocity_commands_against_achieved_velocity(tmp_path, typestore):
     assert [row['measured_m_s'] for row in report.rows] == pytest.approx([0.02, 0.0, -0.01], abs=1e-3)
     assert report.markdown.startswith('| stretch | start_s | end_s | commanded_m_s | measured_m_s |')
     assert all(open(p, 'rb').read(1) for p in report.files)
+
+
+# -- completeness of a recording ---------------------------------------------------------------
+
+def test_stamp_gaps_are_found_with_their_sizes():
+    period = 1_000_000  # 1 kHz, ns
+    stamps = [10 ** 12 + k * period for k in range(1000) if not (100 <= k < 110 or k == 500)]
+    gaps = analysis.find_stamp_gaps('/capsubot/state', np.array(stamps + [stamps[3]]))
+    assert gaps.period_s == pytest.approx(1e-3)
+    assert [(round(g[1] * 1e3, 6), g[2]) for g in gaps.gaps] == [(11.0, 10), (2.0, 1)]
+    assert gaps.missing == 11 and gaps.largest_s == pytest.approx(0.011) and gaps.duplicates == 1
+    inside = analysis.find_stamp_gaps('/capsubot/state', np.array(stamps), window=(1000.0003, 1000.099))
+    assert inside.gaps == [] and inside.messages == 99
+    assert analysis.find_stamp_gaps('/x', np.array([1, 2])) is None
+
+
+def _state_bag(path, typestore, skip=(), report=None):
+    types = typestore.types
+    with rosbag2.BagWriter(path) as bag:
+        bag.add_topic(rosbag2.TopicMetadata('/capsubot/state', 'capsubot_msgs/msg/CapsuleState', []))
+        bag.add_topic(rosbag2.TopicMetadata('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', []))
+        for k in range(600):
+            if k in skip:
+                continue
+            t_ns = 5 * 10 ** 9 + k * 1_000_000
+            stamp = types['builtin_interfaces/msg/Time'](sec=t_ns // 10 ** 9, nanosec=t_ns % 10 ** 9)
+            header = types['std_msgs/msg/Header'](stamp=stamp, frame_id='rail')
+            state = types['capsubot_msgs/msg/CapsuleState'](
+                header=header, x=0.0, x_dot=0.0, xi=0.0, xi_dot=0.0, force=0.0, friction=0.0, voltage=0.0,
+                stuck=True)
+            bag.write('/capsubot/state', bytes(typestore.serialize_cdr(state, 'capsubot_msgs/msg/CapsuleState')), t_ns)
+            if k % 4 == 0:
+                tracking = types['capsubot_msgs/msg/Tracking'](header=header, housing=0.0, core=0.0)
+                bag.write('/capsubot/tracking',
+                          bytes(typestore.serialize_cdr(tracking, 'capsubot_msgs/msg/Tracking')), t_ns)
+        if report is not None:
+            bag.custom_data['capsubot_recording_report'] = json.dumps(report)
+
+
+def test_recording_health_reads_the_gaps_and_the_recorders_report(tmp_path, typestore):
+    report = {'topics': [{'topic': '/capsubot/state', 'received': 590, 'written': 590, 'dropped': 10,
+                          'dropped_by_reason': {'missed_in_dds': 10}, 'sent_before_matching': 0}],
+              'totals': {'received': 590, 'written': 590, 'dropped': 10}, 'log_time': 'wall'}
+    _state_bag(tmp_path / 'bag', typestore, skip=range(200, 210), report=report)
+    health = analysis.recording_health(tmp_path / 'bag')
+    assert health['drops']['source'] == 'metadata.yaml custom_data'
+    assert health['drops']['totals']['dropped'] == 10
+    gaps = {g['topic']: g for g in health['stamp_gaps']}
+    assert gaps['/capsubot/state']['missing'] == 10 and gaps['/capsubot/state']['gap_count'] == 1
+    assert gaps['/capsubot/state']['largest_gap_s'] == pytest.approx(0.011)
+    assert gaps['/capsubot/tracking']['missing'] == 3  # 4 ms period: stamps 200, 204 and 208 are gone
+    text = analysis.health_text(health)
+    assert '/capsubot/state: dropped 10 (missed_in_dds 10)' in text
+    assert '1 gap, 10 samples missing, the largest 11 ms' in text
+
+
+def test_a_killed_recording_gets_its_drop_report_from_the_recorders_diagnostics(tmp_path, typestore):
+    types = typestore.types
+    with rosbag2.BagWriter(tmp_path / 'bag') as bag:
+        bag.add_topic(rosbag2.TopicMetadata('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', []))
+        for dropped in (0, 7):
+            values = [types['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in (
+                ('received', '100'), ('written', '100'), ('dropped', str(dropped)),
+                ('/capsubot/state received', '100'), ('/capsubot/state written', '100'),
+                ('/capsubot/state dropped', str(dropped)),
+                *([('/capsubot/state dropped missed_in_dds', str(dropped))] if dropped else []))]
+            status = types['diagnostic_msgs/msg/DiagnosticStatus'](
+                level=1 if dropped else 0, name='capsubot_bag: recorder', message='', hardware_id='/recorder',
+                values=values)
+            array = types['diagnostic_msgs/msg/DiagnosticArray'](
+                header=types['std_msgs/msg/Header'](stamp=types['builtin_interfaces/msg/Time'](sec=1, nanosec=0),
+                                                    frame_id=''), status=[status])
+            bag.write('/diagnostics', bytes(typestore.serialize_cdr(array, 'diagnostic_msgs/msg/DiagnosticArray')),
+                      10 ** 9 + dropped)
+    (tmp_path / 'bag' / 'metadata.yaml').unlink()
+    drops = analysis.recorder_drops(tmp_path / 'bag')
+    assert drops['source'].startswith('last recorder status')
+    assert drops['totals'] == {'received': 100, 'written': 100, 'dropped': 7}
+    assert drops['topics'] == [{'topic': '/capsubot/state', 'received': 100, 'written': 100, 'dropped': 7,
+                                'dropped_by_reason': {'missed_in_dds': 7}}]

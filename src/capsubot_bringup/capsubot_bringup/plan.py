@@ -36,13 +36,17 @@ COMMON_TOPICS = (
     SuiteTopic('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule', 'reliable', 'transient_local'),
     SuiteTopic('/capsubot/supply_state', 'capsubot_msgs/msg/SupplyState', 'reliable', 'transient_local'),
     SuiteTopic('/capsubot/controller_status', 'capsubot_msgs/msg/ControllerStatus', 'reliable', 'volatile'),
-    SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),
     SuiteTopic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'reliable', 'volatile'),
     SuiteTopic('/driver_node/transition_event', 'lifecycle_msgs/msg/TransitionEvent', 'reliable', 'volatile'),
     SuiteTopic('/rosout', 'rcl_interfaces/msg/Log', 'reliable', 'transient_local'),
     SuiteTopic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent', 'reliable', 'volatile'),
 )
-SIM_TOPICS = (SuiteTopic('/capsubot/state', 'capsubot_msgs/msg/CapsuleState', 'best_effort', 'volatile'),)
+# The simulator publishes state and tracking reliably (so the recorder gets what the transport
+# loses under load re-sent); a tracker beside a real supply may publish best effort, which a
+# best-effort subscription serves whatever it offers.
+SIM_TOPICS = (SuiteTopic('/capsubot/state', 'capsubot_msgs/msg/CapsuleState', 'reliable', 'volatile'),
+              SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'reliable', 'volatile'))
+TRACKER_TOPICS = (SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),)
 CLOCK_TOPIC = SuiteTopic('/clock', 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
 
 
@@ -99,11 +103,10 @@ def config_directory() -> pathlib.Path:
 
 
 def suite_topics(options: UpOptions) -> tuple[SuiteTopic, ...]:
-    """The topics of the suite these options start: the common ones, the simulator's state
-    with the sim backend, /clock in simulated time."""
+    """The topics of the suite these options start: the common ones, the simulator's state and
+    tracking with the sim backend (a tracker's otherwise), /clock in simulated time."""
     topics = COMMON_TOPICS
-    if options.backend == 'sim':
-        topics += SIM_TOPICS
+    topics += SIM_TOPICS if options.backend == 'sim' else TRACKER_TOPICS
     if options.sim_time:
         topics += (CLOCK_TOPIC,)
     return topics

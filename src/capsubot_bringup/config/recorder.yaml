@@ -1,9 +1,10 @@
 # Parameters of the recorder node (capsubot_bag): writes a rosbag2 bag (a
 # directory with metadata.yaml and <name>_0.mcap), as `ros2 bag record -s mcap`.
 # Load with: recorder --ros-args --params-file recorder.yaml
-# `capsubot up --record BAG` sets `output`; the selection parameters below
-# record every topic. To record a chosen set, add e.g. topics: ["/cmd_vel"]
-# (an empty list cannot be written in a ROS parameter file, so it is left out).
+# `capsubot up --record BAG` sets `output` and `declared_topics`; the
+# selection parameters below record every topic. To record a chosen set, add
+# e.g. topics: ["/cmd_vel"] (an empty list cannot be written in a ROS
+# parameter file, so it is left out).
 recorder:
   ros__parameters:
     # Bag directory to create; empty: rosbag2_YYYY_MM_DD-HH_MM_SS here.
@@ -20,9 +21,14 @@ recorder:
     max_bag_duration: 0.0
     # Bytes of messages per zstd-compressed chunk.
     storage_chunk_size: 786432
-    # Seconds after which a partly filled chunk is written anyway: a hard
-    # kill loses at most this much (0.0: only full chunks).
-    flush_interval: 1.0
+    # Seconds after which a partly filled chunk is written and fsynced anyway:
+    # a hard kill (SIGKILL) or a power loss takes at most about this much
+    # (measured: at most 0.10 s with 0.2, 0.88 s with 1.0; bench/bench_recorder.py).
+    # 0.0: only full chunks, fsync at close.
+    flush_interval: 0.2
     # Messages waiting for the writer thread before new ones are dropped
-    # (drops are counted and reported at the end).
+    # (drops are counted and reported, per topic and reason).
     max_queue: 200000
+    # The topics to subscribe to at start, before they have a publisher, are
+    # set by `capsubot up` (declared_topics: "NAME TYPE RELIABILITY DURABILITY"
+    # items, the suite's topics from the node plan); others are discovered.

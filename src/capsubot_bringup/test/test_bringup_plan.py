@@ -70,13 +70,16 @@ def test_the_recorder_is_told_every_topic_of_the_suite_and_is_ready_when_subscri
             '/rosout', '/parameter_events', '/driver_node/transition_event', '/clock'} == set(by_name)
     assert recorder.ready_subscriptions == tuple(d.name for d in declared)
     assert (by_name['/capsubot/state'].reliability, by_name['/capsubot/schedule'].durability) == (
-        'best_effort', 'transient_local')
+        'reliable', 'transient_local')
     assert by_name['/cmd_vel'].type == 'geometry_msgs/msg/Twist'
     [real_time] = [s for s in plan(UpOptions(record='bag'), CONFIG) if s.name == 'recorder']
     assert '/clock' not in real_time.ready_subscriptions and '/capsubot/state' in real_time.ready_subscriptions
     supply = plan(UpOptions(backend='scpi', resource='ASRL1::INSTR', record='bag'), CONFIG)[0]
     assert '/capsubot/state' not in supply.ready_subscriptions
     assert '/capsubot/tracking' in supply.ready_subscriptions, 'a tracker may publish it'
+    [tracker] = [d for d in parse_declared_topics(supply.parameters['declared_topics'])
+                 if d.name == '/capsubot/tracking']
+    assert tracker.reliability == 'best_effort', 'served whatever a tracker offers'
 
 
 def test_a_list_parameter_renders_as_a_yaml_sequence():

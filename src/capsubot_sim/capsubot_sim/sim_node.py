@@ -3,7 +3,8 @@
 Executes the voltage schedules on /capsubot/schedule (what a supply backend
 would execute) on the exact model and publishes what the robot would do:
 /capsubot/state (CapsuleState, 1 kHz of simulated time by default) and
-/capsubot/tracking (Tracking, 240 Hz), both as sensor data. Its own status
+/capsubot/tracking (Tracking, 240 Hz), both reliable (keep last 1000; best-effort
+sensor-data subscribers match them too). Its own status
 (schedules accepted, late, rejected; simulated time; pause; the real-time
 factor achieved) goes to /diagnostics; /capsubot/supply_state belongs to the
 driver.
@@ -70,9 +71,14 @@ REAL_TIME_LEAD_NS = 500_000
 BUSY_WAIT_NS = 200_000
 DIAGNOSTIC_NAME = 'capsubot_sim: simulator'
 
-# Sensor data, best effort; deep enough for the bursts of as-fast-as-possible runs.
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+# State and tracking: reliable, so that a reliable subscriber (the recorder) gets what the
+# transport loses under CPU load re-sent (measured: best-effort readers beside the suite lost
+# 20-70 ms windows of both topics at a load of 5-11 on 2 cores; a reliable one none, and the
+# simulator's CPU did not change measurably; bench/bench_recorder.py). Best-effort
+# subscribers (sensor-data QoS, the controller) match it and get best-effort delivery.
+# Keep last 1000: 1 s of state to re-send from; a writer never blocks on a slow reader.
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Reliable and transient-local: a simulator started late still gets the current schedule.
 SCHEDULE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE,
@@ -250,8 +256,8 @@ class SimNode(Node):
         self._achieved_factor = math.nan
         self._lateness: list[np.ndarray] = []
 
-        self._state_pub = self.create_publisher(CapsuleStateMsg, STATE_TOPIC, SENSOR_QOS)
-        self._tracking_pub = self.create_publisher(Tracking, TRACKING_TOPIC, SENSOR_QOS)
+        self._state_pub = self.create_publisher(CapsuleStateMsg, STATE_TOPIC, SAMPLE_QOS)
+        self._tracking_pub = self.create_publisher(Tracking, TRACKING_TOPIC, SAMPLE_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) if self.publish_clock else None
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         # Callbacks run in the executor's thread and hand their work to the
