@@ -98,9 +98,12 @@ def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client)
     hold for it: what is missing from the bag is exactly what it reports as dropped."""
     topic = '/lossless/burst'
     publisher = ros_client.publisher(String, topic, BEST_EFFORT)
+    quiet = ros_client.publisher(String, '/lossless/quiet', 10)  # a topic without drops beside it
     ros_client.collect(DiagnosticArray, '/diagnostics', 50)
-    with _recorder(tmp_path, topics=[topic]) as recorder:
+    with _recorder(tmp_path, topics=[topic, '/lossless/quiet']) as recorder:
         ros_client.wait_for_subscribers(publisher, timeout=30.0)
+        ros_client.wait_for_subscribers(quiet, timeout=30.0)
+        quiet.publish(String(data='fine'))
         sent = 0
 
         def send(count, pause_s=0.0):
@@ -134,6 +137,10 @@ def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client)
     assert re.search(rf'{topic}: received {len(texts)}, written {len(texts)}, dropped {missing} '
                      rf'\(dropped: missed_in_dds {missing}\)', recorder.output())
     assert 'messages dropped in the last' in recorder.output()
+    # The final report logs drops as warnings and the rest as information, every line of it.
+    assert 'Logger severity' not in recorder.output() and 'Traceback' not in recorder.output()
+    assert re.search(r'/lossless/quiet: received 1, written 1, dropped 0', recorder.output())
+    assert re.search(r'recorded \d+ of \d+ received messages on 2 topics', recorder.output())
     statuses = [s for m in ros_client.messages('/diagnostics') for s in m.status
                 if s.name == 'capsubot_bag: recorder']
     values = {kv.key: kv.value for kv in statuses[-1].values}

@@ -1,5 +1,6 @@
 # Mechanical state of the capsule robot (paper eqs. 1-5), from the
-# simulator. Published on /capsubot/state as sensor data.
+# simulator. Published on /capsubot/state (reliable; sensor-data subscribers
+# match it too).
 
 # stamp: the (simulated) time this state holds at.
 std_msgs/Header header

@@ -1,6 +1,6 @@
 # Motion tracking of the markers, as the paper's camera gives it (sect. 6):
-# absolute positions along the rail. Published on /capsubot/tracking as
-# sensor data.
+# absolute positions along the rail. Published on /capsubot/tracking (by the
+# simulator reliably, by a tracker typically as sensor data).
 
 # stamp: the exposure time of the frame.
 std_msgs/Header header
