@@ -3,7 +3,7 @@
 Executes the voltage schedules on /capsubot/schedule (what a supply backend
 would execute) on the exact model and publishes what the robot would do:
 /capsubot/state (CapsuleState, 1 kHz of simulated time by default) and
-/capsubot/tracking (Tracking, 240 Hz), both reliable (keep last 1000; best-effort
+/capsubot/tracking (Tracking, 240 Hz), both reliable (keep last 5000; best-effort
 sensor-data subscribers match them too). Its own status
 (schedules accepted, late, rejected; simulated time; pause; the real-time
 factor achieved) goes to /diagnostics; /capsubot/supply_state belongs to the
@@ -76,8 +76,10 @@ DIAGNOSTIC_NAME = 'capsubot_sim: simulator'
 # 20-70 ms windows of both topics at a load of 5-11 on 2 cores; a reliable one none, and the
 # simulator's CPU did not change measurably; bench/bench_recorder.py). Best-effort
 # subscribers (sensor-data QoS, the controller) match it and get best-effort delivery.
-# Keep last 1000: 1 s of state to re-send from; a writer never blocks on a slow reader.
-SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+# Keep last 5000: 5 s of state to re-send from, longer than the 3 s between a Fast DDS
+# writer's heartbeats, after which a reader asks for what it missed (with 1000, a 0.67 s
+# window was lost for good at a load of 10.6); a keep-last writer never blocks on a reader.
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Reliable and transient-local: a simulator started late still gets the current schedule.
 SCHEDULE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
