@@ -236,21 +236,27 @@ def publish_state_like(seconds: float) -> None:
     tracking_pub = node.create_publisher(Tracking, '/bench/tracking', qos)
     while state_pub.get_subscription_count() == 0:
         time.sleep(0.02)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     print('publishing', flush=True)
     state, tracking = CapsuleState(), Tracking()
+    published: list[int] = []
     start = time.monotonic()
     k = j = 0
-    while time.monotonic() - start < seconds:
+    while time.monotonic() - start < seconds and not stop:
         elapsed = time.monotonic() - start
         while k < elapsed * 1000:
-            state.header.stamp.sec, state.header.stamp.nanosec = divmod(time.time_ns(), 10 ** 9)
+            stamp = time.time_ns()
+            state.header.stamp.sec, state.header.stamp.nanosec = divmod(stamp, 10 ** 9)
             state_pub.publish(state)
+            published.append(stamp)
             k += 1
         while j < elapsed * 240:
             tracking.header.stamp = state.header.stamp
             tracking_pub.publish(tracking)
             j += 1
         time.sleep(0.0005)
+    print(json.dumps({'published_ns': published[-5000:]}), flush=True)
 
 
 # -- suite and SIGKILL cases -------------------------------------------------------------------
@@ -330,7 +336,9 @@ def run_suite(seconds: float, workdir: pathlib.Path) -> dict:
 
 
 def run_kills(kills: int, flush_interval: float, workdir: pathlib.Path) -> list[float]:
-    """Seconds of messages before a SIGKILL missing from the recovered bag, per kill."""
+    """Per kill: the messages published before a SIGKILL that are missing from the recovered
+    bag, in seconds of the 1 kHz topic (what the publisher sent, not its stamps: a publisher
+    that was itself descheduled before the kill sent nothing meanwhile)."""
     import random
     import struct
     from capsubot_bag import rosbag2
@@ -351,12 +359,13 @@ def run_kills(kills: int, flush_interval: float, workdir: pathlib.Path) -> list[
                 recorder.send_signal(signal.SIGKILL)
                 recorder.wait(10.0)
             finally:
-                publisher.kill()
-                publisher.wait(10.0)
+                publisher.terminate()
+                published = _result(publisher, timeout=30)['published_ns']
         rosbag2.recover(bag)
-        last = max((struct.unpack_from('<iI', m.data, 4) for m in rosbag2.read_messages(bag, ['/bench/state'])),
-                   default=(0, 0))
-        losses.append((killed_at - (last[0] * 10 ** 9 + last[1])) * 1e-9)
+        recorded = {sec * 10 ** 9 + nanosec for sec, nanosec in
+                    (struct.unpack_from('<iI', m.data, 4) for m in rosbag2.read_messages(bag, ['/bench/state']))}
+        missing = [t for t in published if t < killed_at and t not in recorded]
+        losses.append(len(missing) / 1000.0)
     return losses
 
 

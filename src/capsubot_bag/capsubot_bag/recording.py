@@ -28,7 +28,7 @@ Measured: under CPU overload a recorder's thread went 2-4 s without taking, whic
 1000 turned into lost messages (bench/bench_recorder.py, README)."""
 PLAYBACK_DEFAULT_DEPTH = 10
 """Depth of a replay publisher when the recording does not know the publishers' depth."""
-DEFAULT_FLUSH_INTERVAL = 0.2
+DEFAULT_FLUSH_INTERVAL = 0.1
 """Seconds between puts on disk (chunk closed, written, fsynced) when chunks do not fill."""
 CLOCK_TOPIC = '/clock'
 RELIABILITIES = ('reliable', 'best_effort')

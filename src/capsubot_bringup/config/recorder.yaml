@@ -22,10 +22,10 @@ recorder:
     # Bytes of messages per zstd-compressed chunk.
     storage_chunk_size: 786432
     # Seconds after which a partly filled chunk is written and fsynced anyway:
-    # a hard kill (SIGKILL) or a power loss takes at most about this much
-    # (measured: at most 0.10 s with 0.2, 0.88 s with 1.0; bench/bench_recorder.py).
+    # bounds what a hard kill (SIGKILL) or a power loss takes of what the
+    # recorder had received (bench/bench_recorder.py measures it).
     # 0.0: only full chunks, fsync at close.
-    flush_interval: 0.2
+    flush_interval: 0.1
     # Messages waiting for the writer thread before new ones are dropped
     # (drops are counted and reported, per topic and reason).
     max_queue: 200000
