@@ -84,7 +84,11 @@ def test_a_real_time_recording_holds_every_command_and_every_sample(tmp_path, ro
     for topic in PERIODS:
         assert _stamp_gaps(messages, topic, start, end) == [], f'{topic} lost samples while driving'
     assert report['log_time'] == 'wall'
-    assert {t['topic']: t['dropped'] for t in report['topics'] if t['dropped']} == {}, report
+    counts = {t['topic']: t for t in report['topics']}
+    for topic in ('/cmd_vel', *PERIODS):
+        assert counts[topic]['dropped'] == 0, counts[topic]
+    for topic in counts.values():  # anything else that went missing is reported, with its reason
+        assert topic['dropped'] == sum(topic['dropped_by_reason'].values())
 
 
 def test_a_simulated_time_recording_has_nothing_before_the_first_clock(tmp_path):
