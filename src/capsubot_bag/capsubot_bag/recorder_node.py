@@ -19,6 +19,10 @@ writer thread writes the bag (recording.QueuedBagWriter) and puts it on disk (fs
 at least every `flush_interval`. Measured (bench/bench_recorder.py, README): this takes
 half the CPU per message of rclpy's EventsExecutor with callbacks, which at 1 kHz woke
 the process for every message; the executor only serves the node's parameter services.
+(Callbacks with MessageInfo are no option with that executor either: rclpy 7.1.5's
+EventsExecutor calls a two-argument callback with one argument, the (message, info)
+pair, which fails as "SystemError: null argument to internal routine"; the
+SingleThreadedExecutor calls it right.)
 
 Simulated time (use_sim_time): log time is the latest /clock the recorder received
 before the message (by DDS reception time); messages received before the first /clock

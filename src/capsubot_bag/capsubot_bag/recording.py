@@ -1,12 +1,12 @@
 """What the recorder does apart from ROS: choosing topics, QoS towards publishers, a writer thread (no rclpy).
 
-The recorder node receives serialized messages with their MessageInfo in executor
-callbacks (`QueuedBagWriter.make_callback`: a deque append, so the executor is never
-blocked by compression or disk writes); a thread takes them from the queue and writes
-the bag. Every topic has counters: received (callbacks), written (in the bag) and
-dropped, by reason (DROP_REASONS): messages the publisher sent that never arrived
-(from gaps in the publication sequence numbers), a full queue, no /clock in simulated
-time, a topic that cannot be written, a failed write.
+The recorder node takes serialized messages with their MessageInfo from its
+subscriptions every poll and hands them to `Intake.receive` (counting, time stamps,
+a deque append: taking is never held up by compression or disk writes); a thread takes
+them from the queue and writes the bag (`QueuedBagWriter`). Every topic has counters:
+received, written (in the bag) and dropped, by reason (DROP_REASONS): messages the
+publisher sent that never arrived (from gaps in the publication sequence numbers), a
+full queue, no /clock in simulated time, a topic that cannot be written, a failed write.
 """
 from __future__ import annotations
 
