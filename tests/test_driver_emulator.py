@@ -20,8 +20,7 @@ def emulator(tmp_path_factory):
 
 @pytest.fixture
 def supply(emulator):
-    emulator.write('*RST;*CLS')
-    emulator.write('EMUL:DELAY 0')
+    emulator.reset()
     return emulator
 
 
@@ -171,8 +170,100 @@ def test_transport_reports_a_vanished_peer(supply):
     transport = VisaTransport(VisaSettings(resource=supply.resource, timeout=0.5))
     transport.open()
     transport.query('*IDN?')
+    assert supply.state()['connections'] == 1
     supply.write('EMUL:DISCONNECT')
-    wait_for(lambda: supply.state()['connections'] == 1, 5, what='disconnect')
+    wait_for(lambda: supply.state()['connections'] == 0, 5, what='disconnect')
     with pytest.raises(ConnectionFault):
         transport.query('*IDN?')
         transport.query('*IDN?')
+
+
+# -- injected faults (what the driver's fault tests rely on) ------------------
+
+def _instrument(supply, timeout=0.3) -> socket.socket:
+    return socket.create_connection(('127.0.0.1', supply.port), timeout=timeout)
+
+
+def _ask(sock: socket.socket, command: str) -> bytes:
+    sock.sendall(command.encode() + b'\n')
+    return sock.recv(4096)
+
+
+def test_mute_executes_commands_but_never_answers(supply):
+    supply.fault('MUTE')
+    with _instrument(supply) as sock:
+        sock.sendall(b'VOLT 3,(@1);OUTP ON,(@1)\n')
+        with pytest.raises(socket.timeout):
+            _ask(sock, '*IDN?')
+    assert supply.state()['output'] is True  # executed
+    supply.fault('NONE')
+    with _instrument(supply) as sock:
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')
+
+
+def test_hang_executes_nothing_and_the_watchdog_runs_on(supply):
+    supply.write('VOLT 5,(@1);OUTP ON,(@1);OUTP:PROT:WDOG:DEL 1;OUTP:PROT:WDOG ON')
+    started = supply.fault('HANG')
+    with _instrument(supply) as sock:
+        sock.sendall(b'OUTP OFF,(@1)\n')  # not executed: the parser is frozen
+        with pytest.raises(socket.timeout):
+            _ask(sock, '*IDN?')
+    state = wait_for(lambda: (lambda s: s if s['protection_latched'] else None)(supply.state()),
+                     5, what='watchdog trip')
+    assert state['output'] is True and state['protection'] == 'watchdog'
+    off = [e for e in state['output_events'] if not e[1]]
+    assert off and off[-1][2] == 'watchdog' and off[-1][0] - started <= 1.0 + 0.05
+
+
+def test_garbage_replies_are_noise_and_slow_replies_are_late(supply):
+    supply.fault('GARBAGE')
+    with _instrument(supply) as sock:
+        assert _ask(sock, '*IDN?') == b'#\x15GARBAGE~~%%\n'
+    supply.fault('SLOW', 5, reply_delay=0.6)
+    with _instrument(supply, timeout=2.0) as sock:
+        begin = time.monotonic()
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')
+        assert time.monotonic() - begin >= 0.6
+
+
+def test_refuse_and_drop_close_the_link_until_the_fault_ends(supply):
+    with _instrument(supply) as sock:
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')
+        supply.fault('REFUSE', 0.5)
+        assert sock.recv(10) == b''  # the existing connection is closed
+    with pytest.raises(ConnectionRefusedError):
+        _instrument(supply).close()
+    wait_for(lambda: supply.state()['fault_mode'] == 'NONE', 5, what='the fault to end')
+    with _instrument(supply) as sock:
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')
+    supply.fault('DROP', 0.5)
+    with _instrument(supply) as sock:
+        assert sock.recv(10) == b''  # accepted, then closed at once
+    time.sleep(0.6)
+    with _instrument(supply) as sock:
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')
+
+
+def test_injected_errors_replace_the_command(supply):
+    supply.inject_error('LIST:VOLT', -222)
+    with _instrument(supply) as sock:
+        assert _ask(sock, 'LIST:VOLT 5,0,(@1);SYST:ERR?').startswith(b'-222,')
+        assert supply.state()['list_volt'] == [0.0]
+        supply.write('LIST:VOLT 4,0,(@1)')  # the control port is never faulted
+        assert supply.state()['list_volt'] == [4.0, 0.0]
+        supply.write('EMUL:ERROR NONE')
+        assert _ask(sock, 'LIST:VOLT 5,0,(@1);SYST:ERR?').startswith(b'+0,')
+    assert supply.state()['list_volt'] == [5.0, 0.0]
+
+
+def test_over_voltage_protection_latches_the_output_off(supply):
+    supply.write('VOLT:PROT 10,(@1)')
+    assert float(supply.query('VOLT:PROT? (@1)')) == 10.0
+    supply.write('VOLT 8,(@1);OUTP ON,(@1)')
+    assert supply.state()['live']
+    supply.write('VOLT 12,(@1)')
+    state = supply.state()
+    assert not state['live'] and state['protection'] == 'over-voltage'
+    assert [e[1:] for e in state['output_events'][-2:]] == [[True, 'command'], [False, 'over-voltage']]
+    supply.write('VOLT 8,(@1);OUTP:PROT:CLE (@1)')
+    assert supply.state()['live']

@@ -4,35 +4,56 @@ Run as its own process:
 
     python tests/support/supply_emulator.py --port 0 [--channels 1] [--voltage-rating 20]
 
-The first stdout line is `LISTENING <host> <port>`; nothing else goes to
-stdout. Tests use `SupplyEmulator` below, which starts it, learns the port
-and queries it.
+The first stdout line is `LISTENING <host> <port> <control port>`; nothing
+else goes to stdout. Tests use `SupplyEmulator` below, which starts it, learns
+the ports and talks to the control port.
+
+Two ports:
+- the instrument port is what the driver connects to; it is subject to the
+  injected faults below, and what arrives there is the instrument's SCPI I/O
+  (it feeds the I/O watchdog, setting commands are logged);
+- the control port is the test's back door: the same commands, never faulted,
+  never counted as I/O, not logged.
 
 What it enforces, as the instrument does (error numbers of IEEE 488.2/SCPI):
 - headers in short or long form, optional nodes, `;`-separated commands;
   unknown header -113, bad syntax -102, wrong data type -104, missing
   parameter -109, bad enumeration -224;
 - ranges: VOLT/LIST:VOLT 0..102 % of the voltage rating, CURR 0..102 % of
-  the current rating, LIST:DWEL 0..262.144 s (rounded to 1 us below
-  0.262144 s, 10/100/1000 us per decade above), LIST:COUN 1..4096|INF, a
-  channel that does not exist: -222; lists longer than 512 steps: -223;
+  the current rating, VOLT:PROT 0..120 % of the rating, LIST:DWEL
+  0..262.144 s (rounded to 1 us below 0.262144 s, 10/100/1000 us per decade
+  above), LIST:COUN 1..4096|INF, a channel that does not exist: -222; lists
+  longer than 512 steps: -223;
 - the list state machine: INIT:TRAN needs VOLT:MODE LIST and list lengths
   that agree (equal or 1), else -221; INIT while initiated -213; *TRG with
   nothing initiated -211; changing list data or VOLT:MODE while the list is
   initiated or running -221 (emulator rule: the driver must ABOR first);
   ABOR:TRAN returns the output to the fixed VOLT level; the list runs in real
   time and completes after LIST:COUN repetitions (LIST:TERM:LAST OFF);
-- the I/O watchdog (OUTP:PROT:WDOG, :DEL 1..3600 s): without SCPI I/O for
-  the delay the output is latched off (OUTP? unchanged) until OUTP:PROT:CLE;
+- protections that latch the output off (OUTP? unchanged) until
+  OUTP:PROT:CLE: the I/O watchdog (OUTP:PROT:WDOG, :DEL 1..3600 s) after no
+  SCPI I/O on the instrument port for the delay, and over-voltage (VOLT:PROT)
+  when the programmed output (fixed level or any list step) exceeds it;
 - the error queue (20 entries, -350 on overflow), *CLS, *RST;
 - a resistive load (--load-resistance) and constant-current limiting for
   MEAS:VOLT?/MEAS:CURR? and the CV/CC bits of STAT:OPER:COND?.
 
-Test hooks (vendor commands that do not count as I/O for the watchdog):
-`EMUL:STATE? (@n)` returns one line of JSON with the whole channel state,
-the setting-command log and every error ever queued; `EMUL:DELAY <s>`
-delays the replies to all other queries (timeouts, stale replies);
-`EMUL:DISCONNECT` closes every other client connection (peer gone).
+Test hooks (vendor commands; on the instrument port they do not count as I/O):
+- `EMUL:STATE? (@n)` one line of JSON: the channel state, the setting-command
+  log, every error ever queued, and `output_events` (wall time, on/off, cause)
+  of every change of the channel's effective output;
+- `EMUL:DELAY <s>` delays the replies to all other queries;
+- `EMUL:DISCONNECT` closes every instrument-port connection (peer gone);
+- `EMUL:FAULT <mode>[,<seconds>[,<reply delay s>]]` injects a fault on the
+  instrument port, for the given time (then the link returns by itself) or
+  until `EMUL:FAULT NONE`: DROP (every connection is closed, new ones too),
+  REFUSE (connections refused: nothing listens), HANG (nothing is executed
+  or answered, no I/O: the watchdog runs on), MUTE (commands executed, no
+  reply), GARBAGE (commands executed, every reply is noise), SLOW (replies
+  after the reply delay, default 2 s);
+- `EMUL:ERROR <header>,<code>` makes every command with that header (e.g.
+  `LIST:VOLT,-222`) fail with that error instead of executing;
+  `EMUL:ERROR NONE` clears it.
 """
 from __future__ import annotations
 
@@ -46,7 +67,6 @@ import re
 import select
 import signal
 import socket
-import socketserver
 import subprocess
 import sys
 import threading
@@ -59,6 +79,8 @@ ERROR_TEXT = {
     -222: 'Data out of range', -223: 'Too much data', -224: 'Illegal parameter value',
     -350: 'Queue overflow',
 }
+FAULT_MODES = ('NONE', 'DROP', 'REFUSE', 'HANG', 'MUTE', 'GARBAGE', 'SLOW')
+GARBAGE_REPLY = '#\x15GARBAGE~~%%'
 MAX_LIST_STEPS = 512
 MAX_DWELL_S = 262.144
 MAX_LIST_COUNT = 4096
@@ -107,11 +129,14 @@ class Channel:
         self.number = number
         self.voltage_max = 1.02 * voltage_rating
         self.current_max = 1.02 * current_rating
+        self.ovp_max = 1.2 * voltage_rating
         self.reset()
 
     def reset(self) -> None:
         self.output_on = False
         self.protection_latched = False
+        self.protection = ''  # what latched the output off: 'watchdog' or 'over-voltage'
+        self.ovp_level = self.ovp_max
         self.voltage = 0.0
         self.current_limit = min(1.0, self.current_max)
         self.volt_mode = 'FIX'
@@ -164,6 +189,18 @@ class Channel:
             return self.voltage
         return self.list_volt[index] if len(self.list_volt) > 1 else self.list_volt[0]
 
+    def effective_on(self) -> bool:
+        """True while the terminals are live (relay on, no protection latched)."""
+        return self.output_on and not self.protection_latched
+
+    def over_voltage(self, now_ns: int) -> bool:
+        """The programmed output (fixed level, or any step of a running list) exceeds VOLT:PROT."""
+        if not self.effective_on():
+            return False
+        if self.transient == 'running' and max(self.list_volt) > self.ovp_level:
+            return True
+        return self.programmed_voltage(now_ns) > self.ovp_level
+
     def output(self, now_ns: int, load_resistance: float) -> tuple[float, float, bool]:
         """(volts, amperes, current limited) at the terminals."""
         if not self.output_on or self.protection_latched:
@@ -189,6 +226,13 @@ class Instrument:
         self.setting_log: collections.deque = collections.deque(maxlen=200)
         self.setting_commands = 0
         self.reply_delay = 0.0
+        self.fault_mode = 'NONE'
+        self.fault_until_ns: int | None = None
+        self.fault_reply_delay = 2.0
+        self.injected_errors: list[tuple[list, int, str]] = []
+        self.output_events: dict[int, collections.deque] = {
+            c.number: collections.deque(maxlen=500) for c in self.channels}
+        self._effective = {c.number: False for c in self.channels}
         self.wdog_enabled = False
         self.wdog_delay = 60
         self.last_io_ns = time.monotonic_ns()
@@ -207,37 +251,86 @@ class Instrument:
 
     # -- time ----------------------------------------------------------
     def update(self, now_ns: int) -> None:
+        """Advance lists, watchdog, protections, fault expiry; record output changes."""
+        if self.fault_until_ns is not None and now_ns >= self.fault_until_ns:
+            self.set_fault('NONE')
         if (self.wdog_enabled and self.wdog_tripped_at is None
                 and now_ns - self.last_io_ns > self.wdog_delay * 1_000_000_000):
             trip_ns = self.last_io_ns + self.wdog_delay * 1_000_000_000
             self.wdog_tripped_at = time.time() - (now_ns - trip_ns) / 1e9
             for channel in self.channels:
-                channel.protection_latched = True
+                if not channel.protection_latched:
+                    channel.protection_latched, channel.protection = True, 'watchdog'
+            self.record_outputs(self.wdog_tripped_at, 'watchdog')
         for channel in self.channels:
             channel.update(now_ns)
+            if channel.over_voltage(now_ns):
+                channel.protection_latched, channel.protection = True, 'over-voltage'
+        self.record_outputs(time.time(), 'update')
+
+    def record_outputs(self, wall_time: float, cause: str) -> None:
+        """Append an output event for every channel whose effective output changed."""
+        for channel in self.channels:
+            on = channel.effective_on()
+            if on != self._effective[channel.number]:
+                self._effective[channel.number] = on
+                label = cause if on or not channel.protection_latched else channel.protection
+                self.output_events[channel.number].append([wall_time, on, label])
+
+    # -- faults --------------------------------------------------------
+    def set_fault(self, mode: str, seconds: float | None = None, reply_delay: float = 2.0) -> None:
+        """Inject (or with 'NONE' end) a fault on the instrument port."""
+        self.fault_mode = mode
+        self.fault_reply_delay = reply_delay
+        self.fault_until_ns = (None if mode == 'NONE' or seconds is None
+                               else time.monotonic_ns() + round(seconds * 1e9))
+        if self.server is not None:
+            self.server.fault_changed(mode)
+
+    def injected_error(self, segment: str) -> int:
+        """The error code injected for this command (0 when none)."""
+        match = re.match(r'^:?([A-Za-z*][A-Za-z0-9:*]*\??)', segment)
+        if match is None:
+            return 0
+        parts = match.group(1).rstrip('?').upper().split(':')
+        for nodes, code, _ in self.injected_errors:
+            if _match(nodes, parts):
+                return code
+        return 0
 
     # -- dispatch ------------------------------------------------------
-    def handle(self, message: str, client) -> list[str]:
-        """Execute one received line; the replies to its queries."""
+    def handle(self, message: str, client, control: bool = False) -> list[str]:
+        """Execute one received line; the replies to its queries.
+
+        `control`: from the control port (no I/O for the watchdog, not logged,
+        no injected errors).
+        """
         replies: list[str] = []
         segments = [s.strip() for s in message.split(';') if s.strip()]
         vendor = bool(segments) and all(s.upper().lstrip(':').startswith('EMUL') for s in segments)
         with self.lock:
             now_ns = time.monotonic_ns()
             self.update(now_ns)
-            if not vendor:
+            if not vendor and not control:
                 self.last_io_ns = now_ns
             for segment in segments:
                 try:
-                    reply = self._execute(segment, now_ns, client)
+                    code = 0 if control else self.injected_error(segment)
+                    if code:
+                        raise ScpiError(code, f'injected on {segment[:40]}')
+                    reply = self._execute(segment, now_ns, client, log=not control)
                 except ScpiError as error:
                     self.push_error(error.code, error.detail)
                     continue
                 if reply is not None:
                     replies.append(reply)
+            for channel in self.channels:
+                if channel.over_voltage(now_ns):
+                    channel.protection_latched, channel.protection = True, 'over-voltage'
+            self.record_outputs(time.time(), 'command')
         return replies
 
-    def _execute(self, segment: str, now_ns: int, client) -> str | None:
+    def _execute(self, segment: str, now_ns: int, client, log: bool = True) -> str | None:
         match = re.match(r'^:?([A-Za-z*][A-Za-z0-9:*]*\??)(?:\s+(.*))?$', segment, re.S)
         if match is None:
             raise ScpiError(-102, segment[:40])
@@ -248,7 +341,7 @@ class Instrument:
             if query == is_query and _match(pattern_nodes, parts):
                 channels, args = self._split_params(params)
                 result = handler(channels, args, now_ns, client)
-                if not is_query and not header.upper().startswith('EMUL'):
+                if log and not is_query and not header.upper().startswith('EMUL'):
                     self.setting_commands += 1
                     self.setting_log.append(segment.lstrip(':'))
                 return result
@@ -362,7 +455,7 @@ class Instrument:
         def _(channels, args, now, client):
             for channel in self.channels:
                 channel.reset()
-            self.wdog_enabled, self.wdog_delay = False, 60
+            self.wdog_enabled, self.wdog_delay, self.wdog_tripped_at = False, 60, None
 
         @command('*CLS')
         def _(channels, args, now, client):
@@ -420,6 +513,29 @@ class Instrument:
         command(volt_pattern, query=True)(volt_get)
         command(curr_pattern)(curr_set)
         command(curr_pattern, query=True)(curr_get)
+
+        ovp_pattern = '[SOURce:]VOLTage:PROTection[:LEVel]'
+
+        @command(ovp_pattern)
+        def _(channels, args, now, client):
+            for channel in self._channels(channels):
+                channel.ovp_level = self._number(self._one(args), 0.0, channel.ovp_max,
+                                                 'over-voltage protection', 'V')
+
+        @command(ovp_pattern, query=True)
+        def _(channels, args, now, client):
+            replies = []
+            for channel in self._channels(channels):
+                choice = args[0].upper() if args else ''
+                if choice in ('MAX', 'MAXIMUM'):
+                    replies.append(self._nr3(channel.ovp_max))
+                elif choice in ('MIN', 'MINIMUM'):
+                    replies.append(self._nr3(0.0))
+                elif choice:
+                    raise ScpiError(-224, choice)
+                else:
+                    replies.append(self._nr3(channel.ovp_level))
+            return ','.join(replies)
 
         @command('[SOURce:]VOLTage:MODE')
         def _(channels, args, now, client):
@@ -566,13 +682,16 @@ class Instrument:
         @command('OUTPut:PROTection:CLEar')
         def _(channels, args, now, client):
             for channel in self._channels(channels):
-                channel.protection_latched = False
+                channel.protection_latched, channel.protection = False, ''
             if not any(c.protection_latched for c in self.channels):
                 self.wdog_tripped_at = None
 
         @command('OUTPut:PROTection:WDOG[:STATe]')
         def _(channels, args, now, client):
-            self.wdog_enabled = self._bool(self._one(args))
+            enable = self._bool(self._one(args))
+            if enable and not self.wdog_enabled:
+                self.last_io_ns = now  # arming starts the delay afresh
+            self.wdog_enabled = enable
 
         @command('OUTPut:PROTection:WDOG[:STATe]', query=True)
         def _(channels, args, now, client):
@@ -624,6 +743,10 @@ class Instrument:
             return json.dumps({
                 'time': time.time(), 'channel': channel.number,
                 'output': channel.output_on, 'protection_latched': channel.protection_latched,
+                'protection': channel.protection, 'ovp_level': channel.ovp_level,
+                'live': channel.effective_on(),
+                'output_events': list(self.output_events[channel.number]),
+                'fault_mode': self.fault_mode,
                 'output_voltage': volts, 'output_current': amps, 'current_limited': limited,
                 'fixed_voltage': channel.voltage, 'current_limit': channel.current_limit,
                 'volt_mode': channel.volt_mode, 'list_volt': channel.list_volt,
@@ -648,20 +771,114 @@ class Instrument:
         @command('EMULator:DISConnect')
         def _(channels, args, now, client):
             if self.server:
-                self.server.disconnect_others(client)
+                self.server.disconnect_instrument_clients()
+
+        @command('EMULator:FAULt')
+        def _(channels, args, now, client):
+            if not args:
+                raise ScpiError(-109, 'fault mode')
+            mode = args[0].upper()
+            if mode not in FAULT_MODES:
+                raise ScpiError(-224, f'fault mode {mode} (one of {", ".join(FAULT_MODES)})')
+            seconds = self._number(args[1], 0.0, 3600.0, 'fault duration', 'S') if len(args) > 1 else None
+            delay = self._number(args[2], 0.0, 60.0, 'reply delay', 'S') if len(args) > 2 else 2.0
+            self.set_fault(mode, seconds, delay)
+
+        @command('EMULator:ERRor')
+        def _(channels, args, now, client):
+            if args and args[0].upper() == 'NONE':
+                self.injected_errors = []
+                return
+            if len(args) != 2:
+                raise ScpiError(-109, 'EMUL:ERROR <header>,<code> or NONE')
+            try:
+                code = int(args[1])
+            except ValueError:
+                raise ScpiError(-104, f'error code {args[1]!r}') from None
+            if code not in ERROR_TEXT:
+                raise ScpiError(-224, f'error code {code}')
+            self.injected_errors.append((_compile_pattern(args[0]), code, args[0]))
 
         return entries
 
 
-class _ClientHandler(socketserver.BaseRequestHandler):
-    def handle(self) -> None:
-        server: EmulatorServer = self.server  # type: ignore[assignment]
-        server.register(self.request)
+class EmulatorServer:
+    """The instrument port (faults apply) and the control port, with a 5 ms instrument tick.
+
+    Each accept loop owns its listening socket: under REFUSE the instrument
+    loop closes it (connections are refused by the kernel) and binds the same
+    port again when the fault ends.
+    """
+
+    TICK_S = 0.005
+
+    def __init__(self, host: str, port: int, control_port: int, instrument: Instrument):
+        self.host = host
+        self.instrument = instrument
+        instrument.server = self
+        self._lock = threading.Lock()
+        self._clients: dict[socket.socket, bool] = {}  # socket -> is a control client
+        self._stop = threading.Event()
+        self._listener: socket.socket | None = self._listen(port)
+        self.port = self._listener.getsockname()[1]
+        self._control_listener = self._listen(control_port)
+        self.control_port = self._control_listener.getsockname()[1]
+
+    def _listen(self, port: int) -> socket.socket:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind((self.host, port))
+        listener.listen(16)
+        listener.settimeout(0.02)
+        return listener
+
+    # -- accepting ---------------------------------------------------------
+    def _accept_instrument(self) -> None:
+        while not self._stop.is_set():
+            refusing = self.instrument.fault_mode == 'REFUSE'
+            if refusing and self._listener is not None:
+                self._listener.close()
+                self._listener = None
+            elif not refusing and self._listener is None:
+                try:
+                    self._listener = self._listen(self.port)
+                except OSError:
+                    time.sleep(0.01)
+                    continue
+            if self._listener is None:
+                time.sleep(0.01)
+                continue
+            try:
+                sock, _ = self._listener.accept()
+            except (socket.timeout, OSError):
+                continue
+            if self.instrument.fault_mode == 'DROP':
+                sock.close()
+                continue
+            self._start_client(sock, control=False)
+
+    def _accept_control(self) -> None:
+        while not self._stop.is_set():
+            try:
+                sock, _ = self._control_listener.accept()
+            except (socket.timeout, OSError):
+                continue
+            self._start_client(sock, control=True)
+
+    def _start_client(self, sock: socket.socket, control: bool) -> None:
+        sock.settimeout(None)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with self._lock:
+            self._clients[sock] = control
+        threading.Thread(target=self._serve, args=(sock, control), daemon=True).start()
+
+    # -- one connection ----------------------------------------------------
+    def _serve(self, sock: socket.socket, control: bool) -> None:
         buffer = b''
         try:
             while True:
                 try:
-                    chunk = self.request.recv(65536)
+                    chunk = sock.recv(65536)
                 except OSError:
                     return
                 if not chunk:
@@ -670,58 +887,77 @@ class _ClientHandler(socketserver.BaseRequestHandler):
                 while b'\n' in buffer:
                     line, buffer = buffer.split(b'\n', 1)
                     text = line.decode('ascii', 'replace').strip()
-                    if not text:
-                        continue
-                    replies = server.instrument.handle(text, self.request)
-                    if not replies:
-                        continue
-                    if server.instrument.reply_delay and not text.upper().lstrip(':').startswith('EMUL'):
-                        time.sleep(server.instrument.reply_delay)
-                    try:
-                        self.request.sendall((';'.join(replies) + '\n').encode('ascii'))
-                    except OSError:
+                    if text and not self._answer(sock, text, control):
                         return
         finally:
-            server.unregister(self.request)
+            with self._lock:
+                self._clients.pop(sock, None)
+            sock.close()
 
+    def _answer(self, sock: socket.socket, text: str, control: bool) -> bool:
+        """Execute one line under the current fault; False when the connection is gone."""
+        instrument = self.instrument
+        vendor = text.upper().lstrip(':').startswith('EMUL')
+        mode = 'NONE' if control or vendor else instrument.fault_mode
+        if mode == 'HANG':
+            return True  # the instrument's parser is frozen: nothing executed, nothing said
+        replies = instrument.handle(text, sock, control=control)
+        if not replies or mode == 'MUTE':
+            return True
+        if mode == 'GARBAGE':
+            replies = [GARBAGE_REPLY]
+        delay = 0.0 if control or vendor else instrument.reply_delay
+        if mode == 'SLOW':
+            delay = max(delay, instrument.fault_reply_delay)
+        if delay:
+            time.sleep(delay)
+        try:
+            sock.sendall((';'.join(replies) + '\n').encode('ascii', 'replace'))
+        except OSError:
+            return False
+        return True
 
-class EmulatorServer(socketserver.ThreadingTCPServer):
-    allow_reuse_address = True
-    daemon_threads = True
+    # -- faults and bookkeeping --------------------------------------------
+    def fault_changed(self, mode: str) -> None:
+        """A fault began: DROP, REFUSE and HANG-free modes keep or cut the connections."""
+        if mode in ('DROP', 'REFUSE'):
+            self.disconnect_instrument_clients()
 
-    def __init__(self, address, instrument: Instrument):
-        super().__init__(address, _ClientHandler)
-        self.instrument = instrument
-        instrument.server = self
-        self._clients: set = set()
-        self._clients_lock = threading.Lock()
-
-    def register(self, sock) -> None:
-        with self._clients_lock:
-            self._clients.add(sock)
-
-    def unregister(self, sock) -> None:
-        with self._clients_lock:
-            self._clients.discard(sock)
-
-    def connection_count(self) -> int:
-        with self._clients_lock:
-            return len(self._clients)
-
-    def disconnect_others(self, keep) -> None:
-        with self._clients_lock:
-            others = [s for s in self._clients if s is not keep]
-        for sock in others:
+    def disconnect_instrument_clients(self) -> None:
+        with self._lock:
+            targets = [s for s, control in self._clients.items() if not control]
+        for sock in targets:
             try:
                 sock.shutdown(socket.SHUT_RDWR)
             except OSError:
                 pass
 
+    def connection_count(self) -> int:
+        """Open connections on the instrument port."""
+        with self._lock:
+            return sum(1 for control in self._clients.values() if not control)
+
+    def serve_forever(self) -> None:
+        """Accept on both ports, tick the instrument until `close()` or KeyboardInterrupt."""
+        for target in (self._accept_instrument, self._accept_control):
+            threading.Thread(target=target, daemon=True).start()
+        while not self._stop.is_set():
+            time.sleep(self.TICK_S)
+            with self.instrument.lock:
+                self.instrument.update(time.monotonic_ns())
+
+    def close(self) -> None:
+        self._stop.set()
+        for listener in (self._listener, self._control_listener):
+            if listener is not None:
+                listener.close()
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--host', default='127.0.0.1')
-    parser.add_argument('--port', type=int, default=0, help='TCP port, 0 for a free one')
+    parser.add_argument('--port', type=int, default=0, help='instrument TCP port, 0 for a free one')
+    parser.add_argument('--control-port', type=int, default=0, help='control TCP port, 0 for a free one')
     parser.add_argument('--channels', type=int, default=1)
     parser.add_argument('--voltage-rating', type=float, default=20.0, help='V (max programmable +2 %%)')
     parser.add_argument('--current-rating', type=float, default=5.0, help='A (max programmable +2 %%)')
@@ -730,20 +966,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     instrument = Instrument(args.channels, args.voltage_rating, args.current_rating,
                             args.load_resistance, args.model)
-    server = EmulatorServer((args.host, args.port), instrument)
+    server = EmulatorServer(args.host, args.port, args.control_port, instrument)
 
     def terminate(signum, frame):
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, terminate)
-    host, port = server.server_address[:2]
-    print(f'LISTENING {host} {port}', flush=True)
+    print(f'LISTENING {args.host} {server.port} {server.control_port}', flush=True)
     try:
-        server.serve_forever(poll_interval=0.05)
+        server.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
-        server.server_close()
+        server.close()
     return 0
 
 
@@ -751,13 +986,15 @@ class SupplyEmulator:
     """The emulator as a subprocess, for tests and benchmarks.
 
     `start()` launches it (port 0 = a free port the first time, the same
-    port again after `kill()`), `query`/`write` talk to it over a raw socket
-    of their own, `state()` returns the parsed `EMUL:STATE?`.
+    instrument port again after `kill()`), `query`/`write` talk to its control
+    port (never faulted, no I/O for the watchdog), `state()` returns the parsed
+    `EMUL:STATE?`, `fault()` and `inject_error()` inject faults.
     """
 
     def __init__(self, log_dir: os.PathLike, port: int = 0, extra_args: tuple[str, ...] = ()):
         self.log_dir = pathlib.Path(log_dir)
         self.port = port
+        self.control_port = 0
         self.extra_args = tuple(extra_args)
         self.process: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
@@ -781,7 +1018,7 @@ class SupplyEmulator:
         if not line.startswith('LISTENING'):
             self.kill()
             raise RuntimeError(f'supply emulator did not start (got {line!r})')
-        self.port = int(line.split()[2])
+        self.port, self.control_port = int(line.split()[2]), int(line.split()[3])
         return self
 
     def __enter__(self) -> 'SupplyEmulator':
@@ -792,7 +1029,7 @@ class SupplyEmulator:
 
     def _connection(self) -> socket.socket:
         if self._sock is None:
-            self._sock = socket.create_connection(('127.0.0.1', self.port), timeout=5.0)
+            self._sock = socket.create_connection(('127.0.0.1', self.control_port), timeout=5.0)
             self._buffer = b''
         return self._sock
 
@@ -815,6 +1052,24 @@ class SupplyEmulator:
 
     def state(self, channel: int = 1) -> dict:
         return json.loads(self.query(f'EMUL:STATE? (@{channel})'))
+
+    def fault(self, mode: str, seconds: float | None = None, reply_delay: float | None = None) -> float:
+        """Inject a fault on the instrument port (see EMUL:FAULT); returns its wall-clock start."""
+        args = [mode] + ([f'{seconds:g}'] if seconds is not None else [])
+        if reply_delay is not None:
+            args += ([] if seconds is not None else ['3600']) + [f'{reply_delay:g}']
+        started = time.time()
+        self.write('EMUL:FAULT ' + ','.join(args))
+        return started
+
+    def inject_error(self, header: str, code: int) -> None:
+        """Every command with this header fails with `code` (see EMUL:ERROR)."""
+        self.write(f'EMUL:ERROR {header},{code}')
+
+    def reset(self) -> None:
+        """*RST, empty error queue, no reply delay, no injected fault or error."""
+        self.write('EMUL:FAULT NONE;EMUL:ERROR NONE;EMUL:DELAY 0')
+        self.write('*RST;*CLS')
 
     def _drop_connection(self) -> None:
         if self._sock is not None:
