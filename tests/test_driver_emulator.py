@@ -184,6 +184,14 @@ def _instrument(supply, timeout=0.3) -> socket.socket:
     return socket.create_connection(('127.0.0.1', supply.port), timeout=timeout)
 
 
+def _connects(supply) -> bool:
+    try:
+        _instrument(supply).close()
+    except ConnectionRefusedError:
+        return False
+    return True
+
+
 def _ask(sock: socket.socket, command: str) -> bytes:
     sock.sendall(command.encode() + b'\n')
     return sock.recv(4096)
@@ -234,6 +242,7 @@ def test_refuse_and_drop_close_the_link_until_the_fault_ends(supply):
     with pytest.raises(ConnectionRefusedError):
         _instrument(supply).close()
     wait_for(lambda: supply.state()['fault_mode'] == 'NONE', 5, what='the fault to end')
+    wait_for(lambda: _connects(supply), 5, what='listening again')
     with _instrument(supply) as sock:
         assert _ask(sock, '*IDN?').startswith(b'Keysight')
     supply.fault('DROP', 0.5)
