@@ -18,6 +18,10 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pyvisa</exec_depend>
   <exec_depend>python3-pyvisa-py</exec_depend>
+  <!-- pyvisa-py's serial (ASRL) and USBTMC (USB) sessions -->
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-usb</exec_depend>
+  <exec_depend>capsubot_common</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -16,29 +16,41 @@ driver_node:
     # Time step of the schedule grid (s): the supply's 1 ms discretisation.
     step: 0.001
     # Limits checked before anything reaches the output. A command beyond
-    # them is rejected (supply_state.last_rejection says why).
+    # them is rejected (supply_state.last_rejection says why). At run time
+    # (ros2 param set) they can only be tightened.
     max_voltage: 20.0        # V, highest PWM amplitude U0
-    max_current: 2.0         # A, current limit programmed into the supply
+    max_current: 2.0         # A, current limit programmed into the supply (CURR)
+    # The supply's over-voltage protection (VOLT:PROT) = max_voltage + this (V).
+    ovp_margin: 0.5
     min_period: 0.01         # s
     max_period: 1.0          # s
-    # Watchdog: output to 0 V when no command arrives for this long (s); 0 disables.
+    # Command watchdog: no command for this long (s, 0.02..1) while the output
+    # is on latches the output off (the commander went silent); activate the
+    # driver again to re-arm. It can only be shortened at run time.
     command_timeout: 0.5
     # Earliest start of a new schedule after its command (s): time for the
-    # schedule to reach its executor (DDS, or the SCPI upload). On a real N6700
-    # over LAN a MEAS read-back takes ~20 ms with the default sense settings
-    # and blocks the link: use >= 0.03 there.
-    schedule_lead_time: 0.002
-    # Read-back of measured voltage/current and periodic supply_state (Hz).
+    # schedule to reach its executor (DDS to the simulator, or the SCPI upload;
+    # on a real N6700 over LAN a MEAS read-back takes ~20 ms and blocks the
+    # link). A schedule that starts late is logged as a warning.
+    schedule_lead_time: 0.03
+    # Read-back of measured voltage/current and periodic supply_state (Hz);
+    # it also keeps the instrument watchdog fed (>= 2 per watchdog delay).
     readback_rate: 5.0
     # The supply's own I/O watchdog (OUTP:PROT:WDOG): it turns the output off
-    # this many seconds after the last SCPI I/O if the driver dies; 0 = unarmed.
-    instrument_watchdog_delay: 1
+    # this many seconds (whole seconds on the N6700) after the last SCPI I/O
+    # if the driver, its host or the link dies. Mandatory with the scpi
+    # backend: 0 is refused unless unsafe_disable_instrument_watchdog is true.
+    instrument_watchdog_delay: 1.0
+    unsafe_disable_instrument_watchdog: false
     # Reconnection after a fault: first wait, doubled per failure up to the max (s).
     reconnect_initial_backoff: 0.2
     reconnect_max_backoff: 5.0
     # VISA session: I/O and open timeouts (s), terminations, query delay (s).
-    visa_timeout: 1.0
-    visa_open_timeout: 2.0
+    # 1/readback_rate + visa_timeout + query_delay must stay below
+    # instrument_watchdog_delay: a supply that stops answering is then off
+    # within the watchdog delay.
+    visa_timeout: 0.5
+    visa_open_timeout: 1.0
     read_termination: "\\n"
     write_termination: "\\n"
     query_delay: 0.0

@@ -1,24 +1,35 @@
 """Output backends: who executes the schedules the driver emits (no rclpy).
 
 - `SimBackend`: the schedule message itself is the output; the simulator
-  node executes /capsubot/schedule. Nothing to talk to, never faults.
+  node executes /capsubot/schedule. What the simulator reports back (its
+  diagnostics: a schedule rejected, late) is fed in with `observe_simulator`,
+  so a schedule the simulator refused is never reported as running.
 - `ScpiBackend`: a programmable supply over SCPI runs each schedule as a
   list (see scpi/profiles.py); the schedule is still published for
-  recording. All instrument I/O happens on a worker thread of its own, so
-  the ROS executor never blocks on the instrument.
+  recording. The first connection is made by `start()` in the caller's
+  thread, so a supply that cannot be reached or does not fit the limits
+  fails the driver's configure; afterwards all instrument I/O happens on a
+  worker thread of its own, so the ROS executor never blocks on it.
 
 The node calls `apply(event)` (non-blocking), polls `status()` and calls
 `close(timeout)` on the way out, which turns the output off.
+
+Faults are counted in `status().fault_count`, with `fault_kind` saying what
+happened: 'link' (connection lost), 'instrument' (the executor refused a
+command: SCPI error queue, simulator rejection), 'protection' (the output
+went off, or on, without the driver asking). The node decides what a fault
+means for the lifecycle (core safety model: see driver_node.py).
 """
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 import traceback
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, Mapping
 
 from .core import ScheduleEvent
 from .schedule import PwmSchedule
@@ -31,6 +42,10 @@ READBACK_GUARD_NS = 50_000_000
 # A trigger later than planned by more than this is remembered as the list's
 # phase offset, which the next change follows (so it never cuts a pulse).
 LATENESS_TOLERANCE_NS = 200_000
+# After a link fault with the output state unknown, the worker stays silent
+# for the instrument's watchdog delay plus this, so the supply turns its
+# output off by itself before any reconnection attempt can feed the watchdog.
+WATCHDOG_QUIET_MARGIN_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -50,9 +65,14 @@ class BackendStatus:
     fault: str = ''
     fault_count: int = 0
     last_fault: str = ''
+    fault_kind: str = ''
+    consecutive_errors: int = 0
     instrument_errors: tuple[str, ...] = field(default_factory=tuple)
     trigger_lateness: float = math.nan
+    late_schedules: int = 0
     reconnect_attempts: int = 0
+    output_known: bool = True
+    output_note: str = ''
 
 
 class OutputBackend(ABC):
@@ -62,7 +82,7 @@ class OutputBackend(ABC):
 
     @abstractmethod
     def start(self) -> None:
-        """Begin (connect, start worker threads)."""
+        """Begin (connect, start worker threads); raises when the output cannot be reached."""
 
     @abstractmethod
     def check(self, pwm: PwmSchedule) -> str:
@@ -71,6 +91,9 @@ class OutputBackend(ABC):
     @abstractmethod
     def apply(self, event: ScheduleEvent) -> None:
         """Execute `event` from its start time on; returns at once."""
+
+    def set_limits(self, max_voltage: float, max_current: float) -> None:
+        """New (tighter) limits to program into the output device, if it has any."""
 
     @abstractmethod
     def status(self) -> BackendStatus:
@@ -81,8 +104,12 @@ class OutputBackend(ABC):
         """Turn the output off and release the instrument; True when the off state is confirmed."""
 
 
+_SIM_REJECTION = re.compile(r'^schedule (\d+) rejected: (.*)$', re.S)
+_SIM_LATE = re.compile(r'^schedule (\d+) late: (.*)$', re.S)
+
+
 class SimBackend(OutputBackend):
-    """The simulator executes /capsubot/schedule; the backend only remembers the last event."""
+    """The simulator executes /capsubot/schedule; it reports back through its diagnostics."""
 
     name = 'sim'
 
@@ -91,6 +118,7 @@ class SimBackend(OutputBackend):
                                      identity='capsubot simulator (executes the schedule topic)',
                                      connected=True)
         self._lock = threading.Lock()
+        self._reported = {'rejected': 0, 'late': 0}  # highest sequence reported per kind
 
     def start(self) -> None:
         return None
@@ -102,6 +130,33 @@ class SimBackend(OutputBackend):
         with self._lock:
             self._status = replace(self._status, output_enabled=event.output_on,
                                    running=event.output_on, applied_sequence=event.sequence)
+
+    def observe_simulator(self, values: Mapping[str, str]) -> None:
+        """The simulator's diagnostic values: a rejection of the applied schedule is a fault
+        (output off, fault_kind 'instrument'); an accepted one clears the error count."""
+        with self._lock:
+            status = self._status
+            applied = status.applied_sequence
+            rejection = _SIM_REJECTION.match(values.get('last_rejection', ''))
+            if rejection and int(rejection.group(1)) == applied > self._reported['rejected']:
+                self._reported['rejected'] = applied
+                reason = f'simulator rejected schedule {applied}: {rejection.group(2)}'
+                self._status = replace(
+                    status, output_enabled=False, running=False, fault=reason, last_fault=reason,
+                    fault_kind='instrument', fault_count=status.fault_count + 1,
+                    consecutive_errors=status.consecutive_errors + 1,
+                    instrument_errors=(status.instrument_errors + (reason,))[-10:])
+                return
+            late = _SIM_LATE.match(values.get('last_late', ''))
+            if late and int(late.group(1)) == applied > self._reported['late']:
+                self._reported['late'] = applied
+                self._status = replace(status, late_schedules=status.late_schedules + 1)
+                status = self._status
+            pending = {int(item.split('@')[0]) for item in values.get('pending', '').split()
+                       if item.split('@')[0].isdigit()}
+            active = values.get('active_sequence', '')
+            if applied and (applied in pending or active == str(applied)):
+                self._status = replace(status, fault='', consecutive_errors=0)
 
     def status(self) -> BackendStatus:
         with self._lock:
@@ -116,11 +171,16 @@ class SimBackend(OutputBackend):
 class ScpiBackend(OutputBackend):
     """A supply over SCPI, driven from a worker thread.
 
-    Faults (ConnectionFault, or an instrument error after a configuration)
-    drop the pending schedule and mark the output off; the link is reopened
-    with exponential back-off (`reconnect_initial` doubling up to
-    `reconnect_max`, seconds) and every (re)connection first forces the
-    output off (profile.connect_safe). Times of events are wall-clock
+    Link faults (ConnectionFault) drop the pending schedule and are followed
+    at once by a best-effort output off on a fresh connection
+    (profile.emergency_off). When that does not confirm the output off, the
+    worker stays silent for the instrument's watchdog delay plus a margin, so
+    the supply's own watchdog turns the output off, and only then reconnects;
+    reconnection attempts back off exponentially (`reconnect_initial`
+    doubling up to `reconnect_max`, seconds) and every (re)connection first
+    forces the output off (profile.connect_safe). Instrument errors turn the
+    output off; read-backs that show the output off (or on) without the
+    driver asking are 'protection' faults. Times of events are wall-clock
     nanoseconds (`clock_ns`, the ROS clock without simulated time).
     """
 
@@ -129,7 +189,8 @@ class ScpiBackend(OutputBackend):
     def __init__(self, transport, profile: SupplyProfile, setup: SupplySetup, *,
                  readback_period: float, reconnect_initial: float = 0.2,
                  reconnect_max: float = 5.0, clock_ns: Callable[[], int] = time.time_ns,
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None,
+                 warn: Callable[[str], None] | None = None):
         if not readback_period > 0.0:
             raise ValueError(f'readback period must be > 0 s, got {readback_period!r}')
         if not 0.0 < reconnect_initial <= reconnect_max:
@@ -143,11 +204,13 @@ class ScpiBackend(OutputBackend):
         self.reconnect_max = reconnect_max
         self.clock_ns = clock_ns
         self.log = log or (lambda message: None)
+        self.warn = warn or self.log
         resource = getattr(getattr(transport, 'settings', None), 'resource', '')
         self._status = BackendStatus(backend=self.name, resource=resource)
         self._status_lock = threading.Lock()
         self._cond = threading.Condition()
         self._desired: ScheduleEvent | None = None
+        self._limits_pending: tuple[float, float] | None = None
         self._closing = False
         self._off_confirmed = False
         self._thread: threading.Thread | None = None
@@ -155,15 +218,27 @@ class ScpiBackend(OutputBackend):
         self._connected = False
         self._applied: ScheduleEvent | None = None
         self._running: PwmSchedule | None = None
-        self._output_on = False
+        self._output_on = False      # what the driver last commanded
+        self._possibly_on = False    # conservative: a load or the list may have the output on
         self._phase_offset_ns = 0
         self._backoff = reconnect_initial
         self._backoff_used = reconnect_initial
-        self._next_attempt_ns = 0
+        self._next_attempt_mono = 0
         self._next_readback_ns = 0
 
     # -- interface -------------------------------------------------------
     def start(self) -> None:
+        """Connect in the caller's thread (raises ConnectionFault or InstrumentError), then
+        start the worker."""
+        self._update(reconnect_attempts=1)
+        try:
+            self.transport.open()
+            identity = self.profile.connect_safe(self.setup)
+        except (ConnectionFault, InstrumentError):
+            self.transport.close()
+            self._update(connected=False)
+            raise
+        self._connected_as(identity)
         self._thread = threading.Thread(target=self._run, name='scpi-backend', daemon=True)
         self._thread.start()
 
@@ -175,6 +250,12 @@ class ScpiBackend(OutputBackend):
             self._desired = event
             self._cond.notify_all()
 
+    def set_limits(self, max_voltage: float, max_current: float) -> None:
+        with self._cond:
+            self.setup = replace(self.setup, max_voltage=max_voltage, max_current=max_current)
+            self._limits_pending = (max_voltage, max_current)
+            self._cond.notify_all()
+
     def status(self) -> BackendStatus:
         with self._status_lock:
             return self._status
@@ -183,10 +264,11 @@ class ScpiBackend(OutputBackend):
         with self._cond:
             self._closing = True
             self._cond.notify_all()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            if self._thread.is_alive():
-                return False
+        if self._thread is None:
+            return self._off_confirmed
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            return False
         return self._off_confirmed
 
     # -- worker ----------------------------------------------------------
@@ -213,12 +295,19 @@ class ScpiBackend(OutputBackend):
                 self._connection_lost(f'unexpected {type(error).__name__}: {error}')
         self._final_off()
 
-    def _try_connect(self) -> None:
-        now = self.clock_ns()
-        if now < self._next_attempt_ns:
+    def _sleep_until_mono(self, target_ns: int) -> bool:
+        """Wait (interruptibly by close) until monotonic `target_ns`; False when closing."""
+        while True:
             with self._cond:
-                if not self._closing:
-                    self._cond.wait((self._next_attempt_ns - now) / 1e9)
+                if self._closing:
+                    return False
+                remaining = target_ns - time.monotonic_ns()
+                if remaining <= 0:
+                    return True
+                self._cond.wait(remaining / 1e9)
+
+    def _try_connect(self) -> None:
+        if not self._sleep_until_mono(self._next_attempt_mono):
             return
         attempts = self.status().reconnect_attempts + 1
         self._update(reconnect_attempts=attempts)
@@ -232,8 +321,13 @@ class ScpiBackend(OutputBackend):
             self.log(f'connect to {self.status().resource} failed ({error}); '
                      f'next try in {self._backoff_used:.2f} s')
             return
+        self._connected_as(identity)
+        self.log(f'connected to {identity} (output forced off)')
+
+    def _connected_as(self, identity: str) -> None:
         self._connected = True
         self._output_on = False
+        self._possibly_on = False
         self._running = None
         self._phase_offset_ns = 0
         self._backoff = self.reconnect_initial
@@ -242,17 +336,19 @@ class ScpiBackend(OutputBackend):
             if desired is not None and desired.pwm is not None:
                 self._desired = None  # a schedule from before the fault never resumes by itself
             self._applied = self._desired
+            self._limits_pending = None  # connect_safe programmed the current limits
         self._next_readback_ns = 0
         self._update(connected=True, identity=identity, fault='', output_enabled=False,
-                     running=False, reconnect_attempts=0)
-        self.log(f'connected to {identity} (output forced off)')
+                     running=False, reconnect_attempts=0, output_known=True,
+                     output_note='off (forced off on connection)')
 
     def _schedule_reconnect(self) -> None:
         self._backoff_used = self._backoff
-        self._next_attempt_ns = self.clock_ns() + round(self._backoff * 1e9)
+        self._next_attempt_mono = time.monotonic_ns() + round(self._backoff * 1e9)
         self._backoff = min(2.0 * self._backoff, self.reconnect_max)
 
     def _connection_lost(self, reason: str) -> None:
+        """Output off on a fresh connection if possible, else let the instrument's watchdog expire."""
         self.transport.close()
         self._connected = False
         self._running = None
@@ -260,12 +356,45 @@ class ScpiBackend(OutputBackend):
         with self._cond:
             self._desired = None
             self._applied = None
-        self._schedule_reconnect()
         status = self.status()
         self._update(connected=False, output_enabled=False, running=False, fault=reason,
-                     last_fault=reason, fault_count=status.fault_count + 1,
+                     last_fault=reason, fault_kind='link', fault_count=status.fault_count + 1,
                      measured_voltage=math.nan, measured_current=math.nan)
-        self.log(f'connection fault: {reason}; reconnecting in {self._backoff_used:.2f} s')
+        self.log(f'connection fault: {reason}')
+        if self._possibly_on and not self._best_effort_off():
+            delay = self.setup.watchdog_delay
+            if delay > 0:
+                quiet = delay + WATCHDOG_QUIET_MARGIN_S
+                last_io = self.transport.last_io_ns or time.monotonic_ns()
+                self._next_attempt_mono = last_io + round(quiet * 1e9)
+                self._backoff = self.reconnect_initial
+                note = (f'unknown: no I/O for {quiet:.1f} s so that the supply\'s own watchdog '
+                        f'({delay:g} s) turns it off, then reconnecting')
+                self._update(output_known=False, output_note=note)
+                self.warn(f'output state {note}')
+                self._possibly_on = False  # after the quiet time the watchdog has latched it off
+                return
+            self._update(output_known=False, output_note='unknown (instrument watchdog not armed)')
+            self.warn('output state unknown and the instrument watchdog is not armed '
+                      '(unsafe_disable_instrument_watchdog): check the supply')
+        self._schedule_reconnect()
+        self.log(f'reconnecting in {self._backoff_used:.2f} s')
+
+    def _best_effort_off(self) -> bool:
+        """Off commands on a fresh session; True when the instrument confirmed the output off."""
+        try:
+            self.transport.open()
+            confirmed = self.profile.emergency_off()
+        except (ConnectionFault, InstrumentError) as error:
+            self.log(f'best-effort output off failed: {error}')
+            confirmed = False
+        finally:
+            self.transport.close()
+        if confirmed:
+            self._possibly_on = False
+            self._update(output_known=True, output_note='off (confirmed on a fresh connection)')
+            self.log('output off confirmed on a fresh connection')
+        return confirmed
 
     def _instrument_error(self, error: InstrumentError) -> None:
         reason = str(error)
@@ -276,36 +405,54 @@ class ScpiBackend(OutputBackend):
         self._applied = None
         try:
             self.profile.stop()
+            self._possibly_on = False
         except ConnectionFault as fault:
+            self._record_fault(reason, 'instrument', count_error=True)
             self._connection_lost(str(fault))
+            return
         except InstrumentError as stop_error:
             self.log(f'{stop_error} (while turning the output off)')
         self._output_on = False
+        self._record_fault(reason, 'instrument', count_error=True)
+
+    def _record_fault(self, reason: str, kind: str, count_error: bool = False) -> None:
         status = self.status()
-        errors = (status.instrument_errors + (reason,))[-10:]
+        errors = status.instrument_errors + ((reason,) if kind == 'instrument' else ())
         self._update(output_enabled=False, running=False, fault=reason, last_fault=reason,
-                     fault_count=status.fault_count + 1, instrument_errors=errors)
+                     fault_kind=kind, fault_count=status.fault_count + 1,
+                     consecutive_errors=status.consecutive_errors + (1 if count_error else 0),
+                     instrument_errors=errors[-10:])
 
     def _service(self) -> None:
         with self._cond:
             desired = self._desired
+            limits, self._limits_pending = self._limits_pending, None
         if desired is not None and desired is not self._applied:
             if desired.pwm is None:
                 self.profile.stop()
                 self._running = None
                 self._output_on = False
+                self._possibly_on = False
                 self._applied = desired
                 self._update(output_enabled=False, running=False,
                              applied_sequence=desired.sequence)
             else:
                 self._change(desired)
+            if limits is not None:
+                with self._cond:
+                    self._limits_pending = self._limits_pending or limits
+            return
+        if limits is not None:
+            self.profile.set_limits(limits[0], limits[1], self.setup.ovp_margin)
+            self.log(f'limits programmed: CURR {limits[1]:g} A, VOLT:PROT '
+                     f'{limits[0] + self.setup.ovp_margin:g} V')
             return
         now = self.clock_ns()
         if now >= self._next_readback_ns:
             self._read_back()
             now = self.clock_ns()
         with self._cond:
-            if self._desired is desired and not self._closing:
+            if self._desired is desired and not self._closing and self._limits_pending is None:
                 self._cond.wait(max(0, self._next_readback_ns - now) / 1e9)
 
     def _read_back(self) -> None:
@@ -316,6 +463,20 @@ class ScpiBackend(OutputBackend):
                      running=readback.list_running and not readback.output_disabled
                      and self._output_on,
                      output_enabled=self._output_on and not readback.output_disabled)
+        if self._output_on == (not readback.output_disabled):
+            return
+        reason = ('the supply turned its output off by itself (protection: over-voltage, '
+                  'over-current, watchdog or front panel)' if self._output_on else
+                  'the supply output is on although the driver commanded it off')
+        self.warn(f'{reason}; turning the output off')
+        with self._cond:
+            self._desired = None
+        self._running = None
+        self._applied = None
+        self.profile.stop()
+        self._output_on = False
+        self._possibly_on = False
+        self._record_fault(reason, 'protection')
 
     def _wait_until(self, target_ns: int, event: ScheduleEvent) -> bool:
         """Sleep until `target_ns`, reading back when due; False when superseded or closing."""
@@ -358,6 +519,7 @@ class ScpiBackend(OutputBackend):
             trigger_at = event.start_ns
         if not self._wait_until(prepare_at, event):
             return
+        self._possibly_on = True
         self.profile.load(pwm, output_on=self._output_on)
         self._running = None
         self._output_on = True
@@ -369,20 +531,31 @@ class ScpiBackend(OutputBackend):
         self._phase_offset_ns = lateness if lateness > LATENESS_TOLERANCE_NS else 0
         self._running = pwm
         self._applied = event
-        self._update(running=True, applied_sequence=event.sequence, trigger_lateness=lateness / 1e9)
+        late = self.status().late_schedules + (1 if lateness > LATENESS_TOLERANCE_NS else 0)
+        self._update(running=True, applied_sequence=event.sequence, trigger_lateness=lateness / 1e9,
+                     late_schedules=late, consecutive_errors=0, fault='')
         self._next_readback_ns = max(self._next_readback_ns, self.clock_ns() + READBACK_GUARD_NS)
 
     def _final_off(self) -> None:
+        """Output off (on a fresh session if the link is down); disarm the watchdog once off."""
         try:
             if not self._connected:
                 self.transport.open()
-                self.profile.connect_safe(self.setup)
+                if not self.profile.emergency_off():
+                    raise ConnectionFault('the supply did not confirm its output off')
             else:
                 self.profile.stop()
             self._off_confirmed = True
+            self.profile.disarm_watchdog()
         except (ConnectionFault, InstrumentError) as error:
-            self.log(f'could not confirm the output off on close: {error}')
+            if self._off_confirmed:
+                self.log(f'output off, but the I/O watchdog could not be disarmed: {error}')
+            else:
+                self.log(f'could not confirm the output off on close: {error}')
         finally:
             self.transport.close()
             self._connected = False
-            self._update(connected=False, output_enabled=False, running=False)
+            self._update(connected=False, output_enabled=False, running=False,
+                         output_known=self._off_confirmed,
+                         output_note='off (confirmed on close)' if self._off_confirmed else
+                         'unknown: not confirmed on close')

@@ -16,7 +16,14 @@ Rules:
 - Stops (zero amplitude, watchdog, deactivate, fault...) are immediate:
   they start at `now` and supersede any schedule that has not started.
 - Only accepted commands feed the watchdog: a stream of invalid commands
-  does not keep the output alive.
+  does not keep the output alive. The watchdog cannot be disabled
+  (command_timeout > 0).
+- A non-zero amplitude below MIN_AMPLITUDE (1 mV) is rejected: it is no
+  voltage a supply can program, and 0 is the way to stop.
+- `last_rejection` describes the latest command: empty once a command is
+  accepted again.
+- At run time limits only tighten (`Limits.loosening`); the node refuses
+  the rest.
 """
 from __future__ import annotations
 
@@ -25,6 +32,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 from .schedule import PwmSchedule, next_boundary_ns, quantise, seconds_to_ns
+
+MIN_AMPLITUDE = 0.001  # V: the smallest non-zero amplitude accepted
 
 
 class CommandRejected(ValueError):
@@ -47,6 +56,16 @@ class Limits:
         if not (math.isfinite(self.max_period) and self.max_period >= self.min_period):
             raise ValueError(f'max_period ({self.max_period!r} s) must be >= '
                              f'min_period ({self.min_period!r} s)')
+
+    def loosening(self, new: 'Limits') -> str:
+        """How `new` loosens these limits ('' when it only keeps or tightens them)."""
+        if new.max_voltage > self.max_voltage:
+            return f'max_voltage {new.max_voltage:g} V is above the current {self.max_voltage:g} V'
+        if new.min_period < self.min_period:
+            return f'min_period {new.min_period:g} s is below the current {self.min_period:g} s'
+        if new.max_period > self.max_period:
+            return f'max_period {new.max_period:g} s is above the current {self.max_period:g} s'
+        return ''
 
     def violation(self, pwm: PwmSchedule) -> str:
         """Why `pwm` breaks these limits, or '' when it does not."""
@@ -88,6 +107,9 @@ class DriverCore:
         self.output_check = output_check
         self.lead_time = self._checked_seconds('schedule_lead_time', lead_time)
         self.command_timeout = self._checked_seconds('command_timeout', command_timeout)
+        if self.command_timeout <= 0.0:
+            raise ValueError(f'command_timeout must be > 0 s (the command watchdog cannot be '
+                             f'disabled), got {command_timeout!r}')
         if first_sequence < 1:
             raise ValueError(f'first_sequence must be >= 1, got {first_sequence}')
         self.sequence = first_sequence - 1
@@ -129,7 +151,11 @@ class DriverCore:
                 raise CommandRejected(f'amplitude must be a finite voltage >= 0 V, got {amplitude!r}')
             if amplitude == 0.0:
                 self._last_command_ns = now_ns
+                self.last_rejection = ''
                 return self.stop('stop', now_ns)
+            if amplitude < MIN_AMPLITUDE:
+                raise CommandRejected(f'amplitude {amplitude:g} V is below {MIN_AMPLITUDE:g} V, '
+                                      'the smallest non-zero amplitude; send 0 to stop')
             try:
                 pwm = quantise(period, duty, amplitude, self.step)
             except ValueError as error:
@@ -143,6 +169,7 @@ class DriverCore:
             self.last_rejection = str(rejection)
             raise
         self._last_command_ns = now_ns
+        self.last_rejection = ''
         latest = self.latest
         if latest is not None and pwm.same_output(latest.pwm):
             return None
@@ -173,14 +200,14 @@ class DriverCore:
         return self._emit(now_ns, now_ns, None, reason)
 
     def check_watchdog(self, now_ns: int) -> ScheduleEvent | None:
-        """Stop the output when no command was accepted for `command_timeout` (0 disables)."""
+        """Stop the output when no command was accepted for `command_timeout`."""
         latest = self.latest
         if latest is None or latest.pwm is None:
             return None
         if now_ns < latest.stamp_ns:
             return self.stop('clock', now_ns,
                              f'clock jumped back {(latest.stamp_ns - now_ns) / 1e9:.3f} s')
-        if self.command_timeout <= 0.0 or self._last_command_ns is None:
+        if self._last_command_ns is None:
             return None
         if now_ns - self._last_command_ns > seconds_to_ns(self.command_timeout):
             return self.stop('watchdog', now_ns,

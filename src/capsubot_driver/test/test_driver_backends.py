@@ -2,9 +2,11 @@
 import threading
 import time
 
-from capsubot_driver.backends import ScpiBackend, SimBackend
+import pytest
+
+from capsubot_driver.backends import WATCHDOG_QUIET_MARGIN_S, ScpiBackend, SimBackend
 from capsubot_driver.core import DriverCore, Limits
-from capsubot_driver.scpi.profiles import Readback, SupplySetup
+from capsubot_driver.scpi.profiles import InstrumentError, Readback, SupplySetup
 from capsubot_driver.scpi.transport import ConnectionFault
 
 
@@ -12,11 +14,15 @@ class FakeTransport:
     def __init__(self):
         self.opened = 0
         self.refuse = False
+        self.last_io_ns = 0
+        self.opens: list[int] = []
 
     def open(self):
+        self.opens.append(time.monotonic_ns())
         if self.refuse:
             raise ConnectionFault('refused')
         self.opened += 1
+        self.last_io_ns = time.monotonic_ns()
 
     def close(self):
         pass
@@ -28,6 +34,11 @@ class FakeProfile:
     def __init__(self):
         self.log: list[tuple[int, str, object]] = []
         self.fail_next_readback = False
+        self.readback_disabled = False
+        self.confirm_off = True
+        self.load_error: str = ''
+        self.connect_error: Exception | None = None
+        self.output = False  # what the fake supply's output does
         self.lock = threading.Lock()
 
     def _record(self, action, detail=None):
@@ -41,25 +52,48 @@ class FakeProfile:
     def check_pwm(self, pwm):
         return ''
 
+    def watchdog_problem(self, delay):
+        return ''
+
     def connect_safe(self, setup):
         self._record('connect_safe')
+        self.output = False
+        if self.connect_error is not None:
+            raise self.connect_error
         return 'Fake,Supply,0,1'
+
+    def set_limits(self, max_voltage, max_current, ovp_margin):
+        self._record('set_limits', (max_voltage, max_current, ovp_margin))
+
+    def emergency_off(self):
+        self._record('emergency_off')
+        if not self.confirm_off:
+            raise ConnectionFault('no reply to OUTP?')
+        return True
+
+    def disarm_watchdog(self):
+        self._record('disarm_watchdog')
 
     def load(self, pwm, output_on):
         self._record('load', pwm)
+        self.output = True
+        if self.load_error:
+            raise InstrumentError(self.load_error)
 
     def trigger(self):
         self._record('trigger')
 
     def stop(self):
         self._record('stop')
+        self.output = False
 
     def read_back(self):
         if self.fail_next_readback:
             self.fail_next_readback = False
             raise ConnectionFault('peer gone')
-        return Readback(voltage=1.0, current=0.1, current_limited=False, list_running=True,
-                        output_disabled=False)
+        on = self.output and not self.readback_disabled
+        return Readback(voltage=1.0 if on else 0.0, current=0.1 if on else 0.0,
+                        current_limited=False, list_running=on, output_disabled=not on)
 
 
 def wait_until(predicate, timeout=5.0):
@@ -71,10 +105,10 @@ def wait_until(predicate, timeout=5.0):
     raise AssertionError('condition not reached')
 
 
-def make_backend():
+def make_backend(watchdog_delay=1.0):
     profile, transport = FakeProfile(), FakeTransport()
-    backend = ScpiBackend(transport, profile, SupplySetup(1, 20.0, 2.0, 1), readback_period=0.05,
-                          reconnect_initial=0.05, reconnect_max=0.1)
+    backend = ScpiBackend(transport, profile, SupplySetup(1, 20.0, 2.0, watchdog_delay),
+                          readback_period=0.05, reconnect_initial=0.05, reconnect_max=0.1)
     backend.start()
     wait_until(lambda: backend.status().connected)
     return backend, profile, transport
@@ -82,7 +116,7 @@ def make_backend():
 
 def test_a_change_is_loaded_in_the_old_off_time_and_triggered_on_the_boundary():
     backend, profile, _ = make_backend()
-    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=0.0)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
     try:
         first = core.command(0.06, 0.5, 10.0, time.time_ns())
         backend.apply(first)
@@ -102,12 +136,12 @@ def test_a_change_is_loaded_in_the_old_off_time_and_triggered_on_the_boundary():
         assert backend.status().applied_sequence == second.sequence and backend.status().running
     finally:
         assert backend.close(2.0)
-    assert profile.actions()[-1] == 'stop'
+    assert profile.actions()[-2:] == ['stop', 'disarm_watchdog']  # off, then the watchdog is idle
 
 
 def test_a_stop_supersedes_a_pending_change_before_its_trigger():
     backend, profile, _ = make_backend()
-    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.2, command_timeout=0.0)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.2, command_timeout=10.0)
     try:
         backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
         backend.apply(core.stop('stop', time.time_ns()))
@@ -121,15 +155,17 @@ def test_a_stop_supersedes_a_pending_change_before_its_trigger():
 
 def test_a_fault_drops_the_schedule_and_reconnection_forces_the_output_off():
     backend, profile, transport = make_backend()
-    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=0.0)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
     try:
         backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
         wait_until(lambda: 'trigger' in profile.actions())
-        transport.refuse = True
         profile.fail_next_readback = True
         wait_until(lambda: backend.status().fault_count == 1)
         status = backend.status()
         assert not status.connected and status.last_fault == 'peer gone' and not status.running
+        assert status.fault_kind == 'link' and status.output_known
+        assert profile.actions()[-1] == 'emergency_off'  # at once, on a fresh connection
+        transport.refuse = True
         time.sleep(0.2)  # a few refused attempts with back-off
         transport.refuse = False
         wait_until(lambda: backend.status().connected)
@@ -142,7 +178,105 @@ def test_a_fault_drops_the_schedule_and_reconnection_forces_the_output_off():
 
 def test_sim_backend_mirrors_the_last_event():
     backend = SimBackend()
-    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=0.0)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
     backend.apply(core.command(0.06, 0.5, 10.0, 1_000))
     assert backend.status().running and backend.status().connected
     assert backend.close(0.1) and not backend.status().output_enabled
+
+
+def test_with_the_output_state_unknown_nothing_is_sent_until_the_watchdog_expired():
+    backend, profile, transport = make_backend(watchdog_delay=0.3)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    try:
+        backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
+        wait_until(lambda: 'trigger' in profile.actions())
+        profile.confirm_off = False
+        profile.fail_next_readback = True
+        wait_until(lambda: backend.status().fault_count == 1)
+        assert not backend.status().output_known
+        last_io = transport.last_io_ns
+        opens_before = len(transport.opens)
+        profile.confirm_off = True
+        wait_until(lambda: backend.status().connected, timeout=5.0)
+        first_retry = transport.opens[opens_before]
+        assert (first_retry - last_io) / 1e9 >= 0.3 + WATCHDOG_QUIET_MARGIN_S - 0.01
+        assert backend.status().output_known
+    finally:
+        backend.close(2.0)
+
+
+def test_the_supply_turning_its_output_off_by_itself_is_a_protection_fault():
+    backend, profile, _ = make_backend()
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    try:
+        backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
+        wait_until(lambda: 'trigger' in profile.actions())
+        profile.readback_disabled = True
+        wait_until(lambda: backend.status().fault_count == 1)
+        status = backend.status()
+        assert status.fault_kind == 'protection' and 'by itself' in status.last_fault
+        assert not status.running and profile.actions()[-1] == 'stop' and status.connected
+    finally:
+        backend.close(2.0)
+
+
+def test_instrument_errors_are_counted_in_a_row_and_a_good_trigger_resets_the_count():
+    backend, profile, _ = make_backend()
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    try:
+        profile.load_error = 'instrument error after loading the list: -222,"Data out of range"'
+        for expected in (1, 2):
+            backend.apply(core.force_off('fault', time.time_ns()))
+            backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
+            wait_until(lambda e=expected: backend.status().consecutive_errors == e)
+        assert backend.status().fault_kind == 'instrument' and profile.actions()[-1] == 'stop'
+        profile.load_error = ''
+        backend.apply(core.force_off('fault', time.time_ns()))
+        backend.apply(core.command(0.06, 0.5, 10.0, time.time_ns()))
+        wait_until(lambda: backend.status().running)
+        assert backend.status().consecutive_errors == 0
+    finally:
+        backend.close(2.0)
+
+
+def test_tighter_limits_are_programmed_into_the_supply():
+    backend, profile, _ = make_backend()
+    try:
+        backend.set_limits(12.0, 1.0)
+        wait_until(lambda: 'set_limits' in profile.actions())
+        assert [d for _, a, d in profile.log if a == 'set_limits'] == [(12.0, 1.0, 0.5)]
+    finally:
+        backend.close(2.0)
+
+
+def test_start_raises_when_the_supply_cannot_be_reached_or_refuses_the_limits():
+    profile, transport = FakeProfile(), FakeTransport()
+    transport.refuse = True
+    backend = ScpiBackend(transport, profile, SupplySetup(1, 20.0, 2.0, 1.0), readback_period=0.05)
+    with pytest.raises(ConnectionFault, match='refused'):
+        backend.start()
+    transport.refuse = False
+    profile.connect_error = InstrumentError('max_voltage 30 V above the rating')
+    with pytest.raises(InstrumentError, match='rating'):
+        backend.start()
+    assert not backend.status().connected
+
+
+def test_sim_backend_reports_a_schedule_the_simulator_rejected():
+    backend = SimBackend()
+    core = DriverCore(0.001, Limits(60.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    event = core.command(0.06, 0.5, 50.0, 1_000)
+    backend.apply(event)
+    backend.observe_simulator({'last_rejection': f'schedule {event.sequence} rejected: 50 V above '
+                                                  'max_voltage 20 V', 'pending': ''})
+    status = backend.status()
+    assert not status.running and not status.output_enabled
+    assert status.fault_kind == 'instrument' and status.fault_count == 1
+    assert 'simulator rejected schedule' in status.fault and status.consecutive_errors == 1
+    backend.observe_simulator({'last_rejection': f'schedule {event.sequence} rejected: x'})
+    assert backend.status().fault_count == 1  # reported once
+    accepted = core.command(0.06, 0.5, 10.0, 2_000)
+    backend.apply(accepted)
+    backend.observe_simulator({'last_rejection': f'schedule {event.sequence} rejected: x',
+                               'pending': f'{accepted.sequence}@1.0'})
+    assert backend.status().running and backend.status().consecutive_errors == 0

@@ -98,10 +98,37 @@ def test_rejected_commands_do_not_feed_the_watchdog():
     assert core.check_watchdog(T0 + 501 * MS).reason == 'watchdog'
 
 
-def test_zero_command_timeout_disables_the_watchdog():
-    core = make_core(command_timeout=0.0)
-    core.command(0.06, 0.7, 12.0, T0)
-    assert core.check_watchdog(T0 + 3600 * 1000 * MS) is None
+def test_the_command_watchdog_cannot_be_disabled():
+    with pytest.raises(ValueError, match='command_timeout must be > 0 s'):
+        make_core(command_timeout=0.0)
+
+
+def test_a_tiny_amplitude_is_rejected_and_zero_stops():
+    core = make_core()
+    with pytest.raises(CommandRejected, match=r'amplitude 4\.94066e-324 V is below 0\.001 V'):
+        core.command(0.06, 0.7, 5e-324, T0)
+    assert core.latest is None
+    assert core.command(0.06, 0.7, 0.0, T0).pwm is None and core.last_rejection == ''
+
+
+def test_last_rejection_clears_when_a_command_is_accepted():
+    core = make_core()
+    with pytest.raises(CommandRejected):
+        core.command(0.06, 0.7, 99.0, T0)
+    assert 'max_voltage' in core.last_rejection
+    core.command(0.06, 0.7, 12.0, T0 + MS)
+    assert core.last_rejection == ''
+
+
+@pytest.mark.parametrize('new, loosens', [
+    (Limits(10.0, 0.02, 0.5), ''),
+    (Limits(20.0, 0.01, 1.0), ''),
+    (Limits(25.0, 0.01, 1.0), 'max_voltage 25 V is above the current 20 V'),
+    (Limits(20.0, 0.005, 1.0), 'min_period 0.005 s is below the current 0.01 s'),
+    (Limits(20.0, 0.01, 2.0), 'max_period 2 s is above the current 1 s'),
+])
+def test_limits_say_how_new_ones_loosen_them(new, loosens):
+    assert Limits(20.0, 0.01, 1.0).loosening(new) == loosens
 
 
 def test_zero_amplitude_stops_immediately_with_any_period_and_duty():

@@ -13,7 +13,8 @@ class FakeIO:
     def __init__(self, replies=None, errors=None):
         self.sent: list[str] = []
         self.replies = {'*IDN?': 'Keysight Technologies,N6700C,MY1,D.01', 'VOLT? MAX,(@2)': '20.4',
-                        'CURR? MAX,(@2)': '5.1', **(replies or {})}
+                        'CURR? MAX,(@2)': '5.1', 'VOLT:PROT? MAX,(@2)': '24.5',
+                        'OUTP? (@2)': '0', **(replies or {})}
         self.errors = list(errors or [])
         self.failed = ''
 
@@ -46,6 +47,8 @@ def test_connect_forces_the_output_off_before_programming_limits_and_watchdog():
     sent = io.commands()
     assert sent.index('OUTP OFF,(@2)') < sent.index('CURR 1.5,(@2)')
     assert sent.index('ABOR:TRAN (@2)') < sent.index('OUTP OFF,(@2)')
+    assert sent.index('OUTP OFF,(@2)') < sent.index('VOLT:PROT 20.5,(@2)') < sent.index(
+        'OUTP:PROT:CLE (@2)')
     for command in ('*CLS', 'VOLT 0,(@2)', 'TRIG:TRAN:SOUR BUS,(@2)', 'OUTP:PROT:WDOG:DEL 1',
                     'OUTP:PROT:WDOG ON', 'OUTP:PROT:CLE (@2)', 'LIST:TERM:LAST OFF,(@2)'):
         assert command in sent
@@ -56,6 +59,34 @@ def test_connect_refuses_limits_beyond_the_rating():
     io = FakeIO(replies={'VOLT? MAX,(@2)': '8.16'})
     with pytest.raises(InstrumentError, match='max_voltage 20 V above the rating of channel 2: 8.16 V'):
         KeysightN6700(io, channel=2).connect_safe(SETUP)
+
+
+def test_connect_refuses_an_over_voltage_protection_beyond_its_range():
+    io = FakeIO(replies={'VOLT:PROT? MAX,(@2)': '20.2'})
+    with pytest.raises(InstrumentError, match='max_voltage \\+ ovp_margin = 20.5 V above the range'):
+        KeysightN6700(io, channel=2).connect_safe(SETUP)
+
+
+@pytest.mark.parametrize('delay, problem', [(1.0, ''), (3600.0, ''), (0.0, ''),
+                                            (1.5, 'whole seconds'), (0.5, 'whole seconds'),
+                                            (4000.0, 'whole seconds')])
+def test_the_watchdog_delay_is_whole_seconds(delay, problem):
+    found = KeysightN6700(FakeIO(), channel=2).watchdog_problem(delay)
+    assert (problem in found) if problem else found == ''
+
+
+def test_emergency_off_writes_the_off_commands_then_asks_the_output_state():
+    io = FakeIO()
+    assert KeysightN6700(io, channel=2).emergency_off()
+    assert io.sent == ['ABOR:TRAN (@2);:VOLT 0,(@2);:OUTP OFF,(@2);:VOLT:MODE FIX,(@2)',
+                       'OUTP? (@2)']
+    assert not KeysightN6700(FakeIO(replies={'OUTP? (@2)': '1'}), channel=2).emergency_off()
+
+
+def test_tighter_limits_program_current_and_over_voltage_protection():
+    io = FakeIO()
+    KeysightN6700(io, channel=2).set_limits(12.0, 1.0, 0.5)
+    assert io.sent == ['CURR 1,(@2);:VOLT:PROT 12.5,(@2);:SYST:ERR?']
 
 
 def test_load_aborts_sets_zero_fixed_level_and_uploads_a_two_step_list():

@@ -22,8 +22,10 @@ bool output_enabled
 # True while a schedule (list) is running on the instrument.
 bool running
 
-# Node/driver state: "unconfigured", "inactive", "active", "fault",
-# "finalized".
+# Node/driver state: "unconfigured", "inactive", "active", "finalized", or
+# "fault": configured but the output device is not connected, or the output
+# was latched off after a loss of supervision (stop_reason says why; the
+# driver is then inactive until activated again).
 string state
 
 # The running schedule: on-voltage (V), period (s), duty (0..1), sequence.
@@ -44,5 +46,9 @@ string fault
 # "watchdog: no command for 0.50 s"), empty otherwise.
 string stop_reason
 
-# The reason the last command or schedule was rejected, empty if none was.
+# Why the latest command was rejected; empty when it was accepted.
 string last_rejection
+
+# header.stamp of the latest PwmCommand received (accepted or not), so a
+# sender can tell whether last_rejection is about its command.
+builtin_interfaces/Time last_command_stamp

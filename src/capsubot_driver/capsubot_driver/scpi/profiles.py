@@ -6,14 +6,22 @@ node and the backend only use the `SupplyProfile` interface, so another
 model is added by writing one more subclass and registering it in
 `PROFILES`; nothing else changes.
 
-Protection if the driver dies: the Keysight N6700 profile arms the
-instrument's own I/O watchdog (OUTP:PROT:WDOG, delay 1..3600 s in whole
-seconds). The list itself runs with LIST:COUN INF, so it never has to be
-renewed (no re-trigger glitches), and the instrument disables the output
-when no SCPI I/O has arrived for the delay. The driver keeps the link busy
-with read-backs several times per delay, so while it lives the watchdog
-never trips; the worst-case time to stop after the driver (or its host or
-network) dies is the delay, `instrument_watchdog_delay` (default 1 s).
+Protection on the instrument itself, programmed on every connection from the
+driver's limits: the current limit (CURR = max_current), the over-voltage
+protection (VOLT:PROT = max_voltage + ovp_margin: the output latches off if
+anything programs more), and the instrument's own I/O watchdog
+(OUTP:PROT:WDOG, delay 1..3600 s in whole seconds). The list itself runs
+with LIST:COUN INF, so it never has to be renewed (no re-trigger glitches),
+and the instrument disables the output when no SCPI I/O has arrived for the
+delay. The driver keeps the link busy with read-backs several times per
+delay, so while it lives the watchdog never trips; the worst-case time to
+stop after the driver (or its host or network) dies is the delay,
+`instrument_watchdog_delay` (default 1 s).
+
+`emergency_off()` is what the driver sends on a fresh connection after a
+link fault, and `capsubot up` when the driver died: the off commands as
+writes (they reach an instrument that executes but no longer answers), then
+one `OUTP?` to learn whether the output is known to be off.
 """
 from __future__ import annotations
 
@@ -59,12 +67,19 @@ def drain_errors(io) -> list[tuple[int, str]]:
 
 @dataclass(frozen=True)
 class SupplySetup:
-    """What the profile programs on connect: channel, limits (V, A), I/O watchdog delay (s, 0 = off)."""
+    """What the profile programs on connect: channel, limits (V, A), the over-voltage
+    protection above max_voltage (V), the I/O watchdog delay (s, 0 = not armed)."""
 
     channel: int
     max_voltage: float
     max_current: float
-    watchdog_delay: int
+    watchdog_delay: float
+    ovp_margin: float = 0.5
+
+    @property
+    def ovp_level(self) -> float:
+        """V at which the instrument latches its output off (VOLT:PROT)."""
+        return self.max_voltage + self.ovp_margin
 
 
 @dataclass(frozen=True)
@@ -95,8 +110,25 @@ class SupplyProfile(ABC):
         """Why the instrument cannot run `pwm` (list length, dwell range/resolution), '' if it can."""
 
     @abstractmethod
+    def watchdog_problem(self, delay: float) -> str:
+        """Why the instrument cannot arm its I/O watchdog with `delay` s, '' if it can (0: off)."""
+
+    @abstractmethod
     def connect_safe(self, setup: SupplySetup) -> str:
         """Verify the link, force the output off, program limits and protection; return *IDN?."""
+
+    @abstractmethod
+    def set_limits(self, max_voltage: float, max_current: float, ovp_margin: float) -> None:
+        """Program new (tighter) limits: current limit and over-voltage protection."""
+
+    @abstractmethod
+    def emergency_off(self) -> bool:
+        """Best effort on a fresh session: off commands as plain writes, then True if
+        the instrument confirms its output off (raises ConnectionFault on link errors)."""
+
+    @abstractmethod
+    def disarm_watchdog(self) -> None:
+        """Disarm the I/O watchdog (after a confirmed off, on a clean close)."""
 
     @abstractmethod
     def load(self, pwm: PwmSchedule, output_on: bool) -> None:
@@ -185,10 +217,21 @@ class KeysightN6700(SupplyProfile):
                         f'resolution {resolution / 1e9:g} s at that length (step {pwm.step:g} s)')
         return ''
 
+    def watchdog_problem(self, delay: float) -> str:
+        if delay == 0:
+            return ''
+        if not (1.0 <= delay <= 3600.0 and float(delay).is_integer()):
+            return (f'instrument_watchdog_delay {delay:g} s: the {self.name} I/O watchdog takes '
+                    'whole seconds 1..3600')
+        return ''
+
     def connect_safe(self, setup: SupplySetup) -> str:
         if setup.channel != self.channel:
             raise InstrumentError(f'setup channel {setup.channel} differs from profile channel '
                                   f'{self.channel}')
+        problem = self.watchdog_problem(setup.watchdog_delay)
+        if problem:
+            raise InstrumentError(problem)
         identity = self.io.query('*IDN?')
         if not identity or ',' not in identity:
             raise self._stale('*IDN?', identity)
@@ -201,7 +244,13 @@ class KeysightN6700(SupplyProfile):
         if setup.max_current > rated_current:
             raise InstrumentError(f'max_current {setup.max_current:g} A above the rating of '
                                   f'channel {self.channel}: {rated_current:g} A')
-        commands = [f'CURR {setup.max_current:.9g},{self.chan}', f'TRIG:TRAN:SOUR BUS,{self.chan}',
+        ovp_range = self.query_float(f'VOLT:PROT? MAX,{self.chan}')
+        if setup.ovp_level > ovp_range:
+            raise InstrumentError(f'over-voltage protection max_voltage + ovp_margin = '
+                                  f'{setup.ovp_level:g} V above the range of channel '
+                                  f'{self.channel}: {ovp_range:g} V')
+        commands = [*self._limit_commands(setup.max_voltage, setup.max_current, setup.ovp_margin),
+                    f'TRIG:TRAN:SOUR BUS,{self.chan}',
                     f'LIST:STEP AUTO,{self.chan}', f'LIST:TERM:LAST OFF,{self.chan}']
         if setup.watchdog_delay > 0:
             commands += [f'OUTP:PROT:WDOG:DEL {int(setup.watchdog_delay)}', 'OUTP:PROT:WDOG ON']
@@ -210,6 +259,22 @@ class KeysightN6700(SupplyProfile):
         commands += [f'OUTP:PROT:CLE {self.chan}']
         self.configure('configuring limits and protection', commands)
         return identity
+
+    def _limit_commands(self, max_voltage: float, max_current: float,
+                        ovp_margin: float) -> list[str]:
+        return [f'CURR {max_current:.9g},{self.chan}',
+                f'VOLT:PROT {max_voltage + ovp_margin:.9g},{self.chan}']
+
+    def set_limits(self, max_voltage: float, max_current: float, ovp_margin: float) -> None:
+        self.configure('programming the limits',
+                       self._limit_commands(max_voltage, max_current, ovp_margin))
+
+    def emergency_off(self) -> bool:
+        self.io.write(';:'.join(self._output_off_commands()))
+        return self.io.query(f'OUTP? {self.chan}').strip() in ('0', '+0')
+
+    def disarm_watchdog(self) -> None:
+        self.configure('disarming the I/O watchdog', ['OUTP:PROT:WDOG OFF'])
 
     def load(self, pwm: PwmSchedule, output_on: bool) -> None:
         problem = self.check_pwm(pwm)

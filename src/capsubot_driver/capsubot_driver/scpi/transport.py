@@ -15,10 +15,18 @@ VI_ATTR_TCPIP_NODELAY is not wired up in pyvisa-py 0.8), so a write followed
 by another write waits for the delayed ACK of the first (~40 ms on Linux).
 The profiles therefore send each configuration as one compound message
 ending in a query (`...;:SYST:ERR?`): one segment, one reply.
+
+`check_resource` tells a configuration error (a malformed resource string, an
+interface pyvisa-py cannot drive here) from a link fault before anything is
+opened, so the driver refuses to configure instead of retrying for ever.
+`last_io_ns` is when I/O last reached the instrument (monotonic clock), which
+the backend needs to let the instrument's own I/O watchdog expire.
 """
 from __future__ import annotations
 
+import importlib.util
 import threading
+import time
 from dataclasses import dataclass
 
 import pyvisa
@@ -27,6 +35,46 @@ import pyvisa.errors
 
 class ConnectionFault(Exception):
     """The instrument link failed; the session is closed and must be reopened."""
+
+
+RESOURCE_EXAMPLES = ("'TCPIP::192.168.1.10::5025::SOCKET', 'TCPIP::192.168.1.10::inst0::INSTR', "
+                     "'USB0::0x2A8D::0x0102::MY12345678::INSTR', 'ASRL/dev/ttyUSB0::INSTR'")
+# Python modules pyvisa-py needs per interface (distribution name for the message).
+_INTERFACE_MODULES = {'ASRL': (('serial', 'pyserial'),), 'USB': (('usb', 'pyusb'),)}
+
+
+def check_resource(resource: str) -> None:
+    """ValueError saying why `resource` cannot be opened here (syntax, missing VISA backend).
+
+    TCPIP SOCKET/INSTR (VXI-11, HiSLIP) need nothing beyond pyvisa-py; ASRL
+    needs PySerial, USB needs PyUSB and a libusb library; GPIB and VICP are
+    not supported.
+    """
+    from pyvisa import rname
+    try:
+        parsed = rname.parse_resource_name(resource)
+    except rname.InvalidResourceName as error:
+        raise ValueError(f'resource {resource!r} is not a VISA resource string ({error}); '
+                         f'e.g. {RESOURCE_EXAMPLES}') from None
+    kind = type(parsed).__name__
+    if kind == 'TCPIPSocket':
+        port = str(getattr(parsed, 'port', ''))
+        if not (port.isdigit() and 1 <= int(port) <= 65535):
+            raise ValueError(f'resource {resource!r}: the SOCKET port must be 1..65535, got {port!r}')
+        return
+    interface = next((name for name in ('TCPIP', 'ASRL', 'USB') if kind.startswith(name)), None)
+    if interface is None:
+        raise ValueError(f'resource {resource!r}: {kind} is not supported by the pyvisa-py '
+                         f'backend used here; use {RESOURCE_EXAMPLES}')
+    for module, distribution in _INTERFACE_MODULES.get(interface, ()):
+        if importlib.util.find_spec(module) is None:
+            raise ValueError(f'resource {resource!r} needs {distribution} for pyvisa-py '
+                             f'(pip install {distribution}); it is not installed')
+    if interface == 'USB':
+        import usb.backend.libusb1
+        if usb.backend.libusb1.get_backend() is None:
+            raise ValueError(f'resource {resource!r} needs the libusb-1.0 library for PyUSB '
+                             '(e.g. apt install libusb-1.0-0); it was not found')
 
 
 def decode_escapes(text: str) -> str:
@@ -70,6 +118,7 @@ class VisaTransport:
         self._resource_manager = resource_manager
         self._resource = None
         self._lock = threading.Lock()
+        self.last_io_ns = 0  # time.monotonic_ns() of the last I/O attempt (0: none yet)
 
     @property
     def is_open(self) -> bool:
@@ -92,6 +141,8 @@ class VisaTransport:
                 raise ConnectionFault(f'cannot open {self.settings.resource}: {error}') from error
             except ValueError as error:  # malformed resource string
                 raise ConnectionFault(f'bad resource {self.settings.resource!r}: {error}') from error
+            finally:
+                self.last_io_ns = time.monotonic_ns()
             self._resource = resource
 
     def write(self, command: str) -> None:
@@ -103,6 +154,8 @@ class VisaTransport:
             except self._RECOVERABLE as error:
                 self._close_locked()
                 raise ConnectionFault(f'write {command!r} failed: {error}') from error
+            finally:
+                self.last_io_ns = time.monotonic_ns()
 
     def query(self, command: str) -> str:
         """Send a query and return its reply without the termination (raises ConnectionFault)."""
@@ -113,6 +166,8 @@ class VisaTransport:
             except self._RECOVERABLE as error:
                 self._close_locked()
                 raise ConnectionFault(f'query {command!r} failed: {error}') from error
+            finally:
+                self.last_io_ns = time.monotonic_ns()
 
     def fail(self, reason: str) -> ConnectionFault:
         """Close the session after a protocol-level problem (e.g. a stale reply); returns the fault."""
