@@ -1,137 +1,52 @@
 """driver_node in its own process over DDS: sim backend, simulated time, and the SCPI
-backend against the supply emulator over TCP (its own process too)."""
+backend against the supply emulator over TCP (its own process too); the safety model
+(latching, lifecycle, run-time parameters, configuration errors). Link faults against
+the emulator are in test_driver_faults.py."""
 import signal
-import threading
 import time
 
 import pytest
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from support.driver_session import (LEAD_NS, TIMEOUT, Session, scpi_parameters,
+                                    simulator_diagnostics, stamp_ns, start_driver, start_ns,
+                                    wait_running)
 from support.processes import NodeProcess, wait_for
-from support import ros_client
 from support.supply_emulator import SupplyEmulator
 
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
+from capsubot_msgs.msg import PwmCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-SCHEDULE, STATE, PWM = '/capsubot/schedule', '/capsubot/supply_state', '/capsubot/pwm'
-TIMEOUT = 20.0
-LEAD_NS = 4_000_000  # schedule_lead_time the tests run the driver with
-
-
-class Session:
-    """A test client subscribed to the driver's outputs, with a PWM publisher."""
-
-    def __init__(self):
-        self.client = ros_client.TestClient('driver_test_client')
-        self.client.collect(VoltageSchedule, SCHEDULE, LATCHED)
-        self.client.collect(SupplyState, STATE, LATCHED)
-        self.client.collect(DiagnosticArray, '/diagnostics', 10)
-        self.pwm = self.client.publisher(PwmCommand, PWM, 10)
-        self._feeding: threading.Event | None = None
-
-    def schedules(self) -> list:
-        return self.client.messages(SCHEDULE)
-
-    def states(self) -> list:
-        return self.client.messages(STATE)
-
-    def wait_schedule(self, predicate, what: str, timeout: float = TIMEOUT):
-        return wait_for(lambda: next((s for s in reversed(self.schedules()) if predicate(s)), None),
-                        timeout, what=what)
-
-    def wait_state(self, predicate, what: str, timeout: float = TIMEOUT):
-        """The first supply state, from the latest one received on, that satisfies `predicate`."""
-        first = max(0, len(self.states()) - 1)
-        return wait_for(lambda: next((s for s in self.states()[first:] if predicate(s)), None),
-                        timeout, what=what)
-
-    def send(self, period: float, duty: float, amplitude: float) -> None:
-        self.pwm.publish(PwmCommand(period=period, duty=duty, amplitude=amplitude))
-
-    def feed(self, period: float, duty: float, amplitude: float, rate: float = 20.0) -> None:
-        """Keep publishing this command (the driver's watchdog needs a stream)."""
-        self.stop_feeding()
-        done = threading.Event()
-
-        def run():
-            while not done.is_set():
-                self.send(period, duty, amplitude)
-                done.wait(1.0 / rate)
-        threading.Thread(target=run, daemon=True).start()
-        self._feeding = done
-
-    def stop_feeding(self) -> None:
-        if self._feeding is not None:
-            self._feeding.set()
-            self._feeding = None
-            time.sleep(0.1)
-
-    def call(self, srv_type, name: str, request):
-        client = self.client.node.create_client(srv_type, name)
-        try:
-            assert client.wait_for_service(timeout_sec=TIMEOUT), f'{name} not available'
-            future = client.call_async(request)
-            wait_for(future.done, TIMEOUT, what=f'{name} reply')
-            return future.result()
-        finally:
-            self.client.node.destroy_client(client)
-
-    def transition(self, transition_id: int) -> bool:
-        return self.call(ChangeState, '/driver_node/change_state',
-                         ChangeState.Request(transition=Transition(id=transition_id))).success
-
-    def lifecycle_state(self) -> str:
-        return self.call(GetState, '/driver_node/get_state', GetState.Request()).current_state.label
-
-    def set_double(self, name: str, value: float):
-        parameter = Parameter(name=name, value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
-        return self.call(SetParameters, '/driver_node/set_parameters',
-                         SetParameters.Request(parameters=[parameter])).results[0]
-
-    def close(self) -> None:
-        self.stop_feeding()
-        self.client.close()
-
-
-def start_driver(log_dir, **parameters) -> NodeProcess:
-    settings = {'command_timeout': 0.5, 'schedule_lead_time': LEAD_NS / 1e9}
-    settings.update(parameters)
-    return NodeProcess.node('capsubot_driver', 'driver_node', log_dir, parameters=settings).start()
-
-
-def start_ns(schedule) -> int:
-    return schedule.start_time.sec * 1_000_000_000 + schedule.start_time.nanosec
-
-
-def stamp_ns(schedule) -> int:
-    return schedule.header.stamp.sec * 1_000_000_000 + schedule.header.stamp.nanosec
 
 
 # -- sim backend --------------------------------------------------------------
 
 @pytest.fixture(scope='class')
-def sim(tmp_path_factory):
+def sim_driver(tmp_path_factory):
     driver = start_driver(tmp_path_factory.mktemp('sim_driver'), backend='sim', autostart=True)
     session = Session()
     try:
         session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
         session.wait_state(lambda s: s.state == 'active', 'driver active')
-        yield session
+        yield session, driver
     finally:
         session.close()
         driver.stop()
 
+
+@pytest.fixture
+def sim(sim_driver):
+    session, _ = sim_driver
+    session.ensure_active()
+    time.sleep(0.1)
+    session.forget()
+    return session
 
 
 class TestSimBackend:
@@ -141,6 +56,7 @@ class TestSimBackend:
         sim.feed(0.0604, 0.7, 12.0)
         schedule = sim.wait_schedule(lambda s: s.reason == 'command', 'command schedule')
         sim.stop_feeding()
+        sim.send(0.06, 0.7, 0.0)
         assert schedule.output_enabled and schedule.step == pytest.approx(0.001)
         assert list(schedule.voltages) == [12.0] * 42 + [0.0] * 18
         assert (schedule.requested_period, schedule.requested_duty) == (0.0604, 0.7)
@@ -149,7 +65,6 @@ class TestSimBackend:
         assert start_ns(schedule) >= stamp_ns(schedule) + LEAD_NS
         sequences = [s.sequence for s in sim.schedules()]
         assert sequences == sorted(sequences) and sequences[0] >= 1
-
 
     def test_sim_change_starts_on_a_period_boundary_of_the_running_schedule(self, sim):
         sim.feed(0.06, 0.7, 12.0)
@@ -160,10 +75,10 @@ class TestSimBackend:
         second = sim.wait_schedule(lambda s: s.reason == 'command' and s.duty == pytest.approx(0.3),
                                    'changed schedule')
         sim.stop_feeding()
+        sim.send(0.06, 0.7, 0.0)
         assert second.sequence > first.sequence
         assert (start_ns(second) - start_ns(first)) % 60_000_000 == 0
         assert start_ns(second) >= stamp_ns(second) + LEAD_NS
-
 
     def test_sim_limits_are_rejected_with_a_reason_and_nothing_changes(self, sim):
         sim.feed(0.06, 0.5, 10.0)
@@ -173,51 +88,171 @@ class TestSimBackend:
         assert state.last_rejection == 'amplitude 25 V above max_voltage 20 V'
         sim.send(0.003, 0.5, 5.0)
         sim.wait_state(lambda s: 'min_period' in s.last_rejection, 'period rejection')
-        time.sleep(0.2)
+        sim.send(0.06, 0.5, 5e-324)
+        sim.wait_state(lambda s: 'smallest non-zero amplitude' in s.last_rejection,
+                       'a subnormal amplitude rejected')
+        # The next accepted command clears last_rejection.
+        sim.wait_state(lambda s: s.last_rejection == '', 'rejection cleared by the stream')
         sim.stop_feeding()
-        assert sim.schedules()[-1].sequence in (running.sequence, running.sequence + 1)
-        assert all(s.amplitude <= 20.0 for s in sim.schedules())
+        sim.send(0.06, 0.5, 0.0)
+        assert all(s.amplitude <= 20.0 and s.amplitude != 5e-324 for s in sim.schedules())
+        assert running.sequence in [s.sequence for s in sim.schedules()]
 
-
-    def test_sim_watchdog_stops_the_output_and_says_why(self, sim):
+    def test_sim_watchdog_latches_the_output_off_until_activated(self, sim):
         sim.feed(0.06, 0.4, 8.0)
         sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 8.0, 'running')
         sim.stop_feeding()
         stop = sim.wait_schedule(lambda s: s.reason == 'watchdog', 'watchdog stop')
         assert not stop.output_enabled and len(stop.voltages) == 0
-        state = sim.wait_state(lambda s: s.stop_reason.startswith('watchdog'), 'stop reason')
-        assert state.stop_reason == 'watchdog: no command for 0.50 s'
-
-
-    def test_sim_zero_amplitude_stops_and_runtime_limits_are_checked(self, sim):
-        sim.feed(0.06, 0.4, 15.0)
-        sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 15.0, 'running')
-        result = sim.set_double('min_period', 5.0)  # above max_period 1 s
-        assert not result.successful and 'max_period' in result.reason
-        result = sim.set_double('step', 0.002)  # instrument grid: read-only at run time
-        assert not result.successful and 'read-only' in result.reason
-        result = sim.set_double('max_voltage', 12.0)
-        assert result.successful
-        stop = sim.wait_schedule(lambda s: s.reason == 'limits', 'limits stop')
-        assert not stop.output_enabled
-        sim.wait_state(lambda s: 'max_voltage' in s.last_rejection, 'commands now rejected')
-        sim.feed(0.06, 0.4, 9.0)
-        sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 9.0, 'running again')
+        state = sim.wait_state(lambda s: s.state == 'fault', 'latched')
+        assert state.stop_reason == 'latched: watchdog: no command for 0.50 s'
+        assert not state.output_enabled and not state.running
+        assert sim.lifecycle_state() == 'inactive'
+        # The commander comes back: nothing runs until someone activates the driver.
+        sim.feed(0.06, 0.4, 8.0)
+        rejected = sim.wait_state(lambda s: 'latched off' in s.last_rejection, 'refused')
+        assert 'activate it to re-arm' in rejected.last_rejection
+        time.sleep(0.3)
+        assert sim.schedules()[-1].sequence == stop.sequence or not sim.schedules()[-1].output_enabled
+        assert sim.transition(Transition.TRANSITION_ACTIVATE)
+        sim.wait_schedule(lambda s: s.reason == 'command' and s.sequence > stop.sequence,
+                          'running again after activate')
         sim.stop_feeding()
         sim.send(0.06, 0.4, 0.0)
-        assert not sim.wait_schedule(lambda s: s.reason == 'stop', 'commanded stop').output_enabled
-        seen = len(sim.client.messages('/diagnostics'))
-        assert sim.set_double('max_voltage', 20.0).successful
 
-        def diagnostics_after_reset():
-            for array in reversed(sim.client.messages('/diagnostics')[seen:]):
-                values = {entry.key: entry.value for entry in array.status[0].values}
-                if values['max_voltage'] == '20 V':
-                    return array.status[0], values
-            return None
-        status, values = wait_for(diagnostics_after_reset, TIMEOUT, what='diagnostics')
-        assert status.name == 'driver_node: supply output' and status.level == status.OK
-        assert 'max_voltage 12 V' in values['last_rejection'] and values['connected'] == 'True'
+    def test_sim_schedule_the_simulator_rejects_is_not_reported_running_and_latches(self, sim):
+        diagnostics = sim.client.publisher(DiagnosticArray, '/diagnostics', 10)
+        sim.feed(0.06, 0.4, 15.0)
+        schedule = sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 15.0,
+                                     'running')
+        for attempt in range(3):
+            diagnostics.publish(simulator_diagnostics(
+                last_rejection=f'schedule {schedule.sequence} rejected: above max_voltage',
+                pending='', active_sequence=''))
+            off = sim.wait_schedule(lambda s, q=schedule.sequence: s.reason == 'fault'
+                                    and s.sequence > q, 'output off after the rejection')
+            state = sim.wait_state(lambda s, q=schedule.sequence: f'rejected schedule {q}'
+                                   in s.fault and not s.running, 'fault reported, not running')
+            assert state.voltage_setpoint == 0.0 and not state.output_enabled
+            if attempt < 2:  # retried by the command stream
+                schedule = sim.wait_schedule(lambda s, q=off.sequence: s.reason == 'command'
+                                             and s.sequence > q, 'retry')
+        sim.wait_state(lambda s: s.state == 'fault' and 'in a row' in s.stop_reason, 'latched')
+        assert sim.lifecycle_state() == 'inactive'
+        sim.stop_feeding()
+
+    def test_sim_invalid_transitions_are_refused_and_the_node_lives_on(self, sim, sim_driver):
+        _, driver = sim_driver
+        for transition in (Transition.TRANSITION_ACTIVATE, Transition.TRANSITION_CONFIGURE,
+                           Transition.TRANSITION_CLEANUP, Transition.TRANSITION_INACTIVE_SHUTDOWN,
+                           Transition.TRANSITION_UNCONFIGURED_SHUTDOWN, 99):
+            assert not sim.transition(transition)
+        assert driver.returncode is None and sim.lifecycle_state() == 'active'
+        assert sim.transition(Transition.TRANSITION_DEACTIVATE)
+        assert not sim.transition(Transition.TRANSITION_DEACTIVATE)
+        assert driver.returncode is None and sim.lifecycle_state() == 'inactive'
+
+
+def test_sim_runtime_parameters_only_tighten(tmp_path):
+    driver = start_driver(tmp_path, backend='sim', autostart=True)
+    session = Session()
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+        session.wait_state(lambda s: s.state == 'active', 'driver active')
+        session.feed(0.06, 0.4, 15.0)
+        session.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 15.0, 'running')
+        result = session.set_double('min_period', 5.0)  # above max_period 1 s
+        assert not result.successful and 'max_period' in result.reason
+        result = session.set_double('step', 0.002)  # instrument grid: read-only at run time
+        assert not result.successful and 'read-only' in result.reason
+        for name, value, field in (('max_voltage', 100.0, 'max_voltage 100 V is above the current'),
+                                   ('max_period', 2.0, 'max_period 2 s is above'),
+                                   ('min_period', 0.001, 'min_period 0.001 s is below'),
+                                   ('max_current', 3.0, 'max_current 3 A is above'),
+                                   ('command_timeout', 0.9, 'can only be shortened'),
+                                   ('command_timeout', 0.0, 'out of range')):
+            result = session.set_double(name, value)
+            assert not result.successful and field in result.reason, (name, result.reason)
+        result = session.set_double('instrument_watchdog_delay', 0.0)
+        assert not result.successful and 'read-only' in result.reason
+        assert session.set_double('max_voltage', 12.0).successful
+        stop = session.wait_schedule(lambda s: s.reason == 'limits', 'limits stop')
+        assert not stop.output_enabled
+        session.wait_state(lambda s: 'max_voltage 12 V' in s.last_rejection, 'commands now rejected')
+        assert not session.set_double('max_voltage', 20.0).successful  # no way back at run time
+        session.feed(0.06, 0.4, 9.0)
+        session.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 9.0, 'running again')
+        assert session.set_double('command_timeout', 0.3).successful
+        session.stop_feeding()
+        state = session.wait_state(lambda s: s.state == 'fault', 'latched by the shorter watchdog')
+        assert state.stop_reason == 'latched: watchdog: no command for 0.30 s'
+        assert driver.stop(signal.SIGINT) == 0
+    finally:
+        session.close()
+        driver.stop()
+
+
+def test_sim_shutdown_leaves_the_node_finalized_and_running(tmp_path):
+    driver = start_driver(tmp_path, backend='sim', autostart=True)
+    session = Session()
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+        session.wait_state(lambda s: s.state == 'active', 'driver active')
+        session.feed(0.06, 0.4, 8.0)
+        session.wait_schedule(lambda s: s.reason == 'command', 'running')
+        assert session.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+        assert session.wait_schedule(lambda s: s.reason == 'shutdown', 'off schedule')
+        time.sleep(0.5)
+        assert driver.returncode is None and session.lifecycle_state() == 'finalized'
+        state = session.wait_state(lambda s: 'finalized' in s.last_rejection, 'commands refused')
+        assert state.state == 'finalized' and not state.output_enabled
+        assert not session.transition(Transition.TRANSITION_CONFIGURE)
+        assert driver.stop(signal.SIGINT) == 0
+        assert 'Traceback' not in driver.output()
+    finally:
+        session.close()
+        driver.stop()
+
+
+def test_unconfigured_driver_logs_and_reports_ignored_commands(tmp_path):
+    driver = start_driver(tmp_path, backend='sim')
+    session = Session()
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+        message = PwmCommand(period=0.06, duty=0.5, amplitude=5.0)
+        message.header.stamp = Time(sec=123, nanosec=456)
+        session.pwm.publish(message)
+        state = session.wait_state(lambda s: s.last_command_stamp.sec == 123, 'the command echoed')
+        assert 'unconfigured, not active' in state.last_rejection
+        wait_for(lambda: 'command rejected: driver_node is unconfigured' in driver.output(), TIMEOUT,
+                 what='a warning in the log')
+    finally:
+        session.close()
+        driver.stop()
+
+
+@pytest.mark.parametrize('content, message', [
+    ('driver_node:\n  ros__parameters:\n    max_volts: 5.0\n',
+     'unknown parameter(s) for /driver_node: max_volts (did you mean max_voltage?)'),
+    ('driver:\n  ros__parameters:\n    max_voltage: 5.0\n',
+     'has no section for node /driver_node (its sections: driver)'),
+])
+def test_a_typo_in_the_parameter_file_is_refused(tmp_path, content, message):
+    params = tmp_path / 'typo.yaml'
+    params.write_text(content)
+    driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, params_file=params)
+    with driver:
+        assert driver.wait(timeout=TIMEOUT) == 2
+    assert message in driver.output()
+
+
+def test_help_prints_usage_and_starts_no_node(tmp_path):
+    driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, extra_args=['--help'])
+    with driver:
+        assert driver.wait(timeout=TIMEOUT) == 0
+    text = driver.output()
+    assert text.startswith('usage: driver_node') and 'instrument_watchdog_delay (1.0)' in text
+    assert 'configured' not in text
 
 
 def test_sim_time_schedules_follow_clock_and_sigint_turns_the_output_off(tmp_path):
@@ -250,6 +285,8 @@ def test_sim_time_schedules_follow_clock_and_sigint_turns_the_output_off(tmp_pat
             tick(0.1)
             time.sleep(0.05)
         session.wait_schedule(lambda s: s.reason == 'watchdog', 'watchdog in simulated time')
+        session.wait_state(lambda s: s.state == 'fault', 'latched in simulated time')
+        assert session.transition(Transition.TRANSITION_ACTIVATE)
         session.send(0.06, 0.7, 12.0)
         session.wait_schedule(lambda s: s.reason == 'command' and s.sequence > schedule.sequence,
                               'running again')
@@ -263,26 +300,8 @@ def test_sim_time_schedules_follow_clock_and_sigint_turns_the_output_off(tmp_pat
 
 # -- scpi backend against the emulator ---------------------------------------
 
-def scpi_parameters(emulator: SupplyEmulator, **extra) -> dict:
-    parameters = {'backend': 'scpi', 'resource': emulator.resource, 'visa_timeout': 0.5,
-                  'reconnect_initial_backoff': 0.1, 'reconnect_max_backoff': 0.4,
-                  'max_current': 2.0}
-    parameters.update(extra)
-    return parameters
-
-
-def wait_running(emulator: SupplyEmulator, volts: list, dwells: list, what: str) -> dict:
-    def running():
-        state = emulator.state()
-        if (state['running'] and state['output'] and state['list_volt'] == volts
-                and state['list_dwel'] == pytest.approx(dwells)):
-            return state
-        return None
-    return wait_for(running, TIMEOUT, what=what)
-
-
 @pytest.fixture(scope='class')
-def scpi(tmp_path_factory):
+def scpi_setup(tmp_path_factory):
     """Emulator + driver; brought up through the lifecycle services (no autostart)."""
     log_dir = tmp_path_factory.mktemp('scpi_driver')
     emulator = SupplyEmulator(log_dir).start()
@@ -300,6 +319,7 @@ def scpi(tmp_path_factory):
         state = emulator.state()
         assert not state['output'] and not state['running']
         assert state['wdog_enabled'] and state['wdog_delay'] == 1
+        assert state['ovp_level'] == pytest.approx(20.5) and state['current_limit'] == 2.0
         assert session.transition(Transition.TRANSITION_ACTIVATE)
         assert session.lifecycle_state() == 'active'
         yield session, emulator, driver
@@ -308,6 +328,14 @@ def scpi(tmp_path_factory):
         driver.stop()
         emulator.stop()
 
+
+@pytest.fixture
+def scpi(scpi_setup):
+    session, emulator, driver = scpi_setup
+    session.ensure_active()
+    time.sleep(0.1)
+    session.forget()
+    return scpi_setup
 
 
 class TestScpiBackend:
@@ -329,7 +357,7 @@ class TestScpiBackend:
         state = wait_running(emulator, [6.0, 0.0], [0.03, 0.07], 'changed list running')
         assert state['queued_errors'] == 0 and state['trigger_count'] >= 2
         session.stop_feeding()
-
+        session.send(0.1, 0.3, 0.0)
 
     def test_scpi_limits_are_rejected_with_nothing_sent(self, scpi):
         session, emulator, _ = scpi
@@ -344,11 +372,11 @@ class TestScpiBackend:
         time.sleep(0.3)
         after = emulator.state()
         session.stop_feeding()
+        session.send(0.06, 0.5, 0.0)
         assert after['setting_commands'] == before['setting_commands']
         assert after['running'] and after['list_volt'] == [10.0, 0.0]
 
-
-    def test_scpi_watchdog_turns_the_output_off_after_the_timeout(self, scpi):
+    def test_scpi_watchdog_latches_the_output_off(self, scpi):
         session, emulator, _ = scpi
         session.feed(0.06, 0.7, 12.0)
         wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
@@ -356,9 +384,10 @@ class TestScpiBackend:
         wait_for(lambda: not emulator.state()['output'], TIMEOUT, what='output off by the watchdog')
         state = emulator.state()
         assert state['transient'] == 'idle' and state['output_voltage'] == 0.0
-        assert session.wait_state(lambda s: s.stop_reason.startswith('watchdog'), 'stop reason')
+        assert session.wait_state(lambda s: s.stop_reason.startswith('latched: watchdog'),
+                                  'stop reason')
         assert session.wait_schedule(lambda s: s.reason == 'watchdog', 'watchdog schedule')
-
+        assert session.lifecycle_state() == 'inactive'
 
     def test_scpi_deactivate_turns_the_output_off_and_activate_resumes(self, scpi):
         session, emulator, _ = scpi
@@ -373,39 +402,87 @@ class TestScpiBackend:
         assert session.transition(Transition.TRANSITION_ACTIVATE)
         wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'running again after activate')
         session.stop_feeding()
+        session.send(0.06, 0.7, 0.0)
+
+    def test_scpi_lower_limits_are_programmed_and_higher_ones_refused(self, scpi):
+        session, emulator, _ = scpi
+        result = session.set_double('max_voltage', 50.0)
+        assert not result.successful and 'only be tightened' in result.reason
+        assert session.set_double('max_current', 1.5).successful
+        assert session.set_double('max_voltage', 15.0).successful
+        state = wait_for(lambda: (lambda s: s if s['ovp_level'] == pytest.approx(15.5) else None)(
+            emulator.state()), TIMEOUT, what='VOLT:PROT lowered')
+        assert state['current_limit'] == 1.5
 
 
-def test_scpi_emulator_killed_mid_run_faults_then_reconnects_with_output_off(tmp_path):
+def test_scpi_configuration_errors_fail_configure_with_the_reason(tmp_path):
     emulator = SupplyEmulator(tmp_path).start()
-    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
+    cases = [
+        ({'max_voltage': 30.0}, 'max_voltage 30 V above the rating of channel 1: 20.4 V'),
+        ({'max_current': 6.0}, 'max_current 6 A above the rating'),
+        ({'resource': 'TCPIP::127.0.0.1::notaport::SOCKET'}, 'SOCKET port must be 1..65535'),
+        ({'resource': 'GPIB0::5::INSTR'}, 'not supported by the pyvisa-py backend'),
+        ({'resource': 'garbage'}, 'is not a VISA resource string'),
+        ({'instrument_watchdog_delay': 0.0}, 'set unsafe_disable_instrument_watchdog true'),
+        ({'instrument_watchdog_delay': 1.5}, 'whole seconds 1..3600'),
+        ({'visa_timeout': 0.9}, 'must be below instrument_watchdog_delay'),
+        ({'channel': 3}, '-222'),
+    ]
+    try:
+        for extra, reason in cases:
+            driver = start_driver(tmp_path, **scpi_parameters(emulator, **extra))
+            session = Session()
+            try:
+                session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+                assert not session.transition(Transition.TRANSITION_CONFIGURE), extra
+                state = session.wait_state(lambda s: s.fault.startswith('configure failed'),
+                                           'reported')
+                assert reason in state.fault, (extra, state.fault)
+                assert state.state == 'unconfigured'
+                assert not session.transition(Transition.TRANSITION_ACTIVATE)
+                assert not emulator.state()['output']
+            finally:
+                session.close()
+                driver.stop()
+        # Nothing listening: configure fails too (not a silent retry loop).
+        resource = emulator.resource
+        emulator.kill()
+        driver = start_driver(tmp_path, **scpi_parameters(emulator, resource=resource))
+        session = Session()
+        try:
+            session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+            assert not session.transition(Transition.TRANSITION_CONFIGURE)
+            state = session.wait_state(lambda s: s.fault.startswith('configure failed'), 'reported')
+            assert 'refused' in state.fault
+        finally:
+            session.close()
+            driver.stop()
+    finally:
+        emulator.stop()
+
+
+def test_scpi_watchdog_override_is_explicit_and_logged(tmp_path):
+    emulator = SupplyEmulator(tmp_path).start()
+    driver = start_driver(tmp_path, **scpi_parameters(
+        emulator, instrument_watchdog_delay=0.0, unsafe_disable_instrument_watchdog=True,
+        autostart=True))
     session = Session()
     try:
-        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
-        session.wait_state(lambda s: s.connected and s.state == 'active', 'connected')
-        session.feed(0.06, 0.7, 12.0)
-        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
-        emulator.kill()
-        fault = session.wait_state(lambda s: s.state == 'fault', 'fault state')
-        assert not fault.connected and fault.fault
-        assert session.wait_schedule(lambda s: s.reason == 'fault', 'fault schedule')
-        session.wait_state(lambda s: 'not connected' in s.last_rejection, 'commands rejected')
-        session.stop_feeding()
-        emulator.start()  # same port, fresh instrument
-        session.wait_state(lambda s: s.connected and s.state == 'active', 'reconnected')
-        state = emulator.state()
-        assert not state['output'] and not state['running']
-        assert 'OUTP OFF,(@1)' in state['log']  # commanded off on reconnect
-        assert state['log'].index('OUTP OFF,(@1)') < state['log'].index('OUTP:PROT:CLE (@1)')
-        session.feed(0.06, 0.7, 12.0)
-        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'running after reconnect')
-        session.stop_feeding()
+        session.wait_state(lambda s: s.connected and s.state == 'active', 'active')
+        assert not emulator.state()['wdog_enabled']
+        assert 'instrument watchdog NOT armed' in driver.output()
+        parameter = Parameter(name='unsafe_disable_instrument_watchdog', value=ParameterValue(
+            type=ParameterType.PARAMETER_BOOL, bool_value=False))
+        result = session.call(SetParameters, '/driver_node/set_parameters',
+                              SetParameters.Request(parameters=[parameter])).results[0]
+        assert not result.successful and 'read-only' in result.reason
     finally:
         session.close()
         driver.stop()
         emulator.stop()
 
 
-def test_scpi_sigterm_leaves_the_output_off(tmp_path):
+def test_scpi_sigterm_leaves_the_output_off_and_the_watchdog_disarmed(tmp_path):
     emulator = SupplyEmulator(tmp_path).start()
     driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
     session = Session()
@@ -417,7 +494,8 @@ def test_scpi_sigterm_leaves_the_output_off(tmp_path):
         session.stop_feeding()
         state = emulator.state()
         assert not state['output'] and state['transient'] == 'idle'
-        assert state['log'][-2:] == ['OUTP OFF,(@1)', 'VOLT:MODE FIX,(@1)']
+        assert state['log'][-3:] == ['OUTP OFF,(@1)', 'VOLT:MODE FIX,(@1)', 'OUTP:PROT:WDOG OFF']
+        assert not state['wdog_enabled']
         session.wait_schedule(lambda s: s.reason == 'shutdown', 'shutdown schedule')
     finally:
         session.close()
@@ -425,20 +503,24 @@ def test_scpi_sigterm_leaves_the_output_off(tmp_path):
         emulator.stop()
 
 
-def test_scpi_driver_killed_the_instrument_watchdog_stops_the_output(tmp_path):
+def test_scpi_persistent_instrument_errors_latch_after_three_tries(tmp_path):
     emulator = SupplyEmulator(tmp_path).start()
-    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True,
-                                                      command_timeout=0.0))
+    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
     session = Session()
     try:
         session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
-        session.wait_state(lambda s: s.connected and s.state == 'active', 'connected')
-        session.send(0.06, 0.7, 12.0)
-        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
-        driver.stop(signal.SIGKILL)
-        state = wait_for(lambda: (lambda s: s if s['protection_latched'] else None)(emulator.state()),
-                         TIMEOUT, what='instrument watchdog trip')
-        assert state['output_voltage'] == 0.0 and state['wdog_tripped_at'] is not None
+        session.wait_state(lambda s: s.connected and s.state == 'active', 'active')
+        emulator.inject_error('LIST:VOLT', -222)
+        session.feed(0.06, 0.7, 12.0)
+        state = session.wait_state(lambda s: s.state == 'fault', 'latched')
+        assert '3 instrument errors in a row' in state.stop_reason and '-222' in state.stop_reason
+        time.sleep(0.5)  # commands keep coming
+        emulator_state = emulator.state()
+        assert not emulator_state['output'] and emulator_state['output_events'] == []
+        session.stop_feeding()
+        assert session.lifecycle_state() == 'inactive'
+        errors = [e for e in emulator_state['errors'] if e[0] == -222]
+        assert len(errors) == 3
     finally:
         session.close()
         driver.stop()

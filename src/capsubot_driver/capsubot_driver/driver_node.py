@@ -313,7 +313,7 @@ class DriverNode(LifecycleNode):
         self._last_rejection = reason
         self._rejections += 1
         self.get_logger().warning(f'command rejected: {reason}', throttle_duration_sec=1.0)
-        self._state_changed = True
+        self._publish_state()  # at once: a stream of good commands clears it again
 
     def _latch(self, reason: str, schedule_reason: str,
                event: ScheduleEvent | None = None) -> None:
@@ -327,6 +327,7 @@ class DriverNode(LifecycleNode):
         self.get_logger().error(f'output latched off: {reason}; the driver deactivates itself, '
                                 'activate it again to re-arm')
         self._latch_event = event or self._force_off(schedule_reason, f'latched: {reason}')
+        self._stop_reason = f'latched: {reason}'
         try:
             self.trigger_deactivate()
         finally:
@@ -499,7 +500,7 @@ class DriverNode(LifecycleNode):
             return
         if self._last_rejection:
             self._last_rejection = ''
-            self._state_changed = True
+            self._publish_state()
         if event is not None:
             self._stop_reason = self._core.stop_reason
         self._state_changed = True
@@ -546,6 +547,7 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f'supply refused a command ({status.consecutive_errors} of '
                                     f'{MAX_CONSECUTIVE_ERRORS} in a row before latching): {fault}')
             self._force_off('fault', f'fault: {fault}')
+            self._publish_state()
             return
         if status.fault_kind == 'instrument':
             fault = f'{MAX_CONSECUTIVE_ERRORS} instrument errors in a row, the last: {fault}'

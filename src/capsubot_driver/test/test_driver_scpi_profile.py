@@ -92,10 +92,19 @@ def test_tighter_limits_program_current_and_over_voltage_protection():
 def test_load_aborts_sets_zero_fixed_level_and_uploads_a_two_step_list():
     io = FakeIO()
     KeysightN6700(io, channel=2).load(quantise(0.06, 0.7, 12.5), output_on=False)
-    # One compound message ending in SYST:ERR? (one TCP segment, one reply).
+    # Compound messages ending in SYST:ERR? (one TCP segment, one reply each); the output
+    # goes on only after the instrument accepted the list.
     assert io.sent == [
         'ABOR:TRAN (@2);:VOLT 0,(@2);:LIST:VOLT 12.5,0,(@2);:LIST:DWEL 0.042000,0.018000,(@2);'
-        ':LIST:COUN INF,(@2);:VOLT:MODE LIST,(@2);:OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
+        ':LIST:COUN INF,(@2);:VOLT:MODE LIST,(@2);:SYST:ERR?',
+        'OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
+
+
+def test_a_list_the_instrument_refuses_never_turns_the_output_on():
+    io = FakeIO(errors=['-222,"Data out of range"'])
+    with pytest.raises(InstrumentError, match='-222'):
+        KeysightN6700(io, channel=2).load(quantise(0.06, 0.7, 12.5), output_on=False)
+    assert 'OUTP ON,(@2)' not in io.commands()
 
 
 def test_load_with_output_already_on_does_not_toggle_it():

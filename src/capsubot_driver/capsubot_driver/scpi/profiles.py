@@ -132,7 +132,8 @@ class SupplyProfile(ABC):
 
     @abstractmethod
     def load(self, pwm: PwmSchedule, output_on: bool) -> None:
-        """Stop any running list and leave `pwm` armed at 0 V, waiting for `trigger()`."""
+        """Stop any running list and leave `pwm` armed at 0 V, waiting for `trigger()`;
+        the output goes on only once the instrument accepted the list."""
 
     @abstractmethod
     def trigger(self) -> None:
@@ -283,13 +284,13 @@ class KeysightN6700(SupplyProfile):
         runs = run_lengths(pwm.voltages())
         volts = ','.join(f'{v:.9g}' for v, _ in runs)
         dwells = ','.join(f'{count * pwm.step_ns / 1e9:.6f}' for _, count in runs)
-        commands = [f'ABOR:TRAN {self.chan}', f'VOLT 0,{self.chan}',
-                    f'LIST:VOLT {volts},{self.chan}', f'LIST:DWEL {dwells},{self.chan}',
-                    f'LIST:COUN INF,{self.chan}', f'VOLT:MODE LIST,{self.chan}']
-        if not output_on:
-            commands.append(f'OUTP ON,{self.chan}')
-        commands.append(f'INIT:TRAN {self.chan}')
-        self.configure('loading the list', commands)
+        self.configure('loading the list', [
+            f'ABOR:TRAN {self.chan}', f'VOLT 0,{self.chan}', f'LIST:VOLT {volts},{self.chan}',
+            f'LIST:DWEL {dwells},{self.chan}', f'LIST:COUN INF,{self.chan}',
+            f'VOLT:MODE LIST,{self.chan}'])
+        # Only a list the instrument accepted turns the output on (at the 0 V fixed level).
+        arm = [] if output_on else [f'OUTP ON,{self.chan}']
+        self.configure('arming the list', [*arm, f'INIT:TRAN {self.chan}'])
 
     def trigger(self) -> None:
         self.configure('triggering the list', ['*TRG'])
