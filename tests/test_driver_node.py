@@ -417,16 +417,10 @@ class TestScpiBackend:
 
 def test_scpi_configuration_errors_fail_configure_with_the_reason(tmp_path):
     emulator = SupplyEmulator(tmp_path).start()
-    cases = [
+    cases = [  # one of each kind; the checks themselves have unit tests
         ({'max_voltage': 30.0}, 'max_voltage 30 V above the rating of channel 1: 20.4 V'),
-        ({'max_current': 6.0}, 'max_current 6 A above the rating'),
         ({'resource': 'TCPIP::127.0.0.1::notaport::SOCKET'}, 'SOCKET port must be 1..65535'),
-        ({'resource': 'GPIB0::5::INSTR'}, 'not supported by the pyvisa-py backend'),
-        ({'resource': 'garbage'}, 'is not a VISA resource string'),
         ({'instrument_watchdog_delay': 0.0}, 'set unsafe_disable_instrument_watchdog true'),
-        ({'instrument_watchdog_delay': 1.5}, 'whole seconds 1..3600'),
-        ({'visa_timeout': 0.9}, 'must be below instrument_watchdog_delay'),
-        ({'channel': 3}, '-222'),
     ]
     try:
         for extra, reason in cases:

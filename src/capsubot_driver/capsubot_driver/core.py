@@ -234,3 +234,25 @@ class DriverCore:
                         if e.start_ns < start_ns and (e is current or e.start_ns > now_ns)]
         self._events.append(event)
         return event
+
+
+def watchdog_timing_problem(delay: float, readback_period: float, visa_timeout: float,
+                            query_delay: float = 0.0) -> str:
+    """Why these SCPI timings (s) do not fit the instrument's I/O watchdog `delay` (s), or ''.
+
+    The read-backs must feed the watchdog at least twice per delay, and a
+    supply that stops answering must be noticed (one read-back period plus one
+    I/O timeout) within the delay, so that the driver turns it off no later
+    than the watchdog would. delay 0 (watchdog not armed) is checked elsewhere.
+    """
+    if delay <= 0.0:
+        return ''
+    if readback_period > delay / 2:
+        return (f'readback_rate {1.0 / readback_period:g} Hz too slow to keep the instrument '
+                f'watchdog ({delay:g} s) fed: needs >= {2.0 / delay:g} Hz')
+    detection = readback_period + visa_timeout + query_delay
+    if detection >= delay:
+        return (f'1/readback_rate + visa_timeout + query_delay = {detection:g} s must be below '
+                f'instrument_watchdog_delay {delay:g} s, so that a supply that stops answering '
+                'is turned off within the watchdog delay')
+    return ''

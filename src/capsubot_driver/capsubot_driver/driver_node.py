@@ -53,7 +53,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 
 from .backends import BackendStatus, OutputBackend, ScpiBackend, SimBackend
-from .core import CommandRejected, DriverCore, Limits, ScheduleEvent
+from .core import CommandRejected, DriverCore, Limits, ScheduleEvent, watchdog_timing_problem
 from .scpi.profiles import InstrumentError, SupplySetup, make_profile, profile_names
 from .scpi.transport import (ConnectionFault, VisaSettings, VisaTransport, check_resource,
                              decode_escapes)
@@ -217,18 +217,10 @@ class DriverNode(LifecycleNode):
                                       '(unsafe_disable_instrument_watchdog): the output stays on '
                                       'if this node, its host or the link dies')
             return
-        problem = profile.watchdog_problem(delay)
+        problem = profile.watchdog_problem(delay) or watchdog_timing_problem(
+            delay, readback_period, self._param('visa_timeout'), self._param('query_delay'))
         if problem:
             raise ValueError(problem)
-        if readback_period > delay / 2:
-            raise ValueError(f'readback_rate {self._param("readback_rate"):g} Hz too slow to keep '
-                             f'the instrument watchdog ({delay:g} s) fed: needs >= '
-                             f'{2.0 / delay:g} Hz')
-        detection = readback_period + self._param('visa_timeout') + self._param('query_delay')
-        if detection >= delay:
-            raise ValueError(f'1/readback_rate + visa_timeout + query_delay = {detection:g} s must '
-                             f'be below instrument_watchdog_delay {delay:g} s, so that a supply '
-                             'that stops answering is turned off within the watchdog delay')
 
     def _build_backend(self) -> OutputBackend:
         backend = self._param('backend')

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from capsubot_driver.core import CommandRejected, DriverCore, Limits
+from capsubot_driver.core import CommandRejected, DriverCore, Limits, watchdog_timing_problem
 
 MS = 1_000_000
 T0 = 1_000_000_000_000  # an arbitrary clock origin (ns)
@@ -175,3 +175,17 @@ def test_sequences_continue_from_first_sequence():
 def test_invalid_limits_are_refused(limits):
     with pytest.raises(ValueError):
         Limits(*limits)
+
+
+@pytest.mark.parametrize('timings, problem', [
+    ((1.0, 0.2, 0.5), ''),
+    ((1.0, 0.2, 0.79, 0.0), ''),
+    ((0.0, 5.0, 30.0), ''),  # not armed: checked by the node (override needed)
+    ((1.0, 0.6, 0.1), 'too slow to keep the instrument watchdog'),
+    ((1.0, 0.2, 0.8), 'must be below instrument_watchdog_delay 1 s'),
+    ((1.0, 0.2, 0.5, 0.3), 'query_delay = 1 s must be below'),
+    ((2.0, 0.5, 1.0), ''),
+])
+def test_scpi_timings_are_checked_against_the_instrument_watchdog(timings, problem):
+    found = watchdog_timing_problem(*timings)
+    assert (problem in found) if problem else found == ''

@@ -172,3 +172,36 @@ def test_visa_settings_validate_and_terminations_decode():
         VisaSettings(resource=' ')
     with pytest.raises(ValueError, match='timeout'):
         VisaSettings(resource='ASRL1::INSTR', timeout=0.0)
+
+
+@pytest.mark.parametrize('resource, problem', [
+    ('TCPIP::192.0.2.10::5025::SOCKET', ''),
+    ('TCPIP::192.0.2.10::inst0::INSTR', ''),
+    ('ASRL/dev/ttyUSB0::INSTR', ''),
+    ('TCPIP::192.0.2.10::99999::SOCKET', 'port must be 1..65535'),
+    ('TCPIP::host::x::SOCKET', 'port must be 1..65535'),
+    ('GPIB0::5::INSTR', 'not supported by the pyvisa-py backend'),
+    ('192.0.2.10:5025', 'is not a VISA resource string'),
+])
+def test_resource_strings_are_checked_before_anything_opens(resource, problem):
+    from capsubot_driver.scpi.transport import check_resource
+    if problem:
+        with pytest.raises(ValueError, match=problem):
+            check_resource(resource)
+    else:
+        check_resource(resource)
+
+
+def test_a_missing_visa_backend_library_is_named(monkeypatch):
+    import importlib.util
+    from capsubot_driver.scpi import transport
+    real = importlib.util.find_spec
+    monkeypatch.setattr(transport.importlib.util, 'find_spec',
+                        lambda name, *a: None if name == 'serial' else real(name, *a))
+    with pytest.raises(ValueError, match=r'needs pyserial for pyvisa-py \(pip install pyserial\)'):
+        transport.check_resource('ASRL/dev/ttyUSB0::INSTR')
+
+
+def test_pyserial_and_pyusb_are_installed_for_pyvisa_py():
+    import importlib.util
+    assert importlib.util.find_spec('serial') and importlib.util.find_spec('usb')
