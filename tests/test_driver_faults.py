@@ -61,6 +61,7 @@ def check_off_and_latched(emulator, session, t0: float, what: str) -> None:
     """Output off within OFF_WITHIN of t0, then never on again; the driver latched."""
     events = events_after(emulator.state(), t0)
     assert events and events[0][1] is False, (what, events)
+    print(f'{what}: output off {events[0][0] - t0:.3f} s after the fault ({events[0][2]})')
     assert events[0][0] - t0 <= OFF_WITHIN, (what, events[0][0] - t0, events)
     assert not any(on for _, on, _ in events), (what, events)
     state = session.wait_state(lambda s: s.state == 'fault', f'{what}: latched')

@@ -227,6 +227,7 @@ class Instrument:
         self.setting_commands = 0
         self.reply_delay = 0.0
         self.fault_mode = 'NONE'
+        self.fault_started_at: float | None = None  # wall time the current fault began
         self.fault_until_ns: int | None = None
         self.fault_reply_delay = 2.0
         self.injected_errors: list[tuple[list, int, str]] = []
@@ -281,6 +282,7 @@ class Instrument:
     def set_fault(self, mode: str, seconds: float | None = None, reply_delay: float = 2.0) -> None:
         """Inject (or with 'NONE' end) a fault on the instrument port."""
         self.fault_mode = mode
+        self.fault_started_at = None if mode == 'NONE' else time.time()
         self.fault_reply_delay = reply_delay
         self.fault_until_ns = (None if mode == 'NONE' or seconds is None
                                else time.monotonic_ns() + round(seconds * 1e9))
@@ -746,7 +748,7 @@ class Instrument:
                 'protection': channel.protection, 'ovp_level': channel.ovp_level,
                 'live': channel.effective_on(),
                 'output_events': list(self.output_events[channel.number]),
-                'fault_mode': self.fault_mode,
+                'fault_mode': self.fault_mode, 'fault_started_at': self.fault_started_at,
                 'output_voltage': volts, 'output_current': amps, 'current_limited': limited,
                 'fixed_voltage': channel.voltage, 'current_limit': channel.current_limit,
                 'volt_mode': channel.volt_mode, 'list_volt': channel.list_volt,
@@ -1053,14 +1055,15 @@ class SupplyEmulator:
     def state(self, channel: int = 1) -> dict:
         return json.loads(self.query(f'EMUL:STATE? (@{channel})'))
 
-    def fault(self, mode: str, seconds: float | None = None, reply_delay: float | None = None) -> float:
-        """Inject a fault on the instrument port (see EMUL:FAULT); returns its wall-clock start."""
+    def fault(self, mode: str, seconds: float | None = None,
+              reply_delay: float | None = None) -> float | None:
+        """Inject a fault on the instrument port (see EMUL:FAULT); returns the wall-clock
+        time the emulator began it (None for NONE)."""
         args = [mode] + ([f'{seconds:g}'] if seconds is not None else [])
         if reply_delay is not None:
             args += ([] if seconds is not None else ['3600']) + [f'{reply_delay:g}']
-        started = time.time()
-        self.write('EMUL:FAULT ' + ','.join(args))
-        return started
+        self._connection().sendall(('EMUL:FAULT ' + ','.join(args)).encode('ascii') + b'\n')
+        return self.state()['fault_started_at']
 
     def inject_error(self, header: str, code: int) -> None:
         """Every command with this header fails with `code` (see EMUL:ERROR)."""
