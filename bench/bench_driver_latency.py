@@ -36,7 +36,6 @@ sys.path.insert(0, str(ROOT / 'tests'))
 import numpy as np  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from capsubot_driver.driver_node import PARAMETERS  # noqa: E402
 from capsubot_driver.scpi import VisaSettings, VisaTransport  # noqa: E402
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule  # noqa: E402
 from support.processes import NodeProcess, wait_for  # noqa: E402
@@ -159,7 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     log_dir = pathlib.Path(tempfile.mkdtemp(prefix='bench_driver_'))
     load_before = os.getloadavg()[0]
-    parameters = {'backend': 'scpi', 'autostart': True, 'command_timeout': 0.0}
+    # The 2 ms lead of the published figures (the driver's default is 30 ms), and the
+    # longest command watchdog: the loops below send one command per measurement.
+    parameters = {'backend': 'scpi', 'autostart': True, 'command_timeout': 1.0,
+                  'schedule_lead_time': 0.002}
     with SupplyEmulator(log_dir) as emulator:
         parameters['resource'] = emulator.resource
         driver = NodeProcess.node('capsubot_driver', 'driver_node', log_dir, parameters=parameters)
@@ -210,8 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         'samples': args.samples,
         'machine_note': 'loopback, one host; wall clock time.time_ns shared by all processes',
         'cpu_count': os.cpu_count(), 'load_average_1min': [load_before, os.getloadavg()[0]],
-        'driver_parameters': {**parameters, 'resource': 'emulator TCPIP SOCKET on 127.0.0.1',
-                              'schedule_lead_time': PARAMETERS['schedule_lead_time'][0]},
+        'driver_parameters': {**parameters, 'resource': 'emulator TCPIP SOCKET on 127.0.0.1'},
         'pwm': {'period_s': PERIOD, 'duty': DUTY},
         'command_to_schedule': stats_ms(to_schedule),
         'command_to_list_running': stats_ms(to_running),

@@ -36,15 +36,35 @@ def test_pwm_rejects_bad_arguments_before_publishing():
     assert result.returncode == 2 and '--duty must be in (0, 1)' in result.stderr
 
 
-def test_pwm_command_reaches_the_driver(tmp_path):
+def test_pwm_command_reaches_the_driver_and_a_rejection_is_reported(tmp_path):
     driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path,
                               parameters={'autostart': True, 'backend': 'sim'}).start()
     try:
         result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '12',
                      '--wait', '20')
         assert result.returncode == 0, result.stderr
+        assert result.stdout.startswith('accepted by driver_node: period=0.06 s')
         wait_for(lambda: 'schedule 3: output off (watchdog)' in driver.output(), 20,
                  what='the command to run and time out')
         assert 'command rejected' not in driver.output()
+        # One command alone ends in the watchdog, which latches the output off.
+        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '12')
+        assert result.returncode == 1
+        assert 'rejected the command: driver_node is inactive: output latched off' in result.stderr
+        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '99')
+        assert result.returncode == 1 and 'rejected' in result.stderr
+    finally:
+        driver.stop()
+
+
+def test_pwm_beyond_a_limit_is_reported_with_the_driver_reason(tmp_path):
+    driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path,
+                              parameters={'autostart': True, 'backend': 'sim'}).start()
+    try:
+        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '25',
+                     '--duration', '0.5', '--wait', '20')
+        assert result.returncode == 1
+        assert 'rejected the command: amplitude 25 V above max_voltage 20 V' in result.stderr
+        assert 'accepted' not in result.stdout
     finally:
         driver.stop()

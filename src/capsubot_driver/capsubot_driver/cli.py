@@ -15,8 +15,11 @@ def add_subcommands(subparsers) -> None:
     pwm = subparsers.add_parser(
         'pwm', help='publish a PWM command (period, duty, amplitude) to /capsubot/pwm',
         description='Publish one PwmCommand to /capsubot/pwm (or keep publishing it for '
-                    '--duration seconds, then a stop). The driver stops the output by itself '
-                    'when no command arrives for its command_timeout (0.5 s by default).')
+                    '--duration seconds, then a stop) and report whether driver_node accepted '
+                    'it (exit 1 with its reason when rejected). One command alone runs for the '
+                    "driver's command_timeout (0.5 s by default), after which the driver latches "
+                    'the output off as for a lost commander (activate it again to re-arm); '
+                    '--duration ends with a stop instead.')
     pwm.add_argument('--period', type=float, required=True, help='T, PWM period (s)')
     pwm.add_argument('--duty', type=float, required=True, help='tau, duty cycle in (0, 1)')
     pwm.add_argument('--amplitude', type=float, required=True, help='U0, on-voltage (V); 0 stops')
@@ -58,8 +61,15 @@ def _check_pwm_arguments(args) -> str:
     return ''
 
 
+VERDICT_TIMEOUT = 3.0  # s to wait for driver_node's supply_state about a command
+
+
 def run_pwm(args) -> int:
-    """Publish the command (repeatedly for --duration), then wait for the driver to get it."""
+    """Publish the command (repeatedly for --duration), then report the driver's verdict.
+
+    driver_node echoes the header stamp of the latest command it received in
+    supply_state.last_command_stamp, with last_rejection empty when accepted.
+    """
     problem = _check_pwm_arguments(args)
     if problem:
         print(f'capsubot pwm: {problem}', file=sys.stderr)
@@ -71,19 +81,48 @@ def run_pwm(args) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
-    from capsubot_msgs.msg import PwmCommand
+    from capsubot_msgs.msg import PwmCommand, SupplyState
 
     # Python's own SIGINT (KeyboardInterrupt) keeps the context alive for the final stop.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('capsubot_pwm')
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
     publisher = node.create_publisher(PwmCommand, '/capsubot/pwm', qos)
+    states: list = []
+    node.create_subscription(SupplyState, '/capsubot/supply_state', states.append, latched)
+    sent: set = set()
 
-    def publish(amplitude: float) -> None:
+    def publish(amplitude: float):
         msg = PwmCommand(period=args.period, duty=args.duty, amplitude=amplitude)
         msg.header.stamp = node.get_clock().now().to_msg()
         publisher.publish(msg)
+        sent.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        return msg.header.stamp
+
+    def verdict(stamp, timeout: float = VERDICT_TIMEOUT):
+        """driver_node's last_rejection for the command stamped `stamp` ('' accepted), None: no word."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for state in reversed(states):
+                if state.last_command_stamp == stamp:
+                    return state.last_rejection
+            rclpy.spin_once(node, timeout_sec=0.02)
+        return None
+
+    def rejected(stamp) -> bool:
+        """Report a rejection (or silence) of the command stamped `stamp`; True if not accepted."""
+        reason = verdict(stamp)
+        if reason is None:
+            print(f'capsubot pwm: driver_node did not report on the command within '
+                  f'{VERDICT_TIMEOUT:g} s (no /capsubot/supply_state from it)', file=sys.stderr)
+            return True
+        if reason:
+            print(f'capsubot pwm: driver_node rejected the command: {reason}', file=sys.stderr)
+            return True
+        return False
 
     try:
         deadline = time.monotonic() + args.wait
@@ -93,17 +132,32 @@ def run_pwm(args) -> int:
                       '(is driver_node running?)', file=sys.stderr)
                 return 1
             time.sleep(0.05)
-        publish(args.amplitude)
+        first = publish(args.amplitude)
+        if rejected(first):
+            if args.amplitude > 0.0:
+                publish(0.0)
+            publisher.wait_for_all_acked(Duration(seconds=2.0))
+            return 1
         if args.duration > 0.0:
             end = time.monotonic() + args.duration
             try:
                 while time.monotonic() < end:
                     time.sleep(min(1.0 / args.rate, max(0.0, end - time.monotonic())))
+                    rclpy.spin_once(node, timeout_sec=0.0)
                     publish(args.amplitude)
             finally:
-                publish(0.0)
+                last = publish(0.0)
+            if rejected(last):
+                return 1
+            refused = next((s.last_rejection for s in states if s.last_rejection and
+                            (s.last_command_stamp.sec, s.last_command_stamp.nanosec) in sent), '')
+            if refused:
+                print(f'capsubot pwm: driver_node rejected commands during the run: {refused}',
+                      file=sys.stderr)
+                return 1
         publisher.wait_for_all_acked(Duration(seconds=2.0))
-        print(f'published period={args.period:g} s duty={args.duty:g} amplitude={args.amplitude:g} V'
+        print(f'accepted by driver_node: period={args.period:g} s duty={args.duty:g} '
+              f'amplitude={args.amplitude:g} V'
               + (f' for {args.duration:g} s, then a stop' if args.duration > 0.0 else ''))
         return 0
     except KeyboardInterrupt:
