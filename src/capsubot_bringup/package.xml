@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>capsubot_common</exec_depend>
   <exec_depend>capsubot_msgs</exec_depend>
   <exec_depend>capsubot_sim</exec_depend>
   <exec_depend>capsubot_driver</exec_depend>
@@ -18,6 +19,7 @@
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -2,6 +2,10 @@
 
 `capsubot up` and the launch files both build their node list here, so the
 two always start the same nodes with the same parameter files and overrides.
+The user's parameter file must exist and every section of it must be for a
+node of the suite (a `driver:` section would otherwise be silently ignored);
+it is handed only to the nodes it has a section for, since every node
+refuses a file without one.
 """
 from __future__ import annotations
 
@@ -9,7 +13,10 @@ import math
 import pathlib
 from dataclasses import dataclass, field
 
+from capsubot_common.node_args import file_sections, section_matches
+
 BACKENDS = ('sim', 'scpi')
+NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
 SIM_TIME_SCHEDULE_LEAD = 0.1  # s of simulated time between a command and its schedule's start
 
 
@@ -75,19 +82,21 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     the driver's autostart (off: `capsubot up` activates it), and
     closed_loop, map_file and resource only where the options give them.
     """
-    def files(node_file: str) -> tuple[str, ...]:
+    user_sections = check_params_file(options.params_file) if options.params_file else []
+
+    def files(node_file: str, name: str) -> tuple[str, ...]:
         chosen = [str(config_dir / node_file)]
-        if options.params_file:
+        if any(section_matches(section, '/' + name) for section in user_sections):
             chosen.append(str(pathlib.Path(options.params_file).resolve()))
         return tuple(chosen)
 
     sim_time = {'use_sim_time': options.sim_time}
     specs: list[NodeSpec] = []
     if options.record:
-        specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml'),
+        specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml', 'recorder'),
                               {**sim_time, 'output': str(pathlib.Path(options.record).resolve())}))
     if options.backend == 'sim':
-        specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml'),
+        specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
                               {'publish_clock': options.sim_time,
                                'real_time_factor': float(options.real_time_factor)},
                               ready_subscription='/capsubot/schedule'))
@@ -99,7 +108,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         driver['schedule_lead_time'] = SIM_TIME_SCHEDULE_LEAD
     if options.resource:
         driver['resource'] = options.resource
-    specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml'),
+    specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),
                           driver, lifecycle=True))
     controller = dict(sim_time)
     if options.closed_loop is not None:
@@ -107,8 +116,39 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.map_file:
         controller['map_file'] = str(pathlib.Path(options.map_file).resolve())
     specs.append(NodeSpec('controller_node', 'capsubot_controller', 'controller_node',
-                          files('controller.yaml'), controller, ready_subscription='/cmd_vel'))
+                          files('controller.yaml', 'controller_node'), controller, ready_subscription='/cmd_vel'))
     return specs
+
+
+def check_params_file(path: str) -> list[str]:
+    """The sections of the user's parameter file; ValueError if it is missing, malformed,
+    or has a section for no node of the suite."""
+    file = pathlib.Path(path)
+    if not file.is_file():
+        raise ValueError(f'params: parameter file {path} does not exist')
+    sections = file_sections(file)
+    if not sections:
+        raise ValueError(f'params: {path} has no node sections (write "driver_node:", '
+                         '"sim_node:", ... each with "ros__parameters:")')
+    for section in sections:
+        if not any(section_matches(section, '/' + name) for name in NODE_NAMES):
+            raise ValueError(f'params: section "{section}" of {path} is for no node of the suite '
+                             f'({", ".join(NODE_NAMES)})')
+    return sections
+
+
+def resolved_parameters(spec: NodeSpec) -> dict:
+    """The parameter values the node starts with from its files and overrides (as rcl merges
+    them: files in order, matching sections in file order, then the overrides)."""
+    import yaml
+    values: dict = {}
+    for path in spec.params_files:
+        content = yaml.safe_load(pathlib.Path(path).read_text()) or {}
+        for section, body in content.items():
+            if section_matches(str(section), '/' + spec.name) and isinstance(body, dict):
+                values.update(body.get('ros__parameters', {}) or {})
+    values.update(spec.parameters)
+    return values
 
 
 def ros_arguments(spec: NodeSpec) -> list[str]:

@@ -4,11 +4,16 @@ Plain subprocess handling with no ROS imports: `capsubot up` uses it for the
 node processes. Each child gets its own session, so a Ctrl-C in the
 terminal reaches only the supervisor, which then stops the children in the
 order it chooses (the driver's output must go off before the recorder
-closes the bag).
+closes the bag). Each child also gets SIGTERM from the kernel when the
+supervisor dies (die_with_parent.py, PR_SET_PDEATHSIG), so a SIGKILLed
+supervisor leaves no node behind. Output that cannot be written (the
+terminal was closed: SIGHUP) is dropped, and the children's output is still
+drained so they never block on a full pipe.
 """
 from __future__ import annotations
 
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -17,6 +22,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence, TextIO
 
+DIE_WITH_PARENT = pathlib.Path(__file__).resolve().with_name('die_with_parent.py')
 COLOURS = ('\033[36m', '\033[33m', '\033[35m', '\033[32m', '\033[34m', '\033[31m')
 RESET = '\033[0m'
 
@@ -27,6 +33,16 @@ class ChildExit:
 
     name: str
     returncode: int
+
+
+def write_safely(sink: TextIO, text: str) -> bool:
+    """Write and flush; False (text dropped) when the sink is gone, e.g. a closed terminal."""
+    try:
+        sink.write(text)
+        sink.flush()
+        return True
+    except (OSError, ValueError):
+        return False
 
 
 class ManagedProcess:
@@ -46,8 +62,10 @@ class ManagedProcess:
         self.lines: list[str] = []
 
     def start(self) -> None:
+        """Start in a session of its own, armed to get SIGTERM when this process dies."""
+        wrapped = [sys.executable, '-S', str(DIE_WITH_PARENT), str(os.getpid()), *self.command]
         self.process = subprocess.Popen(
-            self.command, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            wrapped, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, bufsize=1, text=True,
             errors='replace')
         self._pump = threading.Thread(target=self._echo, name=f'echo-{self.name}', daemon=True)
@@ -59,8 +77,7 @@ class ManagedProcess:
         for line in self.process.stdout:
             self.lines.append(line.rstrip('\n'))
             with self._sink_lock:
-                self.sink.write(prefix + line)
-                self.sink.flush()
+                write_safely(self.sink, prefix + line)
 
     @property
     def returncode(self) -> int | None:
@@ -95,7 +112,10 @@ class Supervisor:
 
     def __init__(self, sink: TextIO = sys.stdout, colour: bool | None = None):
         self.sink = sink
-        self.colour = sink.isatty() if colour is None else colour
+        try:
+            self.colour = sink.isatty() if colour is None else colour
+        except (OSError, ValueError):
+            self.colour = False
         self.children: list[ManagedProcess] = []
 
     def start(self, name: str, command: Sequence[str], env: dict[str, str] | None = None

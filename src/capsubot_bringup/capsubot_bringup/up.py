@@ -2,11 +2,17 @@
 
 Starts recorder (if asked), simulator (sim backend), driver and controller
 with their parameter files (see plan.py), waits until each node is on the
-graph, configures and activates the driver through its lifecycle services,
-echoes every node's output prefixed by its name, and on Ctrl-C / SIGTERM or
-when any node dies stops them in a safe order: controller, driver
-(deactivated first, so the supply output goes off), simulator, recorder (the
-bag is closed last so it holds the final output-off state).
+graph, configures and activates the driver through its lifecycle services
+and counts the suite ready only once the driver reports (supply_state) the
+supply connected and itself active. It echoes every node's output prefixed
+by its name and reports the driver latching its output off. On Ctrl-C,
+SIGTERM or SIGHUP (terminal closed), or when any node dies, it stops them in
+a safe order: controller, driver (deactivated first, so the supply output
+goes off), simulator, recorder (the bag is closed last so it holds the final
+output-off state), and says what it verified: the driver's report, and with
+a real supply the supply's own answer, asked directly once the driver has
+let go of it (or, if the driver died, after sending it the off commands).
+The children get SIGTERM from the kernel if `capsubot up` itself is killed.
 """
 from __future__ import annotations
 
@@ -16,11 +22,14 @@ import sys
 import threading
 import time
 
-from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan, ros_arguments
-from capsubot_bringup.supervisor import Supervisor
+from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, resolved_parameters,
+                                   ros_arguments)
+from capsubot_bringup.supervisor import Supervisor, write_safely
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 NODE_START_TIMEOUT = 120.0  # s; the first start on a fresh clone compiles the model kernel
+SUPPLY_READY_TIMEOUT = 10.0  # s for the driver to report the supply connected once active
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def executable_path(spec: NodeSpec) -> pathlib.Path:
@@ -30,18 +39,45 @@ def executable_path(spec: NodeSpec) -> pathlib.Path:
 
 
 class SuiteSession:
-    """The `capsubot up` process's own ROS node: graph checks, lifecycle, safety."""
+    """The `capsubot up` process's own ROS node: graph checks, lifecycle, supply state."""
 
     def __init__(self):
         import rclpy
         from rclpy.node import Node
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
+
+        from capsubot_msgs.msg import SupplyState
         self._rclpy = rclpy
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node('capsubot_up')
+        self.latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.supply_states: list = []
+        self.node.create_subscription(SupplyState, '/capsubot/supply_state',
+                                      self.supply_states.append, self.latched)
+
+    def spin(self, timeout: float = 0.0) -> None:
+        self._rclpy.spin_once(self.node, timeout_sec=timeout)
+
+    def supply_state(self):
+        """The driver's latest supply_state, None before the first."""
+        return self.supply_states[-1] if self.supply_states else None
+
+    def wait_supply_state(self, predicate, timeout: float):
+        """The first supply_state (from the latest on) for which `predicate` holds, or None."""
+        first = max(0, len(self.supply_states) - 1)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for state in self.supply_states[first:]:
+                if predicate(state):
+                    return state
+            self.spin(0.05)
+        return None
 
     def node_ready(self, spec: NodeSpec) -> bool:
         """On the graph, and subscribed to its input topic where the spec names one."""
+        self.spin()
         if spec.name not in self.node.get_node_names():
             return False
         if spec.ready_subscription is None:
@@ -49,20 +85,31 @@ class SuiteSession:
         return any(info.node_name == spec.name for info in
                    self.node.get_subscriptions_info_by_topic(spec.ready_subscription))
 
+    def _call(self, srv_type, name: str, request, timeout: float):
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return None
+            future = client.call_async(request)
+            self._rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
+            return future.result() if future.done() else None
+        finally:
+            self.node.destroy_client(client)
+
     def change_driver_state(self, transition_id: int, label: str, timeout: float = 10.0) -> bool:
         """Ask the driver's lifecycle service for a transition; True on success."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
-        client = self.node.create_client(ChangeState, '/driver_node/change_state')
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                return False
-            future = client.call_async(ChangeState.Request(transition=Transition(id=transition_id,
-                                                                                label=label)))
-            self._rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
-            return bool(future.done() and future.result() and future.result().success)
-        finally:
-            self.node.destroy_client(client)
+        result = self._call(ChangeState, '/driver_node/change_state',
+                            ChangeState.Request(transition=Transition(id=transition_id, label=label)),
+                            timeout)
+        return bool(result and result.success)
+
+    def driver_lifecycle_state(self, timeout: float = 5.0) -> str:
+        """'active', 'inactive', ... or '' when the driver does not answer."""
+        from lifecycle_msgs.srv import GetState
+        result = self._call(GetState, '/driver_node/get_state', GetState.Request(), timeout)
+        return result.current_state.label if result else ''
 
     def publish_output_off(self) -> bool:
         """Latch an output-off schedule for the simulator when the driver cannot.
@@ -70,15 +117,12 @@ class SuiteSession:
         True when every subscriber (the simulator) acknowledged it.
         """
         from capsubot_msgs.msg import VoltageSchedule
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        publisher = self.node.create_publisher(VoltageSchedule, '/capsubot/schedule', qos)
+        from rclpy.duration import Duration
+        publisher = self.node.create_publisher(VoltageSchedule, '/capsubot/schedule', self.latched)
         message = VoltageSchedule(output_enabled=False, step=0.001, reason='driver died')
         message.header.stamp = self.node.get_clock().now().to_msg()
         message.sequence = 2 ** 63
         publisher.publish(message)
-        from rclpy.duration import Duration
         return publisher.wait_for_all_acked(Duration(seconds=2.0))
 
     def close(self) -> None:
@@ -86,22 +130,39 @@ class SuiteSession:
         self._rclpy.try_shutdown()
 
 
+def _describe(state) -> str:
+    """A supply_state in words: what the output does."""
+    if state is None:
+        return 'no supply_state from driver_node'
+    words = [f'state {state.state}', 'connected' if state.connected else 'NOT connected',
+             'output ' + ('on' if state.output_enabled else 'off'),
+             'running' if state.running else 'not running']
+    if state.measured_voltage == state.measured_voltage:  # not NaN
+        words.append(f'measured {state.measured_voltage:.3f} V')
+    if state.stop_reason:
+        words.append(f'stop reason: {state.stop_reason}')
+    return ', '.join(words)
+
+
 def run(options: UpOptions, out=sys.stdout) -> int:
-    """Run the suite until Ctrl-C / SIGTERM or a node dies; return the exit code."""
-    specs = plan(options, config_directory())
+    """Run the suite until Ctrl-C / SIGTERM / SIGHUP or a node dies; return the exit code."""
+    try:
+        specs = plan(options, config_directory())
+    except ValueError as error:
+        write_safely(out, f'[up] error: {error}\n')
+        return 2
     stop_requested = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: stop_requested.set())
 
     def say(text: str) -> None:
-        out.write(f'[up] {text}\n')
-        out.flush()
+        write_safely(out, f'[up] {text}\n')
 
     supervisor = Supervisor(out)
     session = SuiteSession()
     dead = None
     failed = False
-    driver_active = False
+    driver_spec = next(spec for spec in specs if spec.lifecycle)
     try:
         for spec in specs:
             command = [str(executable_path(spec)), *ros_arguments(spec)]
@@ -121,44 +182,107 @@ def run(options: UpOptions, out=sys.stdout) -> int:
                 break
             say(f'{spec.name} is up (pid {child.process.pid})')
             if spec.lifecycle:
-                from lifecycle_msgs.msg import Transition
-                if not (session.change_driver_state(Transition.TRANSITION_CONFIGURE, 'configure')
-                        and session.change_driver_state(Transition.TRANSITION_ACTIVATE, 'activate')):
-                    say('driver_node could not be configured and activated; stopping the suite')
-                    dead = supervisor.first_unexpected_exit()
-                    failed = True
+                failed = not _activate_driver(session, options, say)
+                dead = supervisor.first_unexpected_exit()
+                if failed:
                     break
-                driver_active = True
-                say('driver_node activated: supply output under control')
         if not (dead or failed or stop_requested.is_set()):
             say('suite ready (Ctrl-C stops it: output off, recording closed)')
-            dead = supervisor.watch(stop_requested.is_set)
+            dead = _watch(supervisor, session, stop_requested, say)
         if dead:
             say(f'node {dead.name} died (exit code {dead.returncode}); stopping the suite '
                 'with the output off')
     finally:
-        _shutdown(supervisor, session, options, driver_active, say)
+        _shutdown(supervisor, session, options, driver_spec, say)
     return 1 if dead or failed else 0
 
 
+def _activate_driver(session: SuiteSession, options: UpOptions, say) -> bool:
+    """Configure and activate; True once the driver reports the supply connected and active."""
+    from lifecycle_msgs.msg import Transition
+    if not session.change_driver_state(Transition.TRANSITION_CONFIGURE, 'configure'):
+        state = session.wait_supply_state(lambda s: bool(s.fault), 2.0) or session.supply_state()
+        say('driver_node could not be configured' + (f': {state.fault}' if state and state.fault
+                                                     else '') + '; stopping the suite')
+        return False
+    if not session.change_driver_state(Transition.TRANSITION_ACTIVATE, 'activate'):
+        say('driver_node could not be activated; stopping the suite')
+        return False
+    state = session.wait_supply_state(lambda s: s.state == 'active' and s.connected,
+                                      SUPPLY_READY_TIMEOUT)
+    if state is None:
+        say(f'driver_node did not report the supply connected and active within '
+            f'{SUPPLY_READY_TIMEOUT:.0f} s ({_describe(session.supply_state())}); stopping the suite')
+        return False
+    where = state.identity or state.resource
+    say(f'driver_node active: {where} connected ({state.resource}), output off until commanded')
+    return True
+
+
+def _watch(supervisor: Supervisor, session: SuiteSession, stop_requested: threading.Event, say):
+    """Until a stop is asked for or a child dies; report the driver latching its output off."""
+    reported = ['']
+
+    def should_stop() -> bool:
+        session.spin()
+        state = session.supply_state()
+        latched = state.stop_reason if state is not None and state.state == 'fault' else ''
+        if latched != reported[0]:
+            reported[0] = latched
+            if latched:
+                say(f'driver_node {latched}; output off until re-armed: '
+                    'ros2 lifecycle set /driver_node activate')
+        return stop_requested.is_set()
+    return supervisor.watch(should_stop)
+
+
 def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,
-              driver_active: bool, say) -> None:
-    """Controller, then the driver's output off, then the rest; recorder last."""
+              driver_spec: NodeSpec, say) -> None:
+    """Controller, then the driver's output off, then the rest; recorder last; report."""
     from lifecycle_msgs.msg import Transition
     supervisor.stop(['controller_node'])
+    started = any(c.name == 'driver_node' for c in supervisor.children)
     driver_alive = any(c.name == 'driver_node' and c.running for c in supervisor.children)
-    output_off = False
-    if driver_alive and driver_active:
-        output_off = session.change_driver_state(Transition.TRANSITION_DEACTIVATE, 'deactivate',
-                                                 timeout=5.0)
-        say('driver_node deactivated: output off' if output_off
-            else 'driver_node did not confirm deactivation')
+    verified = []
+    if driver_alive:
+        lifecycle = session.driver_lifecycle_state()
+        if lifecycle == 'active':
+            if not session.change_driver_state(Transition.TRANSITION_DEACTIVATE, 'deactivate',
+                                               timeout=5.0):
+                say('driver_node did not confirm deactivation')
+        state = session.wait_supply_state(lambda s: s.state != 'active' and not s.output_enabled,
+                                          3.0)
+        verified.append(f'driver_node reports the output off ({_describe(state)})' if state else
+                        f'driver_node did NOT report the output off ({_describe(session.supply_state())})')
     supervisor.stop(['driver_node'])
-    if not output_off and options.backend == 'sim':
+    if started and options.backend == 'scpi':
+        verified.append(_check_supply_directly(driver_spec, driver_alive, say))
+    elif started and not driver_alive:
         acknowledged = session.publish_output_off()
-        say('published an output-off schedule for the simulator' +
-            ('' if acknowledged else ' (not acknowledged: check the simulator)'))
+        verified.append('published an output-off schedule for the simulator' +
+                        (', acknowledged' if acknowledged else ' (not acknowledged: check the simulator)'))
     codes = supervisor.stop_all(STOP_ORDER)
     session.close()
+    for line in verified:
+        say(f'verified: {line}')
     say('stopped (exit codes): ' + ', '.join(f'{name} {codes[name]}' for name in STOP_ORDER
                                              if name in codes))
+
+
+def _check_supply_directly(driver_spec: NodeSpec, driver_was_alive: bool, say) -> str:
+    """Ask the supply itself, now that the driver let go of it; turn it off if the driver died."""
+    from capsubot_driver.scpi.direct import output_off_directly
+    try:
+        parameters = resolved_parameters(driver_spec)
+    except (OSError, ValueError) as error:
+        return f'the supply could not be checked: {error}'
+    if not driver_was_alive:
+        say(f'driver_node is gone: turning the supply output off directly ({parameters.get("resource")})')
+    off, text = output_off_directly(parameters, turn_off=not driver_was_alive)
+    if not off and driver_was_alive:  # not confirmed: send the off commands after all
+        off, text = output_off_directly(parameters, turn_off=True)
+    if not off:
+        delay = parameters.get('instrument_watchdog_delay', 0)
+        text += (f'; the supply\'s own I/O watchdog ({delay:g} s) turns the output off' if delay
+                 else '; CHECK THE SUPPLY: its I/O watchdog is not armed')
+    return text

@@ -3,7 +3,7 @@ import pathlib
 
 import pytest
 
-from capsubot_bringup.plan import UpOptions, plan, ros_arguments
+from capsubot_bringup.plan import UpOptions, plan, resolved_parameters, ros_arguments
 
 CONFIG = pathlib.Path('/cfg')
 
@@ -33,10 +33,47 @@ def test_scpi_plan_has_no_simulator_and_passes_the_resource():
 
 def test_user_params_file_comes_after_the_node_defaults(tmp_path):
     user = tmp_path / 'mine.yaml'
+    user.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n')
     specs = plan(UpOptions(params_file=str(user)), CONFIG)
     for spec in specs:
         assert spec.params_files[0].startswith('/cfg/')
         assert spec.params_files[-1] == str(user)
+
+
+def test_user_params_file_goes_only_to_the_nodes_it_has_a_section_for(tmp_path):
+    user = tmp_path / 'mine.yaml'
+    user.write_text('driver_node:\n  ros__parameters:\n    max_voltage: 5.0\n')
+    specs = plan(UpOptions(params_file=str(user)), CONFIG)
+    assert [str(user) in s.params_files for s in specs] == [False, True, False]
+
+
+@pytest.mark.parametrize('content, message', [
+    ('driver:\n  ros__parameters:\n    max_voltage: 5.0\n', 'section "driver" of .* is for no node'),
+    ('', 'has no node sections'),
+    ('- a\n', 'expected sections'),
+])
+def test_a_params_file_with_a_wrong_section_is_refused(tmp_path, content, message):
+    user = tmp_path / 'mine.yaml'
+    user.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        plan(UpOptions(params_file=str(user)), CONFIG)
+
+
+def test_a_missing_params_file_is_refused(tmp_path):
+    with pytest.raises(ValueError, match='does not exist'):
+        plan(UpOptions(params_file=str(tmp_path / 'nope.yaml')), CONFIG)
+
+
+def test_resolved_parameters_merge_files_sections_and_overrides(tmp_path):
+    base, user = tmp_path / 'driver.yaml', tmp_path / 'mine.yaml'
+    base.write_text('driver_node:\n  ros__parameters:\n    resource: A\n    channel: 1\n')
+    user.write_text('/**:\n  ros__parameters:\n    channel: 2\n'
+                    'driver_node:\n  ros__parameters:\n    visa_timeout: 0.2\n'
+                    'sim_node:\n  ros__parameters:\n    channel: 9\n')
+    spec = plan(UpOptions(params_file=str(user), backend='scpi', resource='B'), tmp_path)[0]
+    assert spec.params_files == (str(base), str(user))
+    values = resolved_parameters(spec)
+    assert values['resource'] == 'B' and values['channel'] == 2 and values['visa_timeout'] == 0.2
 
 
 @pytest.mark.parametrize('options, field', [

@@ -63,3 +63,53 @@ def test_a_child_ignoring_sigint_is_escalated():
     child = supervisor.start('stubborn', stubborn)
     assert wait_until(lambda: 'started' in sink.getvalue())
     assert child.stop(timeout=0.5) == -signal.SIGTERM
+
+
+def test_children_get_sigterm_when_the_supervisor_is_killed(tmp_path):
+    """A supervisor SIGKILLed leaves no child: the kernel sends them SIGTERM."""
+    import os
+    import subprocess
+    pids = tmp_path / 'pids'
+    script = (
+        'import sys, time\n'
+        'from capsubot_bringup.supervisor import Supervisor\n'
+        'supervisor = Supervisor(open(sys.argv[2], "w"), colour=False)\n'
+        'children = [supervisor.start(f"child{i}", sys.argv[3:]) for i in range(2)]\n'
+        'open(sys.argv[1], "w").write(" ".join(str(c.process.pid) for c in children))\n'
+        'time.sleep(60)\n')
+    marker = tmp_path / 'terminated'
+    child = [sys.executable, '-c',
+             'import os, signal, sys, time\n'
+             f'signal.signal(signal.SIGTERM, lambda *a: (open({str(marker)!r} + str(os.getpid()), "w"),'
+             ' sys.exit(0)))\n'
+             'time.sleep(60)']
+    parent = subprocess.Popen([sys.executable, '-c', script, str(pids), str(tmp_path / 'out'),
+                               *child])
+    assert wait_until(lambda: pids.exists() and pids.read_text().strip())
+    children = [int(p) for p in pids.read_text().split()]
+    time.sleep(0.5)  # let the children install their handlers
+    parent.kill()
+    parent.wait(timeout=5)
+
+    def gone(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        # a zombie of the dead supervisor is reaped by init; check its state
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().split(') ')[1].startswith('Z')
+    assert wait_until(lambda: all(gone(pid) for pid in children), timeout=5)
+    assert all((tmp_path / f'terminated{pid}').exists() for pid in children)
+
+
+def test_a_closed_output_does_not_stop_the_supervisor():
+    class Gone(io.StringIO):
+        def write(self, text):
+            raise OSError(5, 'Input/output error')
+    supervisor = Supervisor(Gone(), colour=False)
+    child = supervisor.start('chatty', [sys.executable, '-c',
+                                        'import time\nfor i in range(200): print(i, flush=True)\n'
+                                        'time.sleep(60)'])
+    assert wait_until(lambda: len(child.lines) == 200)
+    assert child.stop(timeout=2.0) is not None

@@ -148,7 +148,8 @@ class SimBackend(OutputBackend):
                     instrument_errors=(status.instrument_errors + (reason,))[-10:])
                 return
             late = _SIM_LATE.match(values.get('last_late', ''))
-            if late and int(late.group(1)) == applied > self._reported['late']:
+            # An off schedule takes effect at once anyway: only a late start of an output counts.
+            if late and status.output_enabled and int(late.group(1)) == applied > self._reported['late']:
                 self._reported['late'] = applied
                 self._status = replace(status, late_schedules=status.late_schedules + 1)
                 status = self._status

@@ -205,3 +205,15 @@ def test_a_missing_visa_backend_library_is_named(monkeypatch):
 def test_pyserial_and_pyusb_are_installed_for_pyvisa_py():
     import importlib.util
     assert importlib.util.find_spec('serial') and importlib.util.find_spec('usb')
+
+
+def test_direct_access_builds_the_driver_settings_and_reports_a_dead_link():
+    from capsubot_driver.scpi.direct import output_off_directly, settings_from_parameters
+    settings = settings_from_parameters({'resource': 'TCPIP::127.0.0.1::1::SOCKET',
+                                         'visa_timeout': 0.2, 'read_termination': '\\r\\n'})
+    assert settings.timeout == 0.2 and settings.read_termination == '\r\n'
+    off, text = output_off_directly({'resource': 'TCPIP::127.0.0.1::1::SOCKET',
+                                     'visa_open_timeout': 0.2, 'visa_timeout': 0.2}, turn_off=True)
+    assert not off and text.startswith('could not reach TCPIP::127.0.0.1::1::SOCKET')
+    off, text = output_off_directly({}, turn_off=False)
+    assert not off and 'cannot address the supply' in text

@@ -1,0 +1,208 @@
+"""`capsubot up` killed or hung up on: no node survives it and the output ends off.
+
+SIGHUP is what a closed terminal or ssh session sends (tested with a real pseudo-terminal
+whose master is closed, so writing to it fails too); SIGKILL cannot be caught, so the
+nodes must die with `capsubot up` by themselves (parent-death signal) and turn the
+output off on their way out.
+"""
+import os
+import pty
+import re
+import signal
+import subprocess
+import threading
+import time
+
+import pytest
+
+from support.bag_reading import read_bag
+from support.driver_session import wait_running
+from support.processes import NodeProcess, wait_for
+from support.ros_client import TestClient
+from support.supply_emulator import SupplyEmulator
+
+from capsubot_msgs.msg import PwmCommand, VoltageSchedule
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+pytestmark = pytest.mark.e2e
+
+GONE_WITHIN = 5.0  # s: the acceptance criterion
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+COMMAND = PwmCommand(period=0.06, duty=0.7, amplitude=12.0)
+
+
+def node_pids(output: str) -> dict[str, int]:
+    return {name: int(pid) for name, pid in re.findall(r'\[up\] (\w+) is up \(pid (\d+)\)', output)}
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie left to a non-reaping init counts as gone)."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return not stat.read().rsplit(') ', 1)[1].startswith('Z')
+    except FileNotFoundError:
+        return False
+
+
+class Feeder:
+    """A test client publishing the PWM command at 20 Hz and collecting schedules."""
+
+    def __init__(self):
+        self.client = TestClient('signal_test_client')
+        self.client.collect(VoltageSchedule, '/capsubot/schedule', LATCHED)
+        self.publisher = self.client.publisher(PwmCommand, '/capsubot/pwm', 10)
+        self._done = threading.Event()
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self):
+        while not self._done.wait(0.05):
+            self.publisher.publish(COMMAND)
+
+    def schedules(self):
+        return self.client.messages('/capsubot/schedule')
+
+    def close(self):
+        self._done.set()
+        self.client.close()
+
+
+def wait_ready(output, process, what='capsubot up ready'):
+    wait_for(lambda: 'suite ready' in output() or process.poll() is not None, 120, what=what)
+    assert process.poll() is None, output()[-3000:]
+    return node_pids(output())
+
+
+def check_gone(pids: dict[str, int], since: float) -> float:
+    wait_for(lambda: not any(alive(pid) for pid in pids.values()), GONE_WITHIN + 5,
+             what=f'nodes {pids} to end')
+    elapsed = time.monotonic() - since
+    assert elapsed <= GONE_WITHIN, f'nodes took {elapsed:.1f} s to end'
+    return elapsed
+
+
+def test_sighup_from_a_closed_terminal_stops_the_suite_in_order(tmp_path):
+    bag = tmp_path / 'bag'
+    master, slave = pty.openpty()
+    up = subprocess.Popen(['capsubot', 'up', '--record', str(bag)], stdin=slave, stdout=slave,
+                          stderr=slave, start_new_session=True, env={
+                              **os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'},
+                          preexec_fn=lambda: __import__('fcntl').ioctl(
+                              0, __import__('termios').TIOCSCTTY, 0))
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def read_terminal():
+        while True:
+            try:
+                data = os.read(master, 65536)
+            except OSError:
+                return
+            if not data:
+                return
+            chunks.append(data)
+    reader = threading.Thread(target=read_terminal, daemon=True)
+    reader.start()
+
+    def output() -> str:
+        return b''.join(chunks).decode(errors='replace')
+    feeder = None
+    try:
+        pids = wait_ready(output, up)
+        feeder = Feeder()
+        wait_for(lambda: any(s.reason == 'command' for s in feeder.schedules()), 30,
+                 what='the output on')
+        since = time.monotonic()
+        os.close(master)  # the terminal goes away: SIGHUP, and every write to it fails
+        master = None
+        assert up.wait(timeout=30) == 0
+        print(f'SIGHUP: nodes ended {check_gone(pids, since):.2f} s after the hang-up')
+        assert not feeder.schedules()[-1].output_enabled
+    finally:
+        if feeder:
+            feeder.close()
+        if master is not None:
+            os.close(master)
+        if up.poll() is None:
+            up.kill()
+    messages = read_bag(bag)  # whole: metadata.yaml and a summary, readable by rosbags
+    assert not messages['/capsubot/supply_state'][-1][1].output_enabled
+    assert not messages['/capsubot/schedule'][-1][1].output_enabled
+
+
+@pytest.mark.parametrize('backend', ['sim', 'scpi'])
+def test_sigkill_to_capsubot_up_leaves_no_node_and_the_output_off(tmp_path, backend):
+    emulator = SupplyEmulator(tmp_path).start() if backend == 'scpi' else None
+    args = ['capsubot', 'up'] + (['--backend', 'scpi', '--resource', emulator.resource]
+                                 if emulator else [])
+    up = NodeProcess(args, tmp_path / 'up.log').start()
+    feeder = None
+    try:
+        pids = wait_ready(up.output, up.process)
+        feeder = Feeder()
+        if emulator:
+            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+        else:
+            wait_for(lambda: any(s.reason == 'command' for s in feeder.schedules()), 30,
+                     what='the output on')
+        since = time.monotonic()
+        up.send_signal(signal.SIGKILL)
+        print(f'SIGKILL ({backend}): nodes ended {check_gone(pids, since):.2f} s after it')
+        off = [s for s in feeder.schedules() if s.reason == 'shutdown']
+        assert off and not off[-1].output_enabled, feeder.schedules()[-3:]
+        if emulator:
+            state = emulator.state()
+            assert not state['live'] and state['protection'] == ''  # the driver, not the watchdog
+            assert 'OUTP OFF,(@1)' in state['log'][-6:]
+    finally:
+        if feeder:
+            feeder.close()
+        up.stop()
+        if emulator:
+            emulator.stop()
+
+
+def test_sighup_to_capsubot_up_with_a_supply_verifies_the_output_off_on_it(tmp_path):
+    with SupplyEmulator(tmp_path) as emulator:
+        up = NodeProcess(['capsubot', 'up', '--backend', 'scpi', '--resource', emulator.resource],
+                         tmp_path / 'up.log').start()
+        feeder = None
+        try:
+            pids = wait_ready(up.output, up.process)
+            feeder = Feeder()
+            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+            since = time.monotonic()
+            up.send_signal(signal.SIGHUP)
+            assert up.wait(timeout=30) == 0
+            check_gone(pids, since)
+        finally:
+            if feeder:
+                feeder.close()
+            up.stop()
+        text = up.output()
+        assert f'verified: {emulator.resource} reports its output off (OUTP? 0)' in text, text[-2000:]
+        assert 'verified: driver_node reports the output off' in text
+        assert not emulator.state()['live']
+
+
+def test_a_dead_driver_with_a_supply_is_turned_off_directly(tmp_path):
+    with SupplyEmulator(tmp_path) as emulator:
+        up = NodeProcess(['capsubot', 'up', '--backend', 'scpi', '--resource', emulator.resource],
+                         tmp_path / 'up.log').start()
+        feeder = None
+        try:
+            pids = wait_ready(up.output, up.process)
+            feeder = Feeder()
+            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+            os.kill(pids['driver_node'], signal.SIGKILL)
+            assert up.wait(timeout=30) == 1
+        finally:
+            if feeder:
+                feeder.close()
+            up.stop()
+        text = up.output()
+        assert 'node driver_node died (exit code -9)' in text
+        assert 'turning the supply output off directly' in text
+        assert re.search(r'verified: sent output off to TCPIP::\S+: confirmed \(OUTP\? 0\)', text), \
+            text[-2000:]
+        assert not emulator.state()['live']
