@@ -8,6 +8,7 @@ output off on their way out.
 import os
 import pty
 import re
+import select
 import signal
 import subprocess
 import threading
@@ -91,17 +92,23 @@ def test_sighup_from_a_closed_terminal_stops_the_suite_in_order(tmp_path):
                               0, __import__('termios').TIOCSCTTY, 0))
     os.close(slave)
     chunks: list[bytes] = []
+    hang_up = threading.Event()
 
-    def read_terminal():
-        while True:
-            try:
-                data = os.read(master, 65536)
-            except OSError:
-                return
-            if not data:
-                return
-            chunks.append(data)
-    reader = threading.Thread(target=read_terminal, daemon=True)
+    def terminal():
+        """Collect the output; on hang_up close the master here (a read blocked in another
+        thread would keep it open, and no SIGHUP would come)."""
+        while not hang_up.is_set():
+            ready, _, _ = select.select([master], [], [], 0.05)
+            if ready:
+                try:
+                    data = os.read(master, 65536)
+                except OSError:
+                    break
+                if not data:
+                    break
+                chunks.append(data)
+        os.close(master)
+    reader = threading.Thread(target=terminal, daemon=True)
     reader.start()
 
     def output() -> str:
@@ -113,16 +120,15 @@ def test_sighup_from_a_closed_terminal_stops_the_suite_in_order(tmp_path):
         wait_for(lambda: any(s.reason == 'command' for s in feeder.schedules()), 30,
                  what='the output on')
         since = time.monotonic()
-        os.close(master)  # the terminal goes away: SIGHUP, and every write to it fails
-        master = None
+        hang_up.set()  # the terminal goes away: SIGHUP, and every write to it fails
+        reader.join(timeout=5)
         assert up.wait(timeout=30) == 0
         print(f'SIGHUP: nodes ended {check_gone(pids, since):.2f} s after the hang-up')
         assert not feeder.schedules()[-1].output_enabled
     finally:
+        hang_up.set()
         if feeder:
             feeder.close()
-        if master is not None:
-            os.close(master)
         if up.poll() is None:
             up.kill()
     messages = read_bag(bag)  # whole: metadata.yaml and a summary, readable by rosbags

@@ -91,13 +91,23 @@ class ManagedProcess:
         if self.running:
             self.process.send_signal(sig)
 
+    def begin_stop(self) -> None:
+        """Send SIGINT and return at once (`stop` waits and escalates)."""
+        if not self.stopping:
+            self.stopping = True
+            self.signal(signal.SIGINT)
+
     def stop(self, timeout: float) -> int | None:
-        """SIGINT, then SIGTERM and SIGKILL if it does not end in `timeout` s."""
+        """SIGINT (unless begin_stop sent it), then SIGTERM and SIGKILL if it does not end in
+        `timeout` s."""
+        steps = [(None if self.stopping else signal.SIGINT, timeout),
+                 (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)]
         self.stopping = True
-        for sig, wait_s in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        for sig, wait_s in steps:
             if not self.running:
                 break
-            self.process.send_signal(sig)
+            if sig is not None:
+                self.process.send_signal(sig)
             try:
                 self.process.wait(timeout=wait_s)
             except subprocess.TimeoutExpired:
@@ -148,6 +158,12 @@ class Supervisor:
                 return dead
             time.sleep(interval)
         return None
+
+    def begin_stop(self, names: Sequence[str]) -> None:
+        """SIGINT to the named children at once, without waiting (then `stop` them)."""
+        for child in self.children:
+            if child.name in names:
+                child.begin_stop()
 
     def stop(self, names: Sequence[str], timeout: float = 10.0) -> dict[str, int | None]:
         """Stop the named children, one after the other; return their exit codes."""

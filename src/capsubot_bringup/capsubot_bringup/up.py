@@ -238,9 +238,13 @@ def _watch(supervisor: Supervisor, session: SuiteSession, stop_requested: thread
 
 def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,
               driver_spec: NodeSpec, say) -> None:
-    """Controller, then the driver's output off, then the rest; recorder last; report."""
+    """Controller, then the driver's output off, then the rest; recorder last; report.
+
+    The controller is asked to stop (it sends a stop) while the driver is
+    deactivated; the nodes then end together, the recorder last.
+    """
     from lifecycle_msgs.msg import Transition
-    supervisor.stop(['controller_node'])
+    supervisor.begin_stop(['controller_node'])
     started = any(c.name == 'driver_node' for c in supervisor.children)
     driver_alive = any(c.name == 'driver_node' and c.running for c in supervisor.children)
     verified = []
@@ -254,7 +258,8 @@ def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,
                                           3.0)
         verified.append(f'driver_node reports the output off ({_describe(state)})' if state else
                         f'driver_node did NOT report the output off ({_describe(session.supply_state())})')
-    supervisor.stop(['driver_node'])
+    supervisor.begin_stop(['controller_node', 'driver_node', 'sim_node'])
+    supervisor.stop(['controller_node', 'driver_node', 'sim_node'])
     if started and options.backend == 'scpi':
         verified.append(_check_supply_directly(driver_spec, driver_alive, say))
     elif started and not driver_alive:
