@@ -15,3 +15,4 @@ def ros_client():
     client = TestClient()
     yield client
     client.close()
+

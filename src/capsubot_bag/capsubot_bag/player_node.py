@@ -31,6 +31,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import ignore_stop_signals
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -73,6 +76,7 @@ class Player(Node):
             # A list parameter is declared by type (an empty default would be typed byte[]).
             self.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, list)
                                    else default, descriptor)
+        check_node_parameters(self)  # a misspelt parameter or a file without our section
         self.add_on_set_parameters_callback(self._reject_changes)
         value = {name: parameter_value(self, name, default)
                  for name, (default, _) in PARAMETERS.items()}
@@ -183,6 +187,8 @@ class Player(Node):
 
 def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
     """Replay until done or SIGINT/SIGTERM; exit code 0, 1 on bad parameters or a damaged bag."""
+    exit_if_help(sys.argv if args is None else ['player', *args], 'player', __doc__,
+                 ((name, default, text) for name, (default, text) in PARAMETERS.items()))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
@@ -207,6 +213,7 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
             node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return code
 
 

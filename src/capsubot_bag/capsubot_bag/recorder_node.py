@@ -32,6 +32,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import ignore_stop_signals
+
 from . import recording, rosbag2, schemas
 from .ros_interop import (message_class, parameter_value, qos_from_dict, qos_to_dict, spin_until_stopped,
                           type_hash_text)
@@ -79,6 +82,7 @@ class Recorder(Node):
             # A list parameter is declared by type (an empty default would be typed byte[]).
             self.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, list)
                                    else default, descriptor)
+        check_node_parameters(self)  # a misspelt parameter or a file without our section
         self.add_on_set_parameters_callback(self._reject_changes)
 
         value = {name: parameter_value(self, name, default)
@@ -197,6 +201,8 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
     """Run the recorder until SIGINT/SIGTERM; exit code 0, 1 for bad parameters or a failed write."""
     from rclpy.experimental import EventsExecutor
 
+    exit_if_help(sys.argv if args is None else ['recorder', *args], 'recorder', __doc__,
+                 ((name, default, text) for name, (default, text) in PARAMETERS.items()))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
@@ -218,6 +224,7 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
                 code = 1
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return code
 
 

@@ -80,13 +80,12 @@ def spin_until_stopped(executor, context, done: Callable[[], bool] = lambda: Fal
     """Spin until SIGINT or SIGTERM arrives, the context shuts down or `done()` is true.
 
     The signals are handled here (initialise rclpy with SignalHandlerOptions.NO), so
-    the context is still valid afterwards: the node can close its files and log.
+    the context is still valid afterwards: the node can close its files and log. The
+    handlers stay installed on return, so a second Ctrl-C while the node closes its
+    bag changes nothing (the default handler would interrupt the close).
     """
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        while not stop.is_set() and context.ok() and not done():
-            executor.spin_once(timeout_sec=period_s)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
+    while not stop.is_set() and context.ok() and not done():
+        executor.spin_once(timeout_sec=period_s)

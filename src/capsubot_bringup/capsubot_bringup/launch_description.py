@@ -1,71 +1,176 @@
 """Launch descriptions built from the same plan as `capsubot up`.
 
-Used by launch/sim.launch.py and launch/supply.launch.py on machines with a
-full ROS 2 Jazzy (ros2 launch). The driver is a LifecycleNode that is
-configured, then activated once it reaches `inactive`, as `capsubot up` does
-through the lifecycle services.
+Used by launch/sim.launch.py and launch/supply.launch.py (ros2 launch on a
+full ROS 2 Jazzy, or with the command-line tools installed into the venv).
+
+- Each file declares only its own arguments: sim.launch.py has no
+  `resource`; supply.launch.py requires `resource` and has no simulated time.
+- The nodes are plain `Node` / `LifecycleNode` actions, so `ros2 launch -p`
+  shows them; what depends on the arguments (the overrides of plan.py, the
+  user's parameter file) is filled in by two substitutions at launch time:
+  `PlannedOverrides` (the node's overrides, as a parameter file) and
+  `UserParameterFile` (the `params:=` file, for the nodes it has a section
+  for). A missing `params:=` file, a section for no node, or inconsistent
+  arguments stop the launch with the reason before any node starts
+  (`CheckArguments`, the first action).
+- The driver is configured once at start and activated once configure has
+  succeeded (`configuring` -> `inactive`); a later deactivate sticks.
 """
 from __future__ import annotations
 
-from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan
+import pathlib
+import tempfile
 
-LAUNCH_ARGUMENTS = {
-    'resource': ('', 'VISA resource string of the supply (scpi backend)'),
-    'params': ('', 'ROS parameter YAML with per-node sections applied over the defaults'),
+import yaml
+
+from capsubot_bringup.plan import (NodeSpec, UpOptions, check_params_file, config_directory, plan)
+from capsubot_common.node_args import section_matches
+
+COMMON_ARGUMENTS = {
+    'params': ('', 'ROS parameter YAML with per-node sections applied over the defaults '
+                   '(it must exist; each section must name a node of the suite)'),
     'record': ('', 'record every topic to this rosbag2 MCAP directory (empty: no recording)'),
-    'sim_time': ('false', 'simulated time: the simulator publishes /clock (sim backend only)'),
-    'real_time_factor': ('1.0', 'simulated seconds per wall second, 0 = as fast as possible'),
     'map': ('', 'velocity map file for the controller'),
     'closed_loop': ('', 'true/false: closed-loop velocity control from tracking (empty: the '
                         'parameter files decide)'),
 }
+SIM_ARGUMENTS = {
+    **COMMON_ARGUMENTS,
+    'sim_time': ('false', 'simulated time: the simulator publishes /clock'),
+    'real_time_factor': ('1.0', 'with sim_time: simulated seconds per wall second, '
+                                '0 = as fast as possible'),
+}
+SUPPLY_ARGUMENTS = {
+    'resource': (None, 'VISA resource string of the supply, e.g. TCPIP::192.0.2.10::5025::SOCKET '
+                       '(required)'),
+    **COMMON_ARGUMENTS,
+}
+ARGUMENTS = {'sim': SIM_ARGUMENTS, 'scpi': SUPPLY_ARGUMENTS}
 
 
 def options_from_arguments(backend: str, values: dict[str, str]) -> UpOptions:
-    """UpOptions from launch-argument strings (as a LaunchContext gives them).
+    """UpOptions from the launch-argument strings of `backend`'s launch file.
 
-    Inconsistent arguments (sim_time with the supply, a real-time factor
-    without sim_time) raise the same ValueError as `capsubot up`.
+    Inconsistent arguments raise the same ValueError as `capsubot up`.
     """
     def flag(name: str) -> bool | None:
-        text = values[name].strip().lower()
+        text = values.get(name, '').strip().lower()
         if text == '':
             return None
         if text not in ('true', 'false'):
             raise ValueError(f'{name} must be true or false, got {values[name]!r}')
         return text == 'true'
     try:
-        real_time_factor = float(values['real_time_factor'])
+        real_time_factor = float(values.get('real_time_factor', '1.0'))
     except ValueError:
         raise ValueError(f"real_time_factor must be a number, got {values['real_time_factor']!r}"
                          ) from None
-    return UpOptions(backend=backend, resource=values['resource'],
+    return UpOptions(backend=backend, resource=values.get('resource', ''),
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
                      map_file=values['map'], closed_loop=flag('closed_loop'))
 
 
-def node_actions(specs: list[NodeSpec]) -> list:
-    """launch_ros actions for the planned nodes, with lifecycle activation."""
+def _arguments(context, backend: str) -> dict[str, str]:
+    from launch.substitutions import LaunchConfiguration
+    return {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS[backend]}
+
+
+def _planned(context, backend: str) -> list[NodeSpec]:
+    return plan(options_from_arguments(backend, _arguments(context, backend)), config_directory())
+
+
+def _launch_classes():
+    """CheckArguments, PlannedOverrides and UserParameterFile; launch is imported only here,
+    so that plan-level code (and its tests) need no launch install."""
+    from launch.action import Action
+    from launch.substitution import Substitution
+
+    class CheckArguments(Action):
+        """First action: refuse bad arguments (ValueError ends the launch with the reason)."""
+
+        def __init__(self, backend: str, **kwargs):
+            super().__init__(**kwargs)
+            self.backend = backend
+
+        def execute(self, context):
+            _planned(context, self.backend)
+            return None
+
+    class PlannedOverrides(Substitution):
+        """A parameter file with the overrides plan.py gives `node` for these arguments."""
+
+        def __init__(self, backend: str, node: str):
+            super().__init__()
+            self.backend, self.node = backend, node
+
+        def describe(self) -> str:
+            return f'PlannedOverrides({self.node})'
+
+        def perform(self, context) -> str:
+            spec = next(s for s in _planned(context, self.backend) if s.name == self.node)
+            handle = tempfile.NamedTemporaryFile('w', prefix=f'capsubot_{self.node}_',
+                                                 suffix='.yaml', delete=False)
+            with handle:
+                yaml.safe_dump({self.node: {'ros__parameters': dict(spec.parameters)}}, handle)
+            return handle.name
+
+    class UserParameterFile(Substitution):
+        """The `params:=` file if it has a section for `node`, else the node's own defaults
+        file again (applying it twice changes nothing)."""
+
+        def __init__(self, node: str, defaults: str):
+            super().__init__()
+            self.node, self.defaults = node, defaults
+
+        def describe(self) -> str:
+            return f'UserParameterFile({self.node}, LaunchConfig(params))'
+
+        def perform(self, context) -> str:
+            from launch.substitutions import LaunchConfiguration
+            path = LaunchConfiguration('params').perform(context)
+            if not path:
+                return self.defaults
+            sections = check_params_file(path)
+            if any(section_matches(s, '/' + self.node) for s in sections):
+                return str(pathlib.Path(path).resolve())
+            return self.defaults
+
+    return CheckArguments, PlannedOverrides, UserParameterFile
+
+
+def node_actions(backend: str) -> list:
+    """CheckArguments, the suite's Node/LifecycleNode actions, and the driver's activation."""
     import lifecycle_msgs.msg
     from launch.actions import EmitEvent, RegisterEventHandler
+    from launch.conditions import IfCondition
+    from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
     from launch.events import matches_action
     from launch_ros.actions import LifecycleNode, Node
     from launch_ros.event_handlers import OnStateTransition
     from launch_ros.events.lifecycle import ChangeState
 
-    actions = []
-    for spec in specs:
+    CheckArguments, PlannedOverrides, UserParameterFile = _launch_classes()
+    # Every node the file can start (the recorder only with record:=...).
+    everything = plan(UpOptions(backend=backend, resource='TCPIP::placeholder::5025::SOCKET'
+                                if backend == 'scpi' else '', record='record'), config_directory())
+    actions: list = [CheckArguments(backend)]
+    for spec in everything:
+        defaults = spec.params_files[0]
         common = dict(package=spec.package, executable=spec.executable, name=spec.name,
                       namespace='', output='screen',
-                      parameters=[*spec.params_files, dict(spec.parameters)])
+                      parameters=[defaults, UserParameterFile(spec.name, defaults),
+                                  PlannedOverrides(backend, spec.name)])
+        if spec.name == 'recorder':
+            common['condition'] = IfCondition(NotEqualsSubstitution(LaunchConfiguration('record'), ''))
         if not spec.lifecycle:
             actions.append(Node(**common))
             continue
         node = LifecycleNode(**common)
         actions.append(node)
+        # Only configure's success leads to activate: a later deactivate stays inactive.
         actions.append(RegisterEventHandler(OnStateTransition(
-            target_lifecycle_node=node, goal_state='inactive',
+            target_lifecycle_node=node, start_state='configuring', goal_state='inactive',
             entities=[EmitEvent(event=ChangeState(
                 lifecycle_node_matcher=matches_action(node),
                 transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))])))
@@ -76,15 +181,12 @@ def node_actions(specs: list[NodeSpec]) -> list:
 
 
 def generate(backend: str):
-    """A LaunchDescription for `backend` with the arguments of LAUNCH_ARGUMENTS."""
+    """The LaunchDescription of `backend`'s launch file."""
     from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
-    from launch.substitutions import LaunchConfiguration
+    from launch.actions import DeclareLaunchArgument
 
-    def create(context):
-        values = {name: LaunchConfiguration(name).perform(context) for name in LAUNCH_ARGUMENTS}
-        return node_actions(plan(options_from_arguments(backend, values), config_directory()))
-
-    arguments = [DeclareLaunchArgument(name, default_value=default, description=text)
-                 for name, (default, text) in LAUNCH_ARGUMENTS.items()]
-    return LaunchDescription([*arguments, OpaqueFunction(function=create)])
+    arguments = []
+    for name, (default, text) in ARGUMENTS[backend].items():
+        extra = {} if default is None else {'default_value': default}
+        arguments.append(DeclareLaunchArgument(name, description=text, **extra))
+    return LaunchDescription([*arguments, *node_actions(backend)])

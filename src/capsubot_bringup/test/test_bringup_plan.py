@@ -95,3 +95,24 @@ def test_ros_arguments_render_booleans_and_floats_for_the_command_line():
     assert args[:3] == ['--ros-args', '-r', '__node:=sim_node']
     assert '--params-file' in args and '/cfg/sim.yaml' in args
     assert 'publish_clock:=true' in args and 'real_time_factor:=5.0' in args
+
+
+def test_each_launch_file_declares_only_its_own_arguments():
+    from capsubot_bringup.launch_description import ARGUMENTS
+    assert 'resource' not in ARGUMENTS['sim'] and 'sim_time' in ARGUMENTS['sim']
+    assert ARGUMENTS['scpi']['resource'][0] is None  # required: no default
+    assert not {'sim_time', 'real_time_factor'} & set(ARGUMENTS['scpi'])
+
+
+@pytest.mark.parametrize('backend, values, field', [
+    ('sim', {'real_time_factor': '3'}, 'real_time_factor'),
+    ('sim', {'closed_loop': 'maybe'}, 'closed_loop'),
+    ('sim', {'real_time_factor': 'fast'}, 'real_time_factor'),
+    ('scpi', {'resource': ''}, 'resource'),
+])
+def test_launch_arguments_are_checked_like_capsubot_up(backend, values, field):
+    from capsubot_bringup.launch_description import ARGUMENTS, options_from_arguments
+    arguments = {name: default or '' for name, (default, _) in ARGUMENTS[backend].items()}
+    arguments.update(values)
+    with pytest.raises(ValueError, match=field):
+        options_from_arguments(backend, arguments)

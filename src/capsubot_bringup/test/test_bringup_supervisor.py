@@ -82,12 +82,13 @@ def test_children_get_sigterm_when_the_supervisor_is_killed(tmp_path):
              'import os, signal, sys, time\n'
              f'signal.signal(signal.SIGTERM, lambda *a: (open({str(marker)!r} + str(os.getpid()), "w"),'
              ' sys.exit(0)))\n'
+             f'open({str(tmp_path)!r} + "/ready" + str(os.getpid()), "w").close()\n'
              'time.sleep(60)']
     parent = subprocess.Popen([sys.executable, '-c', script, str(pids), str(tmp_path / 'out'),
                                *child])
     assert wait_until(lambda: pids.exists() and pids.read_text().strip())
     children = [int(p) for p in pids.read_text().split()]
-    time.sleep(0.5)  # let the children install their handlers
+    assert wait_until(lambda: all((tmp_path / f'ready{pid}').exists() for pid in children), 30)
     parent.kill()
     parent.wait(timeout=5)
 

@@ -73,3 +73,19 @@ def test_unknown_override_names_are_refused_with_close_matches():
 def test_help_lists_the_parameters():
     text = help_text('driver_node', 'Drives the supply.', [('max_voltage', 20.0, 'V, limit')])
     assert text.startswith('usage: driver_node') and "max_voltage (20.0): V, limit" in text
+
+
+def test_a_second_sigint_during_interpreter_exit_does_not_kill_the_process():
+    import subprocess
+    import sys
+    script = ('import os, signal, sys, time\n'
+              'from capsubot_common.signals import ignore_stop_signals\n'
+              'signal.signal(signal.SIGINT, lambda *a: None)\n'
+              'ignore_stop_signals()\n'
+              'class Slow:\n'
+              '    def __del__(self):\n'
+              '        os.kill(os.getpid(), signal.SIGINT); time.sleep(0.2)\n'
+              'keep = Slow()\n'
+              'sys.exit(0)\n')
+    result = subprocess.run([sys.executable, '-c', script], timeout=30)
+    assert result.returncode == 0

@@ -36,6 +36,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import ignore_stop_signals
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
@@ -90,6 +93,7 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__('controller_node')
         self._declare_parameters()
+        check_node_parameters(self)  # a misspelt parameter or a file without our section
         problem = self._validate({name: self.get_parameter(name).value
                                   for name in self._checked_names})
         if problem:
@@ -454,6 +458,8 @@ def main(args: list[str] | None = None) -> int:
     The signal handlers only set a flag that the spin loop checks: raising
     from a handler could interrupt rclpy in the middle of taking a message.
     """
+    exit_if_help(sys.argv if args is None else ['controller_node', *args], 'controller_node',
+                 __doc__)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop_requested = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -477,6 +483,7 @@ def main(args: list[str] | None = None) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return 0
 
 

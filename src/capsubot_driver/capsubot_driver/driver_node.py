@@ -46,6 +46,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from builtin_interfaces.msg import Time
 from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import ignore_stop_signals
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
@@ -741,6 +742,7 @@ def main(args=None) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return exit_code
 
 

@@ -42,6 +42,8 @@ from builtin_interfaces.msg import Time
 from capsubot_msgs.msg import CapsuleState as CapsuleStateMsg
 from capsubot_msgs.msg import Tracking, VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
+from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import ignore_stop_signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -221,6 +223,7 @@ class SimNode(Node):
         self.stop_requested = threading.Event()
         for name, (default, description, bounds, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name, default, description, bounds, read_only))
+        check_node_parameters(self)  # a misspelt parameter or a file without our section
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._values = values
         self.publish_clock = bool(values['publish_clock'])
@@ -566,6 +569,8 @@ def _spin(executor: SingleThreadedExecutor) -> None:
 def main(args=None) -> int:
     """Run the node until SIGINT/SIGTERM; then stop the simulation thread, the
     executor thread, and only then destroy the node and shut rclpy down."""
+    exit_if_help(sys.argv if args is None else [NODE_NAME, *args], NODE_NAME, __doc__,
+                 ((name, spec[0], spec[1]) for name, spec in PARAMETERS.items()))
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = SingleThreadedExecutor()
@@ -598,6 +603,7 @@ def main(args=None) -> int:
         if node is not None and not spinner.is_alive():
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return 0
 
 

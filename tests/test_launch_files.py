@@ -1,0 +1,189 @@
+"""The launch files with the real ROS 2 tools: launch_testing (`launch_test`, with
+tests/launch/deactivate_sticks_launch_test.py) and `ros2 launch` as a terminal runs it,
+in a process group of its own.
+
+- deactivate sticks: the driver is activated once after configure, never again;
+- Ctrl-C (SIGINT to the whole group, as a terminal sends it, then launch's own SIGINT;
+  and SIGTERM after SIGINT) leaves the output off, the bag whole, every node exit 0
+  with no traceback;
+- missing and bad arguments are refused before any node starts;
+- `ros2 launch -p` shows the nodes, and each file declares only its own arguments.
+
+The tools come from ../shared/ros2cli (installed once per venv, see support/ros2cli.py)
+or a system ROS 2 Jazzy; without either these tests are skipped, saying why. (launch_pytest
+is installed too, but its plugin does not work with this project's pytest 9.)
+"""
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import pytest
+
+from support.bag_reading import read_bag
+from support.driver_session import Session, wait_running
+from support.processes import ROOT, wait_for
+from support.ros2cli import ros2, ros2_environment
+from support.supply_emulator import SupplyEmulator
+
+from capsubot_msgs.msg import CapsuleState
+from rclpy.qos import qos_profile_sensor_data
+
+pytestmark = pytest.mark.e2e
+LAUNCH_TEST = ROOT / 'tests' / 'launch' / 'deactivate_sticks_launch_test.py'
+ACTIVE_TIMEOUT = 90.0
+NODES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
+
+
+@pytest.fixture(scope='module')
+def emulator(tmp_path_factory):
+    with SupplyEmulator(tmp_path_factory.mktemp('launch_emulator')) as instance:
+        yield instance
+
+
+# -- launch_testing: deactivate sticks ---------------------------------------------
+
+@pytest.mark.parametrize('launch_file', ['sim.launch.py', 'supply.launch.py'])
+def test_launch_activates_the_driver_once_and_deactivate_sticks(launch_file, emulator):
+    emulator.reset()
+    arguments = [f'launch_file:={launch_file}']
+    if launch_file == 'supply.launch.py':
+        arguments.append(f'resource:={emulator.resource}')
+    result = subprocess.run(['launch_test', str(LAUNCH_TEST), *arguments], env=ros2_environment(),
+                            capture_output=True, text=True, timeout=300)
+    text = result.stdout + result.stderr
+    assert result.returncode == 0, text[-4000:]
+    assert 'test_activated_once_and_deactivate_sticks' in text and 'FAILED' not in text
+    if launch_file == 'supply.launch.py':
+        assert not emulator.state()['live']
+
+
+# -- ros2 launch as from a terminal ------------------------------------------------
+
+class Launch:
+    """`ros2 launch capsubot_bringup FILE ARGS` in a process group of its own."""
+
+    def __init__(self, log: pathlib.Path, name: str, *arguments: str):
+        self.log = log
+        self.process = subprocess.Popen(
+            ['ros2', 'launch', 'capsubot_bringup', name, *arguments], env=ros2_environment(),
+            stdout=open(log, 'wb'), stderr=subprocess.STDOUT, start_new_session=True)
+
+    def output(self) -> str:
+        return self.log.read_text(errors='replace')
+
+    def signal_group(self, signum: int) -> None:
+        os.killpg(self.process.pid, signum)
+
+    def wait(self, timeout: float) -> int:
+        try:
+            return self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.signal_group(signal.SIGKILL)
+            raise
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.signal_group(signal.SIGKILL)
+            self.process.wait(timeout=10)
+
+
+def check_clean_exit(launch: Launch, nodes) -> None:
+    text = launch.output()
+    assert 'Traceback' not in text, text[-4000:]
+    assert 'process has died' not in text and 'escalating' not in text, text[-4000:]
+    for node in nodes:
+        assert f'[INFO] [{node}-' in text and 'process has finished cleanly' in text, node
+    assert text.count('process has finished cleanly') == len(nodes), text[-3000:]
+
+
+def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whole(tmp_path):
+    bag = tmp_path / 'bag'
+    launch = Launch(tmp_path / 'launch.log', 'sim.launch.py', f'record:={bag}')
+    session = Session('launch_ctrl_c_client')
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=ACTIVE_TIMEOUT)
+        session.wait_state(lambda s: s.state == 'active', 'driver active', timeout=ACTIVE_TIMEOUT)
+        session.feed(0.06, 0.7, 12.0)
+        session.wait_schedule(lambda s: s.reason == 'command', 'output on')
+        wait_for(lambda: 'policy nearest' in launch.output(), ACTIVE_TIMEOUT, what='controller')
+        # The simulator loads its compiled kernels at their first use (seconds, signals
+        # wait meanwhile): Ctrl-C once it has simulated the solenoid pulling.
+        session.client.collect(CapsuleState, '/capsubot/state', qos_profile_sensor_data)
+        wait_for(lambda: any(m.force for m in session.client.messages('/capsubot/state')),
+                 ACTIVE_TIMEOUT, what='the simulator stepping with the output on')
+        time.sleep(1.0)
+        launch.signal_group(signal.SIGINT)  # Ctrl-C in the terminal: every process of the group
+        time.sleep(0.3)
+        launch.signal_group(signal.SIGINT)  # ... and again
+        assert launch.wait(timeout=60) == 0, launch.output()[-3000:]
+    finally:
+        session.close()
+        launch.kill()
+    check_clean_exit(launch, NODES)
+    messages = read_bag(bag)
+    assert not messages['/capsubot/schedule'][-1][1].output_enabled
+    assert not messages['/capsubot/supply_state'][-1][1].output_enabled
+
+
+def test_sigint_then_sigterm_to_the_supply_launch_group_leaves_the_output_off(tmp_path, emulator):
+    emulator.reset()
+    launch = Launch(tmp_path / 'launch.log', 'supply.launch.py', f'resource:={emulator.resource}')
+    session = Session('launch_sigterm_client')
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=ACTIVE_TIMEOUT)
+        session.wait_state(lambda s: s.state == 'active' and s.connected, 'driver active',
+                           timeout=ACTIVE_TIMEOUT)
+        session.feed(0.06, 0.7, 12.0)
+        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+        wait_for(lambda: 'policy nearest' in launch.output(), ACTIVE_TIMEOUT, what='controller')
+        launch.signal_group(signal.SIGINT)
+        time.sleep(0.2)
+        launch.signal_group(signal.SIGTERM)
+        assert launch.wait(timeout=60) == 0, launch.output()[-3000:]
+    finally:
+        session.close()
+        launch.kill()
+    check_clean_exit(launch, ('driver_node', 'controller_node'))
+    state = emulator.state()
+    assert not state['live'] and state['protection'] == ''
+    assert not state['wdog_enabled']  # a clean shutdown disarms the supply's watchdog
+
+
+@pytest.mark.parametrize('name, arguments, message', [
+    ('supply.launch.py', [], "required argument 'resource'"),
+    ('sim.launch.py', ['params:=/nonexistent/params.yaml'], 'does not exist'),
+    ('sim.launch.py', ['params:={typo}'], 'section "driver" of'),
+    ('sim.launch.py', ['real_time_factor:=3'], 'real_time_factor: only simulated time'),
+    ('sim.launch.py', ['closed_loop:=maybe'], 'closed_loop must be true or false'),
+    ('supply.launch.py', ['resource:=TCPIP::x::5025::SOCKET', 'map:='], ''),
+])
+def test_missing_and_bad_arguments_are_refused_before_any_node_starts(
+        tmp_path, name, arguments, message):
+    if not message:  # the last case only checks that supply.launch.py has no sim_time
+        result = ros2('launch', 'capsubot_bringup', name, '--show-args')
+        assert 'sim_time' not in result.stdout and 'resource' in result.stdout
+        result = ros2('launch', 'capsubot_bringup', 'sim.launch.py', '--show-args')
+        assert "'resource'" not in result.stdout and "'sim_time'" in result.stdout
+        return
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('driver:\n  ros__parameters:\n    max_voltage: 5.0\n')
+    arguments = [a.format(typo=typo) for a in arguments]
+    result = ros2('launch', 'capsubot_bringup', name, *arguments, timeout=60)
+    text = result.stdout + result.stderr
+    assert result.returncode != 0, text[-2000:]
+    assert message in text, text[-2000:]
+    assert 'process started' not in text
+
+
+def test_print_description_shows_the_nodes():
+    for name, executables in (('sim.launch.py', ('recorder', 'sim_node', 'driver_node',
+                                                 'controller_node')),
+                              ('supply.launch.py', ('driver_node', 'controller_node'))):
+        result = ros2('launch', '-p', 'capsubot_bringup', name,
+                      *(['resource:=TCPIP::x::5025::SOCKET'] if 'supply' in name else []))
+        assert result.returncode == 0, result.stderr
+        for executable in executables:
+            assert f"exec='{executable}'" in result.stdout, (name, result.stdout)
+        assert 'OpaqueFunction' not in result.stdout
