@@ -33,7 +33,8 @@ def add_subcommands(subparsers) -> None:
     play = subparsers.add_parser(
         'play', help='replay a bag or .mcap file',
         description='Replay a recording with its recorded types and QoS, like `ros2 bag play`. '
-                    'Services ~/pause and ~/resume (std_srvs/Trigger) of node /player pause it.')
+                    'Services ~/pause and ~/resume (std_srvs/Trigger) of node /player pause it. '
+                    'The command topics and the driver\'s are not replayed unless --with-commands.')
     play.add_argument('bag', help='bag directory or .mcap file')
     play.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     play.add_argument('--loop', action='store_true', help='replay again and again')
@@ -46,6 +47,10 @@ def add_subcommands(subparsers) -> None:
     play.add_argument('--delay', type=float, default=0.0, metavar='S',
                       help='wait this long before replaying, for subscribers to connect')
     play.add_argument('--start-paused', action='store_true', help='start paused (call /player/resume)')
+    play.add_argument('--with-commands', action='store_true',
+                      help='also replay the command topics (/cmd_vel, /capsubot/pwm) and the '
+                           "driver's topics (schedule, supply_state, diagnostics); refused while "
+                           'a driver_node runs (by default they are never replayed)')
     play.set_defaults(func=_play)
 
     analyze = subparsers.add_parser(
@@ -130,6 +135,7 @@ def _play(args: argparse.Namespace) -> int:
         Parameter('clock_frequency', value=float(args.clock_frequency)),
         Parameter('delay', value=float(args.delay)),
         Parameter('start_paused', value=bool(args.start_paused)),
+        Parameter('replay_commands', value=bool(args.with_commands)),
     ]
     return player_node.run(args=[], parameter_overrides=overrides)
 

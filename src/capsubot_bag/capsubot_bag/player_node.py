@@ -14,6 +14,14 @@ is then not replayed.
 Services: ~/pause and ~/resume (std_srvs/Trigger) freeze and continue replay
 (bag time, hence /clock, stands still meanwhile). The node exits when replay
 ends (not looping), on SIGINT/SIGTERM, or with exit code 1 on bad parameters.
+
+Safety: a recording holds the commands that drove the robot and what the
+driver published about the supply. Replayed into a live suite they would
+drive it again (or fake the driver's reports), so by default the player never
+publishes the command topics (/cmd_vel, /capsubot/pwm) nor the driver-owned
+ones (/capsubot/schedule, /capsubot/supply_state, /diagnostics,
+/driver_node/...): `replay_commands` true replays them too, and is refused
+while a driver_node runs (it is looked for on the graph first).
 """
 from __future__ import annotations
 
@@ -41,6 +49,11 @@ from . import playback, recording, rosbag2
 from .ros_interop import message_class, parameter_value, qos_from_dict, spin_until_stopped
 
 CLOCK_TOPIC = '/clock'
+COMMAND_TOPICS = ('/cmd_vel', '/capsubot/pwm')
+DRIVER_TOPICS = ('/capsubot/schedule', '/capsubot/supply_state', '/diagnostics')
+DRIVER_NODE = 'driver_node'
+DISCOVERY_S = 1.5
+"""Seconds the player looks for a running driver_node before replaying commands."""
 LINGER_S = 0.3
 """Seconds the node stays up after the last message so reliable subscribers receive it."""
 
@@ -55,7 +68,16 @@ PARAMETERS = {
     'start_paused': (False, 'Start paused; call ~/resume to begin.'),
     'delay': (0.0, 'Seconds to wait after creating the publishers before replay, '
                    'so that subscribers can be discovered.'),
+    'replay_commands': (False, 'Also replay the command topics (/cmd_vel, /capsubot/pwm) and the '
+                               "driver's (/capsubot/schedule, /capsubot/supply_state, "
+                               '/diagnostics, /driver_node/...); refused while a driver_node runs.'),
 }
+
+
+def protected(topic: str) -> bool:
+    """A topic that drives the robot or belongs to the driver (see the module docstring)."""
+    return (topic in COMMAND_TOPICS or topic in DRIVER_TOPICS
+            or topic.startswith(f'/{DRIVER_NODE}/'))
 _RANGES = {
     'rate': FloatingPointRange(from_value=1e-3, to_value=1e3),
     'start_offset': FloatingPointRange(from_value=0.0, to_value=1e9),
@@ -98,6 +120,17 @@ class Player(Node):
         names = [t for t in (wanted or recorded) if t in recorded]
         if value['clock']:
             names = [t for t in names if t != CLOCK_TOPIC]
+        held_back = [t for t in names if protected(t)]
+        if held_back and not value['replay_commands']:
+            if wanted and any(t in held_back for t in wanted):
+                raise ValueError(f'{", ".join(t for t in wanted if t in held_back)}: command or '
+                                 'driver topics are replayed only with replay_commands true '
+                                 '(capsubot play --with-commands)')
+            names = [t for t in names if t not in held_back]
+            self.get_logger().info(f'not replaying the command and driver topics {held_back} '
+                                   '(replay_commands false)')
+        if held_back and value['replay_commands']:
+            self._refuse_if_a_driver_runs()
         self._publishers_by_topic = {}
         for name in names:
             topic = recorded[name]
@@ -125,6 +158,15 @@ class Player(Node):
             f'replaying {len(self._publishers_by_topic)} topics of {self.bag} at rate {self.clock.rate}'
             f'{" in a loop" if self.loop else ""}{", publishing /clock" if value["clock"] else ""}')
         self._thread.start()
+
+    def _refuse_if_a_driver_runs(self) -> None:
+        """ValueError when a driver_node is on the graph (replayed commands would reach it)."""
+        deadline = time.monotonic() + DISCOVERY_S
+        while time.monotonic() < deadline:
+            if DRIVER_NODE in self.get_node_names():
+                raise ValueError(f'replay_commands refused: {DRIVER_NODE} is running, the '
+                                 'recorded commands would drive its output; stop it first')
+            time.sleep(0.05)
 
     def _reject_changes(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
