@@ -280,3 +280,17 @@ def test_sim_backend_reports_a_schedule_the_simulator_rejected():
     backend.observe_simulator({'last_rejection': f'schedule {event.sequence} rejected: x',
                                'pending': f'{accepted.sequence}@1.0'})
     assert backend.status().running and backend.status().consecutive_errors == 0
+
+
+def test_sim_backend_counts_late_starts_of_an_output_only():
+    backend = SimBackend()
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    off = core.force_off('configure', 1_000)
+    backend.apply(off)
+    backend.observe_simulator({'last_late': f'schedule {off.sequence} late: in the past'})
+    assert backend.status().late_schedules == 0  # an off schedule takes effect at once anyway
+    on = core.command(0.06, 0.5, 10.0, 2_000)
+    backend.apply(on)
+    backend.observe_simulator({'last_late': f'schedule {on.sequence} late: 0.01 s in the past'})
+    backend.observe_simulator({'last_late': f'schedule {on.sequence} late: 0.01 s in the past'})
+    assert backend.status().late_schedules == 1
