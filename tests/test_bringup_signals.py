@@ -18,7 +18,7 @@ import pytest
 
 from support.bag_reading import read_bag
 from support.driver_session import wait_running
-from support.processes import NodeProcess, wait_for
+from support.processes import NodeProcess, alive, wait_for
 from support.ros_client import TestClient
 from support.supply_emulator import SupplyEmulator
 
@@ -35,15 +35,6 @@ COMMAND = PwmCommand(period=0.06, duty=0.7, amplitude=12.0)
 
 def node_pids(output: str) -> dict[str, int]:
     return {name: int(pid) for name, pid in re.findall(r'\[up\] (\w+) is up \(pid (\d+)\)', output)}
-
-
-def alive(pid: int) -> bool:
-    """Running (a zombie left to a non-reaping init counts as gone)."""
-    try:
-        with open(f'/proc/{pid}/stat') as stat:
-            return not stat.read().rsplit(') ', 1)[1].startswith('Z')
-    except FileNotFoundError:
-        return False
 
 
 class Feeder:

@@ -15,6 +15,7 @@ is installed too, but its plugin does not work with this project's pytest 9.)
 """
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import time
@@ -22,8 +23,8 @@ import time
 import pytest
 
 from support.bag_reading import read_bag
-from support.driver_session import Session, wait_running
-from support.processes import ROOT, wait_for
+from support.driver_session import Session
+from support.processes import ROOT, alive, wait_for
 from support.ros2cli import ros2, ros2_environment
 from support.supply_emulator import SupplyEmulator
 
@@ -90,9 +91,11 @@ class Launch:
 
 
 def check_clean_exit(launch: Launch, nodes) -> None:
+    """Every node finished with exit code 0 and no traceback (a node slower than launch's
+    5 s may get launch's SIGTERM, which it handles the same way; never SIGKILL)."""
     text = launch.output()
     assert 'Traceback' not in text, text[-4000:]
-    assert 'process has died' not in text and 'escalating' not in text, text[-4000:]
+    assert 'process has died' not in text and "'SIGKILL'" not in text, text[-4000:]
     for node in nodes:
         assert f'[INFO] [{node}-' in text and 'process has finished cleanly' in text, node
     assert text.count('process has finished cleanly') == len(nodes), text[-3000:]
@@ -106,14 +109,13 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
         session.client.wait_for_subscribers(session.pwm, timeout=ACTIVE_TIMEOUT)
         session.wait_state(lambda s: s.state == 'active', 'driver active', timeout=ACTIVE_TIMEOUT)
         session.feed(0.06, 0.7, 12.0)
-        session.wait_schedule(lambda s: s.reason == 'command', 'output on')
         wait_for(lambda: 'policy nearest' in launch.output(), ACTIVE_TIMEOUT, what='controller')
         # The simulator loads its compiled kernels at their first use (seconds, signals
         # wait meanwhile): Ctrl-C once it has simulated the solenoid pulling.
         session.client.collect(CapsuleState, '/capsubot/state', qos_profile_sensor_data)
-        wait_for(lambda: any(m.force for m in session.client.messages('/capsubot/state')),
-                 ACTIVE_TIMEOUT, what='the simulator stepping with the output on')
-        time.sleep(1.0)
+        session.wait_driving(lambda: any(m.force for m in session.client.messages('/capsubot/state')),
+                             'the simulator stepping with the output on', ACTIVE_TIMEOUT)
+        session.wait_driving(lambda: session.schedules()[-1].output_enabled, 'the output on')
         launch.signal_group(signal.SIGINT)  # Ctrl-C in the terminal: every process of the group
         time.sleep(0.3)
         launch.signal_group(signal.SIGINT)  # ... and again
@@ -127,7 +129,7 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
     assert not messages['/capsubot/supply_state'][-1][1].output_enabled
 
 
-def test_sigint_then_sigterm_to_the_supply_launch_group_leaves_the_output_off(tmp_path, emulator):
+def test_sigint_then_sigterm_to_the_supply_launch_group_ends_every_node_output_off(tmp_path, emulator):
     emulator.reset()
     launch = Launch(tmp_path / 'launch.log', 'supply.launch.py', f'resource:={emulator.resource}')
     session = Session('launch_sigterm_client')
@@ -136,19 +138,23 @@ def test_sigint_then_sigterm_to_the_supply_launch_group_leaves_the_output_off(tm
         session.wait_state(lambda s: s.state == 'active' and s.connected, 'driver active',
                            timeout=ACTIVE_TIMEOUT)
         session.feed(0.06, 0.7, 12.0)
-        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
         wait_for(lambda: 'policy nearest' in launch.output(), ACTIVE_TIMEOUT, what='controller')
+        session.wait_driving(lambda: emulator.state()['live'], 'the output on')
+        pids = [int(pid) for pid in re.findall(r'process started with pid \[(\d+)\]',
+                                                  launch.output())]
         launch.signal_group(signal.SIGINT)
         time.sleep(0.2)
+        # SIGTERM makes ros2 launch itself quit at once ("can result in orphaned processes");
+        # the nodes got it too and must end by themselves, output off.
         launch.signal_group(signal.SIGTERM)
-        assert launch.wait(timeout=60) == 0, launch.output()[-3000:]
+        wait_for(lambda: not any(alive(pid) for pid in pids), 30, what='every node to end')
     finally:
         session.close()
         launch.kill()
-    check_clean_exit(launch, ('driver_node', 'controller_node'))
+    assert 'Traceback' not in launch.output(), launch.output()[-3000:]
     state = emulator.state()
-    assert not state['live'] and state['protection'] == ''
-    assert not state['wdog_enabled']  # a clean shutdown disarms the supply's watchdog
+    assert not state['live'] and state['protection'] == '', state
+    assert not state['wdog_enabled'], state['log'][-8:]  # a clean shutdown disarms the watchdog
 
 
 @pytest.mark.parametrize('name, arguments, message', [

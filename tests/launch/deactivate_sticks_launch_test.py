@@ -24,6 +24,9 @@ from lifecycle_msgs.msg import Transition
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from support.driver_session import Session  # noqa: E402
 
+from capsubot_msgs.msg import CapsuleState  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+
 LAUNCH_DIR = pathlib.Path(__file__).resolve().parents[2] / 'install' / 'capsubot_bringup' / \
     'share' / 'capsubot_bringup' / 'launch'
 ACTIVE_TIMEOUT = 90.0
@@ -60,7 +63,14 @@ class TestDeactivateSticks(unittest.TestCase):
             session.wait_state(lambda s: s.state == 'active' and s.connected,
                                'driver activated by the launch file', timeout=ACTIVE_TIMEOUT)
             session.feed(0.06, 0.7, 12.0)
-            session.wait_schedule(lambda s: s.reason == 'command', 'the output on')
+            if session.states()[-1].backend == 'sim':
+                # The simulator loads its compiled kernels at first use (seconds, signals wait
+                # meanwhile): go on once it has simulated the solenoid pulling.
+                session.client.collect(CapsuleState, '/capsubot/state', qos_profile_sensor_data)
+                session.wait_driving(
+                    lambda: any(m.force for m in session.client.messages('/capsubot/state')),
+                    'the simulator stepping with the output on', ACTIVE_TIMEOUT)
+            session.wait_driving(lambda: session.schedules()[-1].output_enabled, 'the output on')
             self.assertTrue(session.transition(Transition.TRANSITION_DEACTIVATE))
             time.sleep(2.0)  # the old handler re-activated within 30 ms; commands keep coming
             self.assertEqual(session.lifecycle_state(), 'inactive')

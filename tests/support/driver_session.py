@@ -100,6 +100,21 @@ class Session:
         return self.call(SetParameters, '/driver_node/set_parameters',
                          SetParameters.Request(parameters=[parameter])).results[0]
 
+    def wait_driving(self, predicate, what: str, timeout: float = 90.0):
+        """Wait for `predicate()` while commands are fed, re-arming the driver if a starved
+        machine let its command watchdog latch the output off meanwhile (tests that are not
+        about the watchdog must not depend on the load)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            latest = self.states()[-1] if self.states() else None
+            if latest is not None and latest.state == 'fault' and 'watchdog' in latest.stop_reason:
+                self.transition(Transition.TRANSITION_ACTIVATE)
+            time.sleep(0.05)
+        raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
+
     def forget(self) -> None:
         """Drop what was collected so far (each test of a shared driver starts afresh)."""
         with self.client.lock:

@@ -130,3 +130,12 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, what: str = 'con
             return value
         time.sleep(interval)
     raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
+
+
+def alive(pid: int) -> bool:
+    """True while the process runs (a zombie left to a non-reaping init counts as gone)."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return not stat.read().rsplit(') ', 1)[1].startswith('Z')
+    except FileNotFoundError:
+        return False
