@@ -2,12 +2,13 @@
 types must not loosen a limit, kill the node with an invalid transition, or start a node
 when asking for --help. Skipped (saying why) without the tools; see support/ros2cli.py."""
 import signal
+import subprocess
 import time
 
 import pytest
 
 from support.driver_session import TIMEOUT, Session, start_driver
-from support.processes import wait_for
+from support.processes import INSTALL
 from support.ros2cli import ros2
 
 EXECUTABLES = [('capsubot_driver', 'driver_node'), ('capsubot_sim', 'sim_node'),
@@ -17,11 +18,19 @@ DISCOVERY = ('--no-daemon', '--spin-time', '2')  # no daemon left behind; time t
 
 
 @pytest.mark.parametrize('package, executable', EXECUTABLES)
-def test_ros2_run_help_prints_usage_and_starts_no_node(tmp_path, package, executable):
-    result = ros2('run', package, executable, '--help', cwd=tmp_path, timeout=60)
+def test_help_prints_usage_and_starts_no_node(tmp_path, package, executable):
+    result = subprocess.run([str(INSTALL / package / 'lib' / package / executable), '--help'],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith(f'usage: {executable}'), result.stdout[:300]
+    assert 'parameters' in result.stdout or executable == 'controller_node'
     assert list(tmp_path.iterdir()) == []  # the recorder did not start a bag
+
+
+def test_ros2_run_recorder_help_does_not_record(tmp_path):
+    result = ros2('run', 'capsubot_bag', 'recorder', '--help', cwd=tmp_path, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('usage: recorder') and list(tmp_path.iterdir()) == []
 
 
 def test_ros2_param_lifecycle_and_service_tools_against_the_driver(tmp_path):
