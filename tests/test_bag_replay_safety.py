@@ -51,7 +51,7 @@ def collect_all(ros_client):
 
 def test_play_does_not_replay_commands_or_driver_topics_by_default(bag, ros_client):
     collect_all(ros_client)
-    result = play(str(bag), '--delay', '1.0')
+    result = play(str(bag), '--delay', '3.0')  # time for this test's subscriptions to match
     assert result.returncode == 0, result.stderr
     assert 'not replaying the command and driver topics' in result.stdout + result.stderr
     wait_for(lambda: len(ros_client.messages('/other')) == 20, 10, what='the other topic')
@@ -67,7 +67,7 @@ def test_asking_for_a_command_topic_needs_the_explicit_option(bag):
 
 def test_with_commands_replays_them_when_no_driver_runs(bag, ros_client):
     collect_all(ros_client)
-    result = play(str(bag), '--with-commands', '--delay', '1.0')
+    result = play(str(bag), '--with-commands', '--delay', '3.0')
     assert result.returncode == 0, result.stderr
     wait_for(lambda: len(ros_client.messages('/capsubot/pwm')) == 20, 10, what='replayed commands')
 

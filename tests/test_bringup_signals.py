@@ -17,19 +17,16 @@ import time
 import pytest
 
 from support.bag_reading import read_bag
-from support.driver_session import wait_running
+from support.driver_session import Session
 from support.processes import NodeProcess, alive, wait_for
-from support.ros_client import TestClient
 from support.supply_emulator import SupplyEmulator
 
-from capsubot_msgs.msg import PwmCommand, VoltageSchedule
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from capsubot_msgs.msg import CapsuleState, PwmCommand
+from rclpy.qos import qos_profile_sensor_data
 
 pytestmark = pytest.mark.e2e
 
 GONE_WITHIN = 5.0  # s: the acceptance criterion
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 COMMAND = PwmCommand(period=0.06, duty=0.7, amplitude=12.0)
 
 
@@ -37,26 +34,23 @@ def node_pids(output: str) -> dict[str, int]:
     return {name: int(pid) for name, pid in re.findall(r'\[up\] (\w+) is up \(pid (\d+)\)', output)}
 
 
-class Feeder:
-    """A test client publishing the PWM command at 20 Hz and collecting schedules."""
+class Feeder(Session):
+    """The PWM command at 20 Hz, as from a controller, and what the driver publishes."""
 
     def __init__(self):
-        self.client = TestClient('signal_test_client')
-        self.client.collect(VoltageSchedule, '/capsubot/schedule', LATCHED)
-        self.publisher = self.client.publisher(PwmCommand, '/capsubot/pwm', 10)
-        self._done = threading.Event()
-        threading.Thread(target=self._run, daemon=True).start()
+        super().__init__('signal_test_client')
+        self.client.collect(CapsuleState, '/capsubot/state', qos_profile_sensor_data)
+        self.feed(COMMAND.period, COMMAND.duty, COMMAND.amplitude)
 
-    def _run(self):
-        while not self._done.wait(0.05):
-            self.publisher.publish(COMMAND)
-
-    def schedules(self):
-        return self.client.messages('/capsubot/schedule')
-
-    def close(self):
-        self._done.set()
-        self.client.close()
+    def wait_output_on(self, emulator=None) -> None:
+        """The output on and, with the simulator, simulated (its kernels loaded: a node busy
+        loading them would answer a signal only afterwards)."""
+        if emulator is not None:
+            self.wait_driving(lambda: emulator.state()['live'], 'the output on')
+            return
+        self.wait_driving(lambda: any(m.force for m in self.client.messages('/capsubot/state')),
+                          'the simulator pulling')
+        self.wait_driving(lambda: self.schedules()[-1].output_enabled, 'the output on')
 
 
 def wait_ready(output, process, what='capsubot up ready'):
@@ -108,8 +102,7 @@ def test_sighup_from_a_closed_terminal_stops_the_suite_in_order(tmp_path):
     try:
         pids = wait_ready(output, up)
         feeder = Feeder()
-        wait_for(lambda: any(s.reason == 'command' for s in feeder.schedules()), 30,
-                 what='the output on')
+        feeder.wait_output_on()
         since = time.monotonic()
         hang_up.set()  # the terminal goes away: SIGHUP, and every write to it fails
         reader.join(timeout=5)
@@ -137,11 +130,7 @@ def test_sigkill_to_capsubot_up_leaves_no_node_and_the_output_off(tmp_path, back
     try:
         pids = wait_ready(up.output, up.process)
         feeder = Feeder()
-        if emulator:
-            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
-        else:
-            wait_for(lambda: any(s.reason == 'command' for s in feeder.schedules()), 30,
-                     what='the output on')
+        feeder.wait_output_on(emulator)
         since = time.monotonic()
         up.send_signal(signal.SIGKILL)
         print(f'SIGKILL ({backend}): nodes ended {check_gone(pids, since):.2f} s after it')
@@ -167,7 +156,7 @@ def test_sighup_to_capsubot_up_with_a_supply_verifies_the_output_off_on_it(tmp_p
         try:
             pids = wait_ready(up.output, up.process)
             feeder = Feeder()
-            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+            feeder.wait_output_on(emulator)
             since = time.monotonic()
             up.send_signal(signal.SIGHUP)
             assert up.wait(timeout=30) == 0
@@ -190,7 +179,7 @@ def test_a_dead_driver_with_a_supply_is_turned_off_directly(tmp_path):
         try:
             pids = wait_ready(up.output, up.process)
             feeder = Feeder()
-            wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+            feeder.wait_output_on(emulator)
             os.kill(pids['driver_node'], signal.SIGKILL)
             assert up.wait(timeout=30) == 1
         finally:

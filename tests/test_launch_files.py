@@ -120,13 +120,17 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
         time.sleep(0.3)
         launch.signal_group(signal.SIGINT)  # ... and again
         assert launch.wait(timeout=60) == 0, launch.output()[-3000:]
+        wait_for(lambda: session.schedules()[-1].reason == 'shutdown', 10, what='output off')
+        assert not session.schedules()[-1].output_enabled
     finally:
         session.close()
         launch.kill()
     check_clean_exit(launch, NODES)
+    # Whole: closed with its summary and metadata.yaml (every reader opens it). Every node
+    # stops at once here, so unlike with `capsubot up` the recorder may close before the
+    # driver's final off schedule arrives.
     messages = read_bag(bag)
-    assert not messages['/capsubot/schedule'][-1][1].output_enabled
-    assert not messages['/capsubot/supply_state'][-1][1].output_enabled
+    assert (bag / 'metadata.yaml').exists() and messages['/capsubot/schedule']
 
 
 def test_sigint_then_sigterm_to_the_supply_launch_group_ends_every_node_output_off(tmp_path, emulator):

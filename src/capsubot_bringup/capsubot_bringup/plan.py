@@ -18,6 +18,17 @@ from capsubot_common.node_args import file_sections, section_matches
 BACKENDS = ('sim', 'scpi')
 NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
 SIM_TIME_SCHEDULE_LEAD = 0.1  # s of simulated time between a command and its schedule's start
+# The driver's command watchdog counts ROS time: in simulated time a commander starved of CPU
+# for a wall-clock moment looks silent for real_time_factor times as long, so the watchdog
+# gets this much *wall* time at the chosen factor (0.5 s at least, 10 s at most).
+SIM_TIME_WATCHDOG_WALL = 1.0  # s
+
+
+def sim_time_command_timeout(real_time_factor: float) -> float:
+    """The driver's command_timeout (simulated s) in simulated time at this factor."""
+    if real_time_factor <= 0.0:  # as fast as possible
+        return 10.0
+    return min(10.0, max(0.5, SIM_TIME_WATCHDOG_WALL * real_time_factor))
 
 
 @dataclass(frozen=True)
@@ -106,6 +117,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         # simulated time the DDS delay counts real_time_factor times over, so
         # the driver plans changes further ahead than on a real supply.
         driver['schedule_lead_time'] = SIM_TIME_SCHEDULE_LEAD
+        driver['command_timeout'] = sim_time_command_timeout(options.real_time_factor)
     if options.resource:
         driver['resource'] = options.resource
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),

@@ -21,6 +21,14 @@ def test_sim_plan_starts_recorder_first_and_all_nodes_follow_sim_time():
         assert spec.parameters['use_sim_time'] is True
     assert specs[2].lifecycle and specs[2].parameters['autostart'] is False
     assert specs[2].parameters['schedule_lead_time'] == 0.1
+    assert specs[2].parameters['command_timeout'] == 10.0  # as fast as possible
+
+
+@pytest.mark.parametrize('factor, timeout', [(0.5, 0.5), (1.0, 1.0), (2.0, 2.0), (50.0, 10.0)])
+def test_in_simulated_time_the_command_watchdog_gets_a_second_of_wall_time(factor, timeout):
+    specs = plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
+    assert specs[1].parameters['command_timeout'] == timeout
+    assert 'command_timeout' not in plan(UpOptions(), CONFIG)[1].parameters
     assert specs[0].parameters['output'] == str(pathlib.Path('bag').resolve())
 
 

@@ -67,6 +67,7 @@ WATCHDOG_PERIOD = 0.02     # s of ROS time between watchdog checks
 STATUS_POLL_PERIOD = 0.02  # s (steady clock) between backend status polls
 DIAGNOSTICS_PERIOD = 1.0   # s (steady clock)
 MAX_CONSECUTIVE_ERRORS = 3  # instrument errors in a row before the output is latched off
+MAX_SUPPLY_COMMAND_TIMEOUT = 1.0  # s: the command watchdog with a real supply (wall clock)
 SIMULATOR_DIAGNOSTIC_NAME = 'capsubot_sim: simulator'  # what sim_node names its status
 
 # name: (default, description, range (low, high) or None, read_only)
@@ -90,9 +91,9 @@ PARAMETERS = {
                    (1e-6, 1000.0), False),
     'max_period': (1.0, 's, longest PWM period accepted; can only be lowered at run time',
                    (1e-6, 1000.0), False),
-    'command_timeout': (0.5, 's without an accepted command before the output is latched off '
-                        '(the commander went silent); can only be shortened at run time',
-                        (0.02, 1.0), False),
+    'command_timeout': (0.5, 's (ROS time) without an accepted command before the output is '
+                        'latched off (the commander went silent); at most 1 s with the scpi '
+                        'backend; can only be shortened at run time', (0.02, 10.0), False),
     'schedule_lead_time': (0.03, 's, earliest start of a new schedule after the command '
                            '(time for the schedule to reach its executor: DDS, the SCPI upload)',
                            (0.0, 1.0), False),
@@ -231,6 +232,10 @@ class DriverNode(LifecycleNode):
             raise ValueError(f"backend must be 'sim' or 'scpi', got {backend!r}")
         if self._param('use_sim_time'):
             raise ValueError('the scpi backend runs in wall-clock time: use_sim_time must be false')
+        if self._param('command_timeout') > MAX_SUPPLY_COMMAND_TIMEOUT:
+            raise ValueError(f'command_timeout {self._param("command_timeout"):g} s: with a real '
+                             f'supply at most {MAX_SUPPLY_COMMAND_TIMEOUT:g} s, so that a lost '
+                             'commander turns the output off within 1 s')
         check_resource(self._param('resource'))
         if self._param('reconnect_initial_backoff') > self._param('reconnect_max_backoff'):
             raise ValueError('reconnect_initial_backoff must be <= reconnect_max_backoff')
