@@ -58,6 +58,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common.node_args import check_node_parameters, exit_if_help
+
 from . import recording, rosbag2, schemas
 from .ros_interop import (StopSignals, message_class, parameter_value, qos_from_dict, qos_to_dict,
                           spin_until_stopped, type_hash_text)
@@ -136,6 +138,7 @@ class Recorder(Node):
             # A list parameter is declared by type (an empty default would be typed byte[]).
             self.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, list)
                                    else default, descriptor)
+        check_node_parameters(self)  # a misspelt parameter or a file without our section
         self.add_on_set_parameters_callback(self._reject_changes)
 
         value = {name: parameter_value(self, name, default)
@@ -389,6 +392,8 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
 
     node = None
     code = 0
+    exit_if_help(sys.argv if args is None else ['recorder', *args], 'recorder', __doc__,
+                 ((name, default, text) for name, (default, text) in PARAMETERS.items()))
     with StopSignals(on_repeat=repeated) as stop:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:

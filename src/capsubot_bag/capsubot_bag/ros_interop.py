@@ -6,6 +6,7 @@ import signal
 import threading
 from typing import Callable, Mapping
 
+from capsubot_common.signals import STOP_SIGNALS, ignore_stop_signals
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -76,22 +77,23 @@ def parameter_value(node, name: str, default):
 
 
 class StopSignals:
-    """SIGINT and SIGTERM end spinning, and only that, for as long as the `with` block lasts.
+    """SIGINT, SIGTERM and SIGHUP end spinning, and only that, for as long as the `with` block lasts.
 
     The first signal sets `requested`; later ones (a second Ctrl-C, a launcher's own SIGINT
     after the terminal's, SIGTERM after SIGINT) are counted and `on_repeat` is called, but
-    nothing is interrupted: files are closed whole. The previous handlers come back at the
-    end of the block. Enter it before rclpy.init (with SignalHandlerOptions.NO), so a signal
-    during start-up is not a KeyboardInterrupt either.
+    nothing is interrupted: files are closed whole. At the end of the block the signals are
+    ignored (the process is about to exit: CPython would reset them to their default action
+    while finalizing, and a launcher's late SIGINT would kill a process that closed cleanly).
+    Enter it before rclpy.init (with SignalHandlerOptions.NO), so a signal during start-up is
+    not a KeyboardInterrupt either.
     """
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = STOP_SIGNALS
 
     def __init__(self, on_repeat: Callable[[int], None] | None = None):
         self.requested = threading.Event()
         self.received: list[int] = []
         self._on_repeat = on_repeat
-        self._previous: dict = {}
 
     def _handle(self, signum, _frame) -> None:
         self.received.append(signum)
@@ -102,12 +104,12 @@ class StopSignals:
         self.requested.set()
 
     def __enter__(self) -> 'StopSignals':
-        self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        for sig in self.SIGNALS:
+            signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, *exc) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
+        ignore_stop_signals()
 
 
 def spin_until_stopped(executor, context, stop: threading.Event,

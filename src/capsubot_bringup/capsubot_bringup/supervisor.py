@@ -4,11 +4,16 @@ Plain subprocess handling with no ROS imports: `capsubot up` uses it for the
 node processes. Each child gets its own session, so a Ctrl-C in the
 terminal reaches only the supervisor, which then stops the children in the
 order it chooses (the driver's output must go off before the recorder
-closes the bag).
+closes the bag). Each child also gets SIGTERM from the kernel when the
+supervisor dies (die_with_parent.py, PR_SET_PDEATHSIG), so a SIGKILLed
+supervisor leaves no node behind. Output that cannot be written (the
+terminal was closed: SIGHUP) is dropped, and the children's output is still
+drained so they never block on a full pipe.
 """
 from __future__ import annotations
 
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -17,6 +22,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence, TextIO
 
+DIE_WITH_PARENT = pathlib.Path(__file__).resolve().with_name('die_with_parent.py')
 COLOURS = ('\033[36m', '\033[33m', '\033[35m', '\033[32m', '\033[34m', '\033[31m')
 RESET = '\033[0m'
 
@@ -27,6 +33,16 @@ class ChildExit:
 
     name: str
     returncode: int
+
+
+def write_safely(sink: TextIO, text: str) -> bool:
+    """Write and flush; False (text dropped) when the sink is gone, e.g. a closed terminal."""
+    try:
+        sink.write(text)
+        sink.flush()
+        return True
+    except (OSError, ValueError):
+        return False
 
 
 class ManagedProcess:
@@ -47,9 +63,11 @@ class ManagedProcess:
         self.last_output = time.monotonic()  # when it last printed a line (or started)
 
     def start(self) -> None:
+        """Start in a session of its own, armed to get SIGTERM when this process dies."""
         self.last_output = time.monotonic()
+        wrapped = [sys.executable, '-S', str(DIE_WITH_PARENT), str(os.getpid()), *self.command]
         self.process = subprocess.Popen(
-            self.command, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            wrapped, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, bufsize=1, text=True,
             errors='replace')
         self._pump = threading.Thread(target=self._echo, name=f'echo-{self.name}', daemon=True)
@@ -62,8 +80,7 @@ class ManagedProcess:
             self.lines.append(line.rstrip('\n'))
             self.last_output = time.monotonic()
             with self._sink_lock:
-                self.sink.write(prefix + line)
-                self.sink.flush()
+                write_safely(self.sink, prefix + line)
 
     def cpu_seconds(self) -> float:
         """CPU time (s) used so far by the process and its live descendants (0 when gone)."""
@@ -94,13 +111,23 @@ class ManagedProcess:
         if self.running:
             self.process.send_signal(sig)
 
+    def begin_stop(self) -> None:
+        """Send SIGINT and return at once (`stop` waits and escalates)."""
+        if not self.stopping:
+            self.stopping = True
+            self.signal(signal.SIGINT)
+
     def stop(self, timeout: float) -> int | None:
-        """SIGINT, then SIGTERM and SIGKILL if it does not end in `timeout` s."""
+        """SIGINT (unless begin_stop sent it), then SIGTERM and SIGKILL if it does not end in
+        `timeout` s."""
+        steps = [(None if self.stopping else signal.SIGINT, timeout),
+                 (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)]
         self.stopping = True
-        for sig, wait_s in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        for sig, wait_s in steps:
             if not self.running:
                 break
-            self.process.send_signal(sig)
+            if sig is not None:
+                self.process.send_signal(sig)
             try:
                 self.process.wait(timeout=wait_s)
             except subprocess.TimeoutExpired:
@@ -115,7 +142,10 @@ class Supervisor:
 
     def __init__(self, sink: TextIO = sys.stdout, colour: bool | None = None):
         self.sink = sink
-        self.colour = sink.isatty() if colour is None else colour
+        try:
+            self.colour = sink.isatty() if colour is None else colour
+        except (OSError, ValueError):
+            self.colour = False
         self.children: list[ManagedProcess] = []
 
     def start(self, name: str, command: Sequence[str], env: dict[str, str] | None = None
@@ -148,6 +178,12 @@ class Supervisor:
                 return dead
             time.sleep(interval)
         return None
+
+    def begin_stop(self, names: Sequence[str]) -> None:
+        """SIGINT to the named children at once, without waiting (then `stop` them)."""
+        for child in self.children:
+            if child.name in names:
+                child.begin_stop()
 
     def stop(self, names: Sequence[str], timeout: float = 10.0) -> dict[str, int | None]:
         """Stop the named children, one after the other; return their exit codes."""

@@ -3,7 +3,7 @@ import pathlib
 
 import pytest
 
-from capsubot_bringup.plan import UpOptions, plan, ros_arguments
+from capsubot_bringup.plan import UpOptions, plan, resolved_parameters, ros_arguments
 
 CONFIG = pathlib.Path('/cfg')
 
@@ -22,6 +22,16 @@ def test_sim_plan_starts_recorder_then_controller_before_the_simulator_runs():
     assert driver.lifecycle and driver.parameters['autostart'] is False
     assert driver.parameters['schedule_lead_time'] == 0.1
     assert recorder.parameters['output'] == str(pathlib.Path('bag').resolve())
+    assert driver.parameters['command_timeout'] == 10.0  # as fast as possible
+
+
+@pytest.mark.parametrize('factor, timeout', [(0.5, 0.5), (1.0, 1.0), (2.0, 2.0), (50.0, 10.0)])
+def test_in_simulated_time_the_command_watchdog_gets_a_second_of_wall_time(factor, timeout):
+    [driver] = [s for s in plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
+                if s.name == 'driver_node']
+    assert driver.parameters['command_timeout'] == timeout
+    [real_time] = [s for s in plan(UpOptions(), CONFIG) if s.name == 'driver_node']
+    assert 'command_timeout' not in real_time.parameters
 
 
 def test_scpi_plan_has_no_simulator_and_passes_the_resource():
@@ -33,10 +43,49 @@ def test_scpi_plan_has_no_simulator_and_passes_the_resource():
 
 def test_user_params_file_comes_after_the_node_defaults(tmp_path):
     user = tmp_path / 'mine.yaml'
+    user.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n')
     specs = plan(UpOptions(params_file=str(user)), CONFIG)
     for spec in specs:
         assert spec.params_files[0].startswith('/cfg/')
         assert spec.params_files[-1] == str(user)
+
+
+def test_user_params_file_goes_only_to_the_nodes_it_has_a_section_for(tmp_path):
+    user = tmp_path / 'mine.yaml'
+    user.write_text('driver_node:\n  ros__parameters:\n    max_voltage: 5.0\n')
+    specs = plan(UpOptions(params_file=str(user)), CONFIG)
+    assert {s.name: str(user) in s.params_files for s in specs} == {
+        'controller_node': False, 'sim_node': False, 'driver_node': True}
+
+
+@pytest.mark.parametrize('content, message', [
+    ('driver:\n  ros__parameters:\n    max_voltage: 5.0\n', 'section "driver" of .* is for no node'),
+    ('', 'has no node sections'),
+    ('- a\n', 'expected sections'),
+])
+def test_a_params_file_with_a_wrong_section_is_refused(tmp_path, content, message):
+    user = tmp_path / 'mine.yaml'
+    user.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        plan(UpOptions(params_file=str(user)), CONFIG)
+
+
+def test_a_missing_params_file_is_refused(tmp_path):
+    with pytest.raises(ValueError, match='does not exist'):
+        plan(UpOptions(params_file=str(tmp_path / 'nope.yaml')), CONFIG)
+
+
+def test_resolved_parameters_merge_files_sections_and_overrides(tmp_path):
+    base, user = tmp_path / 'driver.yaml', tmp_path / 'mine.yaml'
+    base.write_text('driver_node:\n  ros__parameters:\n    resource: A\n    channel: 1\n')
+    user.write_text('/**:\n  ros__parameters:\n    channel: 2\n'
+                    'driver_node:\n  ros__parameters:\n    visa_timeout: 0.2\n'
+                    'sim_node:\n  ros__parameters:\n    channel: 9\n')
+    [spec] = [s for s in plan(UpOptions(params_file=str(user), backend='scpi', resource='B'), tmp_path)
+              if s.name == 'driver_node']
+    assert spec.params_files == (str(base), str(user))
+    values = resolved_parameters(spec)
+    assert values['resource'] == 'B' and values['channel'] == 2 and values['visa_timeout'] == 0.2
 
 
 @pytest.mark.parametrize('options, field', [
@@ -88,3 +137,22 @@ def test_a_list_parameter_renders_as_a_yaml_sequence():
     args = ros_arguments(recorder)
     [item] = [a for a in args if a.startswith('declared_topics:=')]
     assert yaml.safe_load(item.split(':=', 1)[1]) == recorder.parameters['declared_topics']
+def test_each_launch_file_declares_only_its_own_arguments():
+    from capsubot_bringup.launch_description import ARGUMENTS
+    assert 'resource' not in ARGUMENTS['sim'] and 'sim_time' in ARGUMENTS['sim']
+    assert ARGUMENTS['scpi']['resource'][0] is None  # required: no default
+    assert not {'sim_time', 'real_time_factor'} & set(ARGUMENTS['scpi'])
+
+
+@pytest.mark.parametrize('backend, values, field', [
+    ('sim', {'real_time_factor': '3'}, 'real_time_factor'),
+    ('sim', {'closed_loop': 'maybe'}, 'closed_loop'),
+    ('sim', {'real_time_factor': 'fast'}, 'real_time_factor'),
+    ('scpi', {'resource': ''}, 'resource'),
+])
+def test_launch_arguments_are_checked_like_capsubot_up(backend, values, field):
+    from capsubot_bringup.launch_description import ARGUMENTS, options_from_arguments
+    arguments = {name: default or '' for name, (default, _) in ARGUMENTS[backend].items()}
+    arguments.update(values)
+    with pytest.raises(ValueError, match=field):
+        options_from_arguments(backend, arguments)

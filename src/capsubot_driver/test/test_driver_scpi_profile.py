@@ -13,7 +13,8 @@ class FakeIO:
     def __init__(self, replies=None, errors=None):
         self.sent: list[str] = []
         self.replies = {'*IDN?': 'Keysight Technologies,N6700C,MY1,D.01', 'VOLT? MAX,(@2)': '20.4',
-                        'CURR? MAX,(@2)': '5.1', **(replies or {})}
+                        'CURR? MAX,(@2)': '5.1', 'VOLT:PROT? MAX,(@2)': '24.5',
+                        'OUTP? (@2)': '0', **(replies or {})}
         self.errors = list(errors or [])
         self.failed = ''
 
@@ -46,6 +47,8 @@ def test_connect_forces_the_output_off_before_programming_limits_and_watchdog():
     sent = io.commands()
     assert sent.index('OUTP OFF,(@2)') < sent.index('CURR 1.5,(@2)')
     assert sent.index('ABOR:TRAN (@2)') < sent.index('OUTP OFF,(@2)')
+    assert sent.index('OUTP OFF,(@2)') < sent.index('VOLT:PROT 20.5,(@2)') < sent.index(
+        'OUTP:PROT:CLE (@2)')
     for command in ('*CLS', 'VOLT 0,(@2)', 'TRIG:TRAN:SOUR BUS,(@2)', 'OUTP:PROT:WDOG:DEL 1',
                     'OUTP:PROT:WDOG ON', 'OUTP:PROT:CLE (@2)', 'LIST:TERM:LAST OFF,(@2)'):
         assert command in sent
@@ -58,13 +61,50 @@ def test_connect_refuses_limits_beyond_the_rating():
         KeysightN6700(io, channel=2).connect_safe(SETUP)
 
 
+def test_connect_refuses_an_over_voltage_protection_beyond_its_range():
+    io = FakeIO(replies={'VOLT:PROT? MAX,(@2)': '20.2'})
+    with pytest.raises(InstrumentError, match='max_voltage \\+ ovp_margin = 20.5 V above the range'):
+        KeysightN6700(io, channel=2).connect_safe(SETUP)
+
+
+@pytest.mark.parametrize('delay, problem', [(1.0, ''), (3600.0, ''), (0.0, ''),
+                                            (1.5, 'whole seconds'), (0.5, 'whole seconds'),
+                                            (4000.0, 'whole seconds')])
+def test_the_watchdog_delay_is_whole_seconds(delay, problem):
+    found = KeysightN6700(FakeIO(), channel=2).watchdog_problem(delay)
+    assert (problem in found) if problem else found == ''
+
+
+def test_emergency_off_writes_the_off_commands_then_asks_the_output_state():
+    io = FakeIO()
+    assert KeysightN6700(io, channel=2).emergency_off()
+    assert io.sent == ['ABOR:TRAN (@2);:VOLT 0,(@2);:OUTP OFF,(@2);:VOLT:MODE FIX,(@2)',
+                       'OUTP? (@2)']
+    assert not KeysightN6700(FakeIO(replies={'OUTP? (@2)': '1'}), channel=2).emergency_off()
+
+
+def test_tighter_limits_program_current_and_over_voltage_protection():
+    io = FakeIO()
+    KeysightN6700(io, channel=2).set_limits(12.0, 1.0, 0.5)
+    assert io.sent == ['CURR 1,(@2);:VOLT:PROT 12.5,(@2);:SYST:ERR?']
+
+
 def test_load_aborts_sets_zero_fixed_level_and_uploads_a_two_step_list():
     io = FakeIO()
     KeysightN6700(io, channel=2).load(quantise(0.06, 0.7, 12.5), output_on=False)
-    # One compound message ending in SYST:ERR? (one TCP segment, one reply).
+    # Compound messages ending in SYST:ERR? (one TCP segment, one reply each); the output
+    # goes on only after the instrument accepted the list.
     assert io.sent == [
         'ABOR:TRAN (@2);:VOLT 0,(@2);:LIST:VOLT 12.5,0,(@2);:LIST:DWEL 0.042000,0.018000,(@2);'
-        ':LIST:COUN INF,(@2);:VOLT:MODE LIST,(@2);:OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
+        ':LIST:COUN INF,(@2);:VOLT:MODE LIST,(@2);:SYST:ERR?',
+        'OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
+
+
+def test_a_list_the_instrument_refuses_never_turns_the_output_on():
+    io = FakeIO(errors=['-222,"Data out of range"'])
+    with pytest.raises(InstrumentError, match='-222'):
+        KeysightN6700(io, channel=2).load(quantise(0.06, 0.7, 12.5), output_on=False)
+    assert 'OUTP ON,(@2)' not in io.commands()
 
 
 def test_load_with_output_already_on_does_not_toggle_it():
@@ -132,3 +172,48 @@ def test_visa_settings_validate_and_terminations_decode():
         VisaSettings(resource=' ')
     with pytest.raises(ValueError, match='timeout'):
         VisaSettings(resource='ASRL1::INSTR', timeout=0.0)
+
+
+@pytest.mark.parametrize('resource, problem', [
+    ('TCPIP::192.0.2.10::5025::SOCKET', ''),
+    ('TCPIP::192.0.2.10::inst0::INSTR', ''),
+    ('ASRL/dev/ttyUSB0::INSTR', ''),
+    ('TCPIP::192.0.2.10::99999::SOCKET', 'port must be 1..65535'),
+    ('TCPIP::host::x::SOCKET', 'port must be 1..65535'),
+    ('GPIB0::5::INSTR', 'not supported by the pyvisa-py backend'),
+    ('192.0.2.10:5025', 'is not a VISA resource string'),
+])
+def test_resource_strings_are_checked_before_anything_opens(resource, problem):
+    from capsubot_driver.scpi.transport import check_resource
+    if problem:
+        with pytest.raises(ValueError, match=problem):
+            check_resource(resource)
+    else:
+        check_resource(resource)
+
+
+def test_a_missing_visa_backend_library_is_named(monkeypatch):
+    import importlib.util
+    from capsubot_driver.scpi import transport
+    real = importlib.util.find_spec
+    monkeypatch.setattr(transport.importlib.util, 'find_spec',
+                        lambda name, *a: None if name == 'serial' else real(name, *a))
+    with pytest.raises(ValueError, match=r'needs pyserial for pyvisa-py \(pip install pyserial\)'):
+        transport.check_resource('ASRL/dev/ttyUSB0::INSTR')
+
+
+def test_pyserial_and_pyusb_are_installed_for_pyvisa_py():
+    import importlib.util
+    assert importlib.util.find_spec('serial') and importlib.util.find_spec('usb')
+
+
+def test_direct_access_builds_the_driver_settings_and_reports_a_dead_link():
+    from capsubot_driver.scpi.direct import output_off_directly, settings_from_parameters
+    settings = settings_from_parameters({'resource': 'TCPIP::127.0.0.1::1::SOCKET',
+                                         'visa_timeout': 0.2, 'read_termination': '\\r\\n'})
+    assert settings.timeout == 0.2 and settings.read_termination == '\r\n'
+    off, text = output_off_directly({'resource': 'TCPIP::127.0.0.1::1::SOCKET',
+                                     'visa_open_timeout': 0.2, 'visa_timeout': 0.2}, turn_off=True)
+    assert not off and text.startswith('could not reach TCPIP::127.0.0.1::1::SOCKET')
+    off, text = output_off_directly({}, turn_off=False)
+    assert not off and 'cannot address the supply' in text
