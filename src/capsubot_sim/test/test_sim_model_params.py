@@ -8,7 +8,10 @@ from capsubot_sim.model import CapsuleState, ModelParams
 
 def test_defaults_are_table_1_and_derived_quantities_follow():
     params = ModelParams()
-    assert params.as_dict() == {'M': 0.193, 'm': 0.074, 'c': 256.23, 'F0': 1.25, 'mu': 0.29, 'g': 9.81}
+    assert params.as_dict() == {'M': 0.193, 'm': 0.074, 'c': 256.23, 'F0': 1.25, 'mu': 0.29, 'g': 9.81,
+                                'nominal_voltage': 12.0, 'coil_time_constant': 0.0, 'force_exponent': 1.0,
+                                'force_gradient': 0.0}
+    assert params.ideal and params.closed_form
     assert params.N == pytest.approx(0.29 * 0.267 * 9.81, rel=1e-15)
     assert params.omega == pytest.approx(math.sqrt(256.23 * 0.267 / (0.193 * 0.074)), rel=1e-15)
     assert params.omega == pytest.approx(69.2112, rel=1e-5)
@@ -37,10 +40,22 @@ def test_replace_and_dict_round_trip():
     ('mu', -0.01, r'mu must be finite and >= 0,'),
     ('M', 'heavy', r"M must be a real number, got 'heavy'"),
     ('mu', True, r'mu must be a real number'),
+    ('nominal_voltage', 0.0, r'nominal_voltage must be finite and > 0 V, got 0\.0'),
+    ('coil_time_constant', -1e-3, r'coil_time_constant must be finite and >= 0 s'),
+    ('force_exponent', 0.0, r'force_exponent must be finite and > 0,'),
+    ('force_gradient', math.inf, r'force_gradient must be finite \(1/m\), got inf'),
 ])
 def test_invalid_parameters_name_the_field_and_range(field, value, message):
     with pytest.raises(ValueError, match=message):
         ModelParams(**{field: value})
+
+
+def test_the_engine_follows_the_extension_fields():
+    assert ModelParams(force_exponent=1.5).closed_form and not ModelParams(force_exponent=1.5).ideal
+    assert not ModelParams(coil_time_constant=0.002).closed_form
+    assert not ModelParams(force_gradient=-20.0).closed_form
+    assert ModelParams(force_exponent=2.0).force_at_voltage(6.0) == pytest.approx(1.25 * 0.25, rel=1e-15)
+    assert ModelParams().force_at_voltage(6.0) == 1.25 * 6.0 / 12.0
 
 
 def test_zero_friction_and_zero_force_are_allowed():
@@ -54,6 +69,7 @@ def test_zero_friction_and_zero_force_are_allowed():
     ({'slip': 2}, 'slip must be -1, 0 or \\+1'),
     ({'x_dot': 0.1, 'slip': -1}, 'slip must be the sign of x_dot'),
     ({'x_dot': -0.1, 'slip': 0}, 'slip must be the sign of x_dot'),
+    ({'current': math.nan}, 'current must be a finite number'),
 ])
 def test_capsule_state_validation(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -1,8 +1,14 @@
-"""The compiled physics kernel: the single implementation of eqs. (1)-(5).
+"""The compiled physics kernel: the single implementation of eqs. (1)-(5) and of the model family.
 
-Everything in capsubot_sim.model (propagation, sampling, the Poincare map,
+It is one module on purpose: numba's cache of a function is invalidated by
+a change of its own source file only, so a kernel split over files could
+run a stale copy of a changed callee. Everything in capsubot_sim.model (propagation, sampling, the Poincare map,
 steady states, grids) runs through these numba functions; the public modules
 are thin wrappers that validate input and build result objects.
+
+Two engines. The closed form, where the force Fe is a function of time
+alone (no coil lag, no force gradient), is exact; the integrator (the
+second section) solves the electromechanical model with located events.
 
 Motion in each mode, with the solenoid force Fe constant over a piece:
 
@@ -20,7 +26,11 @@ which |c u| reaches N while growing is analytic (arccos).
 
 The constants array `k` (see make_constants) holds, in order:
 M, m, c, N, omega, omega_stick = sqrt(c/m), N/(M+m), N m/(c (M+m)),
-c/(M omega), N/c.
+c/(M omega), N/c; then the engine and the constants of the
+electromechanical extension (K_* below). With the integrator engine the
+pieces are drives u = U / nominal_voltage instead of forces
+(integrate_pieces), and the Poincare map, Newton's method and the grids
+call it through period_map, unchanged otherwise.
 """
 from __future__ import annotations
 
@@ -29,23 +39,34 @@ import math
 import numpy as np
 from numba import njit
 
-_M, _m, _C, _N, _OMEGA, _OMEGA_STICK, _A_SLIDE, _XI_SLIDE, _V_GAIN, _U_STICK = range(10)
+# Slots of the constants array `k` (ModelParams.kernel_constants). The first
+# ten are those of the closed form; the rest describe the electromechanical
+# extension and the integrator's accuracy.
+(K_M, K_SMALL_M, K_C, K_N, K_OMEGA, K_OMEGA_STICK, K_A_SLIDE, K_XI_SLIDE, K_V_GAIN, K_U_STICK,
+ K_ENGINE, K_F0, K_COIL_TAU, K_EXPONENT, K_GRADIENT, K_STEPS_PER_PERIOD) = range(16)
+N_CONSTANTS = 16
+# K_ENGINE values: the closed form (force is a function of time only) or the integrator.
+ENGINE_CLOSED_FORM, ENGINE_INTEGRATOR = 0, 1
 
 # |c xi - Fe| within this relative band of N counts as "at the threshold";
-# the sign of xi_dot then decides between stick and slip (eq. 5 at equality).
+# the sign of its rate then decides between stick and slip (eq. 5 at equality).
 THRESHOLD_RTOL = 1e-12
-# Consecutive zero-length segments allowed before the kernel gives up: a
+# Consecutive zero-length segments allowed before a kernel gives up: a
 # consistent mode choice never needs more than two in a row.
 MAX_ZERO_SEGMENTS = 16
-_TWO_PI = 2.0 * math.pi
-_EPS = 2.220446049250313e-16
 
 # Accumulators filled by run_pieces (added to, in these slots).
 ACC_DISTANCE, ACC_FRICTION_WORK, ACC_SOLENOID_WORK, ACC_STUCK_TIME, ACC_ON_TIME = range(5)
 N_ACC = 5
-# Rows of the sample output array.
-OUT_X, OUT_X_DOT, OUT_XI, OUT_XI_DOT, OUT_FORCE, OUT_FRICTION, OUT_STUCK = range(7)
-N_OUT = 7
+# Rows of the sample output array (OUT_CURRENT: the integrator's normalised coil current).
+OUT_X, OUT_X_DOT, OUT_XI, OUT_XI_DOT, OUT_FORCE, OUT_FRICTION, OUT_STUCK, OUT_CURRENT = range(8)
+N_OUT = 8
+
+_M, _m, _C, _N, _OMEGA, _OMEGA_STICK, _A_SLIDE, _XI_SLIDE, _V_GAIN, _U_STICK = range(10)
+
+_TWO_PI = 2.0 * math.pi
+_EPS = 2.220446049250313e-16
+
 # Relative finite-difference step of the map Jacobian (scaled units).
 FD_STEP = 1e-7
 # Newton iterations per attempt, and uphill steps in a row it may take.
@@ -59,8 +80,11 @@ METHOD_NONE, METHOD_NEWTON, METHOD_ITERATION, METHOD_PERIOD2 = 0, 1, 2, 3
 
 @njit(cache=True)
 def make_constants(M, m, c, N):
-    """The constants array of the kernel from the masses (kg), spring (N/m) and friction N (N)."""
-    k = np.empty(10)
+    """The constants array of the kernel from the masses (kg), spring (N/m) and friction N (N).
+
+    The slots of the extension are zero: the closed-form engine.
+    """
+    k = np.zeros(N_CONSTANTS)
     omega = math.sqrt(c * (M + m) / (M * m))
     k[_M] = M
     k[_m] = m
@@ -375,13 +399,440 @@ def run_pieces(k, x, v, xi, w, forces, durations, sample_t, out, acc):
     return x, v, xi, w, mode, n_events
 
 
+# --- The integrator of the electromechanical model (where no closed form exists) -------------
+#
+# The model (see capsubot_sim.model.params): the normalised coil current i
+# follows coil_time_constant * di/dt = u - i with u = U / nominal_voltage
+# piecewise constant, so within a piece i(t) = u + (i0 - u) exp(-t / tau) is
+# exact; the force on the core is
+#
+#     Fe = F0 * sign(i) |i|**force_exponent * (1 + force_gradient * xi),
+#
+# and the mechanics are eqs. (1)-(5) with that force: sliding in direction s,
+# M x'' = c xi - Fe - s N and m (x'' + xi'') = Fe - c xi; sticking, x' = 0,
+# m xi'' = Fe - c xi while |c xi - Fe| <= N.
+#
+# Integration: the 5th-order Dormand-Prince formula (the one scipy's RK45
+# advances with) at fixed steps on a grid that depends only on the piece, not
+# on the state: `steps_per_period` steps per natural period 2 pi / omega_max
+# (omega_max from the stiffest spring the force gradient can give), and after
+# a change of the drive, while i is far from u, shorter steps (equal local
+# error of the coil transient and of the mechanics; see _next_grid_point).
+# Events (slide to rest, stick to slip) are located inside a step by
+# safeguarded Newton on the event function of the Runge-Kutta step itself, to
+# machine precision in time, and the integration goes on from the event to
+# the same grid point; so the map from initial state to final state is
+# continuous, which the Newton search of the periodic orbit needs. The error
+# falls as steps_per_period**-5; at the default 100 steps per natural period
+# the average velocity is within about 1e-7 relative of the converged value
+# (2e-8 typical), checked against a 4x finer step and scipy's DOP853 with
+# events in the tests and bench/bench_identify.py.
+#
+# The state is (x, x_dot, xi, xi_dot, W) with W the solenoid work integral
+# int Fe xi_dot dt; the current is exact and carried separately.
+
+DEFAULT_STEPS_PER_PERIOD = 100.0
+# A last step of a piece shorter than this share of the step is merged into the one before.
+_MERGE_SHARE = 0.25
+
+# Dormand-Prince 5(4) tableau (Dormand & Prince 1980), the 5th-order weights.
+_C2, _C3, _C4, _C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0,
+                                -5103.0 / 18656.0)
+_B1, _B3, _B4, _B5, _B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+
+
+@njit(cache=True)
+def coil_current(k, u, i0, t):
+    """Normalised coil current a time t (s) into a piece of drive u that began at current i0."""
+    tau = k[K_COIL_TAU]
+    if tau > 0.0:
+        return u + (i0 - u) * math.exp(-t / tau)
+    return u
+
+
+@njit(cache=True)
+def force_law(k, i):
+    """F0 sign(i) |i|**force_exponent (N): the force at xi = 0 for the normalised current i."""
+    n = k[K_EXPONENT]
+    if n == 1.0:
+        return k[K_F0] * i
+    if i == 0.0:
+        return 0.0
+    magnitude = abs(i) ** n
+    return k[K_F0] * (magnitude if i > 0.0 else -magnitude)
+
+
+@njit(cache=True)
+def _force_law_rate(k, i, di):
+    """Time derivative of force_law for di = di/dt (N/s)."""
+    n = k[K_EXPONENT]
+    if n == 1.0:
+        return k[K_F0] * di
+    if i == 0.0:
+        return 0.0
+    return k[K_F0] * n * abs(i) ** (n - 1.0) * di
+
+
+@njit(cache=True)
+def solenoid_force(k, u, i0, t, xi):
+    """Fe (N) a time t into a piece (drive u, starting current i0) with the core at xi (m)."""
+    return force_law(k, coil_current(k, u, i0, t)) * (1.0 + k[K_GRADIENT] * xi)
+
+
+@njit(cache=True)
+def _force_rate(k, u, i0, t, xi, w):
+    """dFe/dt (N/s) along the motion (core rate w)."""
+    i = coil_current(k, u, i0, t)
+    tau = k[K_COIL_TAU]
+    di = (u - i) / tau if tau > 0.0 else 0.0
+    gradient = k[K_GRADIENT]
+    return _force_law_rate(k, i, di) * (1.0 + gradient * xi) + force_law(k, i) * gradient * w
+
+
+@njit(cache=True)
+def _derivatives(k, mode, u, i0, t, xi, w):
+    """(x_dot', xi_dot', W') at a time t into a piece, in a mode (+1/-1 slide, 0 stick).
+
+    x' = x_dot and xi' = xi_dot need no evaluation; in a stick x_dot' = 0.
+    """
+    fe = solenoid_force(k, u, i0, t, xi)
+    spring = k[K_C] * xi
+    core = (fe - spring) / k[K_SMALL_M]
+    if mode == 0:
+        return 0.0, core, fe * w
+    a = (spring - fe - mode * k[K_N]) / k[K_M]
+    return a, core - a, fe * w
+
+
+@njit(cache=True)
+def _step(k, mode, u, i0, t, x, v, xi, w, work, h):
+    """One Dormand-Prince step of length h (s) from (t, state); returns the new (x, x_dot, xi, xi_dot, W)."""
+    a1, b1, e1 = _derivatives(k, mode, u, i0, t, xi, w)
+    v1, w1 = v, w
+    v2 = v + h * _A21 * a1
+    xi2 = xi + h * _A21 * w1
+    w2 = w + h * _A21 * b1
+    a2, b2, e2 = _derivatives(k, mode, u, i0, t + _C2 * h, xi2, w2)
+    v3 = v + h * (_A31 * a1 + _A32 * a2)
+    xi3 = xi + h * (_A31 * w1 + _A32 * w2)
+    w3 = w + h * (_A31 * b1 + _A32 * b2)
+    a3, b3, e3 = _derivatives(k, mode, u, i0, t + _C3 * h, xi3, w3)
+    v4 = v + h * (_A41 * a1 + _A42 * a2 + _A43 * a3)
+    xi4 = xi + h * (_A41 * w1 + _A42 * w2 + _A43 * w3)
+    w4 = w + h * (_A41 * b1 + _A42 * b2 + _A43 * b3)
+    a4, b4, e4 = _derivatives(k, mode, u, i0, t + _C4 * h, xi4, w4)
+    v5 = v + h * (_A51 * a1 + _A52 * a2 + _A53 * a3 + _A54 * a4)
+    xi5 = xi + h * (_A51 * w1 + _A52 * w2 + _A53 * w3 + _A54 * w4)
+    w5 = w + h * (_A51 * b1 + _A52 * b2 + _A53 * b3 + _A54 * b4)
+    a5, b5, e5 = _derivatives(k, mode, u, i0, t + _C5 * h, xi5, w5)
+    v6 = v + h * (_A61 * a1 + _A62 * a2 + _A63 * a3 + _A64 * a4 + _A65 * a5)
+    xi6 = xi + h * (_A61 * w1 + _A62 * w2 + _A63 * w3 + _A64 * w4 + _A65 * w5)
+    w6 = w + h * (_A61 * b1 + _A62 * b2 + _A63 * b3 + _A64 * b4 + _A65 * b5)
+    a6, b6, e6 = _derivatives(k, mode, u, i0, t + h, xi6, w6)
+    xi_new = xi + h * (_B1 * w1 + _B3 * w3 + _B4 * w4 + _B5 * w5 + _B6 * w6)
+    w_new = w + h * (_B1 * b1 + _B3 * b3 + _B4 * b4 + _B5 * b5 + _B6 * b6)
+    work_new = work + h * (_B1 * e1 + _B3 * e3 + _B4 * e4 + _B5 * e5 + _B6 * e6)
+    if mode == 0:
+        return x, 0.0, xi_new, w_new, work_new
+    x_new = x + h * (_B1 * v1 + _B3 * v3 + _B4 * v4 + _B5 * v5 + _B6 * v6)
+    v_new = v + h * (_B1 * a1 + _B3 * a3 + _B4 * a4 + _B5 * a5 + _B6 * a6)
+    return x_new, v_new, xi_new, w_new, work_new
+
+
+@njit(cache=True)
+def select_mode_integrator(k, u, i0, t, v, xi, w):
+    """Mode of the motion that follows a state a time t into a piece: +1/-1 slide, 0 stick (eq. 5)."""
+    if v > 0.0:
+        return 1
+    if v < 0.0:
+        return -1
+    n = k[K_N]
+    fe = solenoid_force(k, u, i0, t, xi)
+    spring = k[K_C] * xi
+    f = spring - fe
+    band = THRESHOLD_RTOL * (n + abs(fe) + abs(spring))
+    if abs(f) > n + band:
+        return 1 if f > 0.0 else -1
+    if abs(f) < n - band:
+        return 0
+    # At the threshold: slip starts only if |c xi - Fe| is growing.
+    rate = k[K_C] * w - _force_rate(k, u, i0, t, xi, w)
+    if f > 0.0:
+        direction = 1
+    elif f < 0.0:
+        direction = -1
+    elif rate > 0.0:
+        direction = 1
+    elif rate < 0.0:
+        direction = -1
+    else:
+        return 0
+    if direction * rate > 0.0:
+        return direction
+    return 0
+
+
+@njit(cache=True)
+def _event_function(k, mode, u, i0, t, v, xi, w, sign_f):
+    """(g, dg/dt) of the event ending the mode; the event is g falling from > 0 to <= 0.
+
+    Slide in direction s: g = s x_dot. Stick: g = N - sign_f (c xi - Fe), the
+    slip threshold on the side sign_f.
+    """
+    if mode != 0:
+        a, _, _ = _derivatives(k, mode, u, i0, t, xi, w)
+        return mode * v, mode * a
+    fe = solenoid_force(k, u, i0, t, xi)
+    f = k[K_C] * xi - fe
+    rate = k[K_C] * w - _force_rate(k, u, i0, t, xi, w)
+    return k[K_N] - sign_f * f, -sign_f * rate
+
+
+@njit(cache=True)
+def _locate_event(k, mode, u, i0, t_base, x, v, xi, w, work, h, sign_f):
+    """(offset, state) of the first event of the step of length h from (t_base, state).
+
+    The step ends with g <= 0. If g is not > 0 at the base (a mode entered at
+    its threshold), a point with g > 0 is looked for first (halving towards
+    the base); if there is none the event is at once (offset 0). The offset
+    is found to machine precision by safeguarded Newton on g of the
+    Runge-Kutta step itself; the state returned has g <= 0.
+    """
+    g_lo, _ = _event_function(k, mode, u, i0, t_base, v, xi, w, sign_f)
+    lo = 0.0
+    hi = h
+    if not g_lo > 0.0:
+        found = False
+        trial = 0.5 * h
+        for _ in range(40):
+            _, v_t, xi_t, w_t, _ = _step(k, mode, u, i0, t_base, x, v, xi, w, work, trial)
+            g_trial, _ = _event_function(k, mode, u, i0, t_base + trial, v_t, xi_t, w_t, sign_f)
+            if g_trial > 0.0:
+                found = True
+                break
+            hi = trial
+            trial *= 0.5
+        if not found:
+            return 0.0, x, v, xi, w, work
+        lo = trial
+        g_lo = g_trial
+    best = _step(k, mode, u, i0, t_base, x, v, xi, w, work, hi)
+    g_hi, _ = _event_function(k, mode, u, i0, t_base + hi, best[1], best[2], best[3], sign_f)
+    if g_hi == 0.0:
+        return hi, best[0], best[1], best[2], best[3], best[4]
+    t = lo + (hi - lo) * g_lo / (g_lo - g_hi)
+    for _ in range(100):
+        trial_state = _step(k, mode, u, i0, t_base, x, v, xi, w, work, t)
+        g, dg = _event_function(k, mode, u, i0, t_base + t, trial_state[1], trial_state[2], trial_state[3],
+                                sign_f)
+        if g > 0.0:
+            lo = t
+        else:
+            hi = t
+            best = trial_state
+            if g == 0.0:
+                break
+        if hi - lo <= 4.0 * _EPS * (t_base + hi):
+            break
+        t_new = t - g / dg if dg != 0.0 else 0.5 * (lo + hi)
+        if not (lo < t_new < hi):
+            t_new = 0.5 * (lo + hi)
+        if t_new == t:
+            break
+        t = t_new
+    return hi, best[0], best[1], best[2], best[3], best[4]
+
+
+@njit(cache=True)
+def mechanical_step(k, drives, i_start):
+    """The integrator's step (s) away from coil transients: 2 pi / omega_max / steps_per_period.
+
+    omega_max is the natural frequency with the stiffest effective spring
+    c + F0 |force_gradient| |i|**n the drives (and the starting current) can give.
+    """
+    largest = abs(i_start)
+    for p in range(drives.shape[0]):
+        largest = max(largest, abs(drives[p]))
+    stiffness = k[K_C] + abs(force_law(k, largest)) * abs(k[K_GRADIENT])
+    big_m = k[K_M]
+    small_m = k[K_SMALL_M]
+    omega_max = math.sqrt(stiffness * (big_m + small_m) / (big_m * small_m))
+    return _TWO_PI / omega_max / k[K_STEPS_PER_PERIOD]
+
+
+@njit(cache=True)
+def _next_grid_point(k, u, i0, t, h_mech, duration):
+    """The grid point after t in a piece of drive u (starting current i0) and length duration.
+
+    Three limits on the step: h_mech; in a coil transient, equal local error
+    of the forcing's exponential and of the mechanics (h ~ tau_eff |u - i|^(-1/6));
+    and for a force exponent n != 1, near i = 0 where |i|^n is not smooth,
+    h ~ tau |i|^(1 - n/6) / |u - i| (the step shrinks with the time i takes
+    to grow by itself, weighted by the force it gives).
+    """
+    h = h_mech
+    tau = k[K_COIL_TAU]
+    if tau > 0.0:
+        i = coil_current(k, u, i0, t)
+        deviation = abs(u - i)
+        if deviation > 0.0:
+            exponent = k[K_EXPONENT]
+            scale = _TWO_PI / k[K_STEPS_PER_PERIOD] * tau
+            h = min(h, scale / max(1.0, exponent) * deviation ** (-1.0 / 6.0))
+            if exponent != 1.0:
+                h = min(h, scale * abs(i) ** (1.0 - exponent / 6.0) / deviation)
+    h = max(h, _EPS * duration)
+    t_next = t + h
+    if t_next >= duration - _MERGE_SHARE * h:
+        return duration
+    return t_next
+
+
+@njit(cache=True)
+def _write_integrator_sample(k, out, j, x, v, xi, w, u, i0, t, mode):
+    i = coil_current(k, u, i0, t)
+    fe = force_law(k, i) * (1.0 + k[K_GRADIENT] * xi)
+    out[OUT_X, j] = x
+    out[OUT_X_DOT, j] = v
+    out[OUT_XI, j] = xi
+    out[OUT_XI_DOT, j] = w
+    out[OUT_FORCE, j] = fe
+    out[OUT_FRICTION, j] = -(k[K_C] * xi - fe) if mode == 0 else -k[K_N] * mode
+    out[OUT_STUCK, j] = 1.0 if mode == 0 else 0.0
+    out[OUT_CURRENT, j] = i
+
+
+@njit(cache=True)
+def integrate_pieces(k, x, v, xi, w, current, drives, durations, sample_t, out, acc):
+    """Motion through consecutive pieces of constant drive u = U / nominal_voltage.
+
+    As run_pieces, with drives instead of forces and the normalised
+    coil current at the start; sample rows include OUT_CURRENT. Returns
+    (x, x_dot, xi, xi_dot, current, mode, number of events).
+    """
+    n_samples = sample_t.shape[0]
+    c = k[K_C]
+    n = k[K_N]
+    x_begin = x
+    work = 0.0
+    h_mech = mechanical_step(k, drives, current)
+    j = 0
+    t_piece = 0.0
+    i_piece = current
+    u = drives[0] if drives.shape[0] > 0 else 0.0
+    mode = select_mode_integrator(k, u, i_piece, 0.0, v, xi, w)
+    n_events = 0
+    zero_run = 0
+    for p in range(drives.shape[0]):
+        u = drives[p]
+        duration = durations[p]
+        if duration <= 0.0:
+            continue
+        if u != 0.0:
+            acc[ACC_ON_TIME] += duration
+        mode = select_mode_integrator(k, u, i_piece, 0.0, v, xi, w)
+        t_base = 0.0
+        t_next = _next_grid_point(k, u, i_piece, 0.0, h_mech, duration)
+        while True:
+            h = t_next - t_base
+            x_n, v_n, xi_n, w_n, work_n = _step(k, mode, u, i_piece, t_base, x, v, xi, w, work, h)
+            event = False
+            sign_f = 0.0
+            if mode != 0:
+                event = mode * v_n <= 0.0
+            else:
+                fe = solenoid_force(k, u, i_piece, t_next, xi_n)
+                f = c * xi_n - fe
+                band = THRESHOLD_RTOL * (n + abs(fe) + abs(c * xi_n))
+                if abs(f) > n + band:
+                    event = True
+                    sign_f = 1.0 if f > 0.0 else -1.0
+            delta = h
+            if event:
+                delta, x_n, v_n, xi_n, w_n, work_n = _locate_event(k, mode, u, i_piece, t_base, x, v, xi, w,
+                                                                   work, h, sign_f)
+            t_end = t_base + delta
+            while j < n_samples and sample_t[j] < t_piece + t_end:
+                offset = max(0.0, sample_t[j] - t_piece - t_base)
+                x_s, v_s, xi_s, w_s, _ = _step(k, mode, u, i_piece, t_base, x, v, xi, w, work, offset)
+                _write_integrator_sample(k, out, j, x_s, v_s, xi_s, w_s, u, i_piece, t_base + offset, mode)
+                j += 1
+            if mode != 0:
+                acc[ACC_FRICTION_WORK] += n * abs(x_n - x)
+            else:
+                acc[ACC_STUCK_TIME] += delta
+            x, v, xi, w, work = x_n, v_n, xi_n, w_n, work_n
+            if event:
+                n_events += 1
+                if delta == 0.0:
+                    zero_run += 1
+                    if zero_run > MAX_ZERO_SEGMENTS:
+                        raise RuntimeError('capsule model: no progress at a mode switch (integrator)')
+                else:
+                    zero_run = 0
+                if mode != 0:
+                    v = 0.0
+                    mode = select_mode_integrator(k, u, i_piece, t_end, 0.0, xi, w)
+                else:
+                    mode = 1 if sign_f > 0.0 else -1
+                t_base = t_end
+                if t_base < t_next:
+                    continue
+            else:
+                zero_run = 0
+            t_base = t_next
+            if t_next >= duration:
+                break
+            t_next = _next_grid_point(k, u, i_piece, t_next, h_mech, duration)
+        t_piece += duration
+        i_piece = coil_current(k, u, i_piece, duration)
+    while j < n_samples:
+        _write_integrator_sample(k, out, j, x, v, xi, w, u, i_piece, 0.0, mode)
+        j += 1
+    acc[ACC_DISTANCE] += x - x_begin
+    acc[ACC_SOLENOID_WORK] += work
+    return x, v, xi, w, i_piece, mode, n_events
+
+
+@njit(cache=True)
+def periodic_current(k, drives, durations):
+    """Normalised coil current at the start of a period on the periodic orbit of the coil equation."""
+    tau = k[K_COIL_TAU]
+    if not tau > 0.0:
+        return drives[drives.shape[0] - 1]
+    gain = 1.0
+    offset = 0.0
+    for p in range(drives.shape[0]):
+        decay = math.exp(-durations[p] / tau)
+        offset = drives[p] + (offset - drives[p]) * decay
+        gain *= decay
+    return offset / (1.0 - gain)
+
+
+# --- Poincare map and steady states (both engines) ---------------------------------------------
+
 @njit(cache=True)
 def period_map(k, forces, durations, scales, s_in, s_out, acc, no_t, no_out):
-    """Poincare map over one period on scaled (x_dot, xi, xi_dot); acc is reset and filled."""
+    """Poincare map over one period on scaled (x_dot, xi, xi_dot); acc is reset and filled.
+
+    forces: the pieces' forces (N), or with the integrator engine their drives
+    u (the coil current then starts on its own periodic orbit).
+    """
     for i in range(N_ACC):
         acc[i] = 0.0
-    _, v, xi, w, _, _ = run_pieces(k, 0.0, s_in[0] * scales[0], s_in[1] * scales[1], s_in[2] * scales[2],
-                                   forces, durations, no_t, no_out, acc)
+    if k[K_ENGINE] == ENGINE_INTEGRATOR:
+        current = periodic_current(k, forces, durations)
+        _, v, xi, w, _, _, _ = integrate_pieces(k, 0.0, s_in[0] * scales[0], s_in[1] * scales[1],
+                                                      s_in[2] * scales[2], current, forces, durations,
+                                                      no_t, no_out, acc)
+    else:
+        _, v, xi, w, _, _ = run_pieces(k, 0.0, s_in[0] * scales[0], s_in[1] * scales[1], s_in[2] * scales[2],
+                                       forces, durations, no_t, no_out, acc)
     s_out[0] = v / scales[0]
     s_out[1] = xi / scales[1]
     s_out[2] = w / scales[2]
@@ -587,10 +1038,19 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
 
 
 @njit(cache=True)
+def reference_force(k, amplitude):
+    """Force (N) that scales the steady-state tolerance: the amplitude, or with the integrator
+    engine the force of the drive amplitude at xi = 0; N when that is zero."""
+    ref = abs(force_law(k, amplitude)) if k[K_ENGINE] == ENGINE_INTEGRATOR else amplitude
+    return ref if ref > 0.0 else k[_N]
+
+
+@njit(cache=True)
 def steady_grid(k, periods, duties, amplitude, warm_from, n_pre_cold, tol, max_periods,
                 velocity, residual, method, n_periods, multiplier, acc, orbit):
     """Steady states of PWM points (periods s, duties) in the given order.
 
+    amplitude: the force while on (N), or with the integrator engine the drive u.
     warm_from[i] is the index of an earlier point whose orbit starts point i,
     or -1 to start from rest with n_pre_cold plain periods first.
     """
@@ -598,7 +1058,7 @@ def steady_grid(k, periods, duties, amplitude, warm_from, n_pre_cold, tol, max_p
     durations = np.empty(2)
     forces[0] = amplitude
     forces[1] = 0.0
-    ref = amplitude if amplitude > 0.0 else k[_N]
+    ref = reference_force(k, amplitude)
     scales = np.empty(3)
     scales[0] = ref * k[_OMEGA] / k[_C]
     scales[1] = ref / k[_C]

@@ -1,10 +1,16 @@
-"""Exact event-driven motion of the capsule under piecewise-constant solenoid force.
+"""Event-driven motion of the capsule under a piecewise-constant supply voltage (or solenoid force).
 
-Between events each mode (slide forward, slide backward, stick) has a closed
-form; the events (slide to stick, reversal without sticking, stick to slip,
-force switching) are located by root finding to machine precision. The
-physics lives in the compiled kernel (capsubot_sim.model._kernel); this
-module validates input and wraps the results.
+Where the force is a function of time alone (ModelParams.closed_form: no
+coil lag, no force gradient) each mode (slide forward, slide backward,
+stick) has a closed form between events, and the events (slide to stick,
+reversal without sticking, stick to slip, force switching) are located by
+root finding to machine precision (capsubot_sim.model._kernel). Otherwise
+the compiled integrator of capsubot_sim.model._kernel solves the
+electromechanical model with located events. This module validates input
+and wraps the results.
+
+propagate_voltages drives any model by the supply voltage; propagate and
+propagate_piecewise drive a closed-form model by the force directly.
 """
 from __future__ import annotations
 
@@ -25,6 +31,9 @@ _END_RTOL = 1e-12
 class CapsuleState:
     """Mechanical state: housing position x (m) and velocity x_dot (m/s), core offset xi (m) and rate xi_dot (m/s).
 
+    current: the coil current normalised to the nominal current (-); it only
+    carries over between calls when the model has a coil time constant (with
+    none the current follows the voltage at once).
     slip: the friction mode, +1 / -1 sliding forward / backward, 0 stuck. A
     state with x_dot != 0 slides in the direction of x_dot (slip must agree);
     with x_dot == 0 the mode of the motion that follows is decided by eq. (5)
@@ -36,9 +45,10 @@ class CapsuleState:
     xi: float = 0.0
     xi_dot: float = 0.0
     slip: int = 0
+    current: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ('x', 'x_dot', 'xi', 'xi_dot'):
+        for name in ('x', 'x_dot', 'xi', 'xi_dot', 'current'):
             value = getattr(self, name)
             if not math.isfinite(value):
                 raise ValueError(f'{name} must be a finite number, got {value!r}')
@@ -59,7 +69,8 @@ class Samples:
 
     t (s, offsets from the start), x (m), x_dot (m/s), xi (m), xi_dot (m/s),
     force: solenoid force Fe (N), friction: friction force on the housing (N),
-    stuck: housing at rest in a stick phase (bool).
+    stuck: housing at rest in a stick phase (bool), current: normalised coil
+    current (-; NaN when the motion was driven by forces, not voltages).
     """
 
     t: np.ndarray
@@ -70,6 +81,7 @@ class Samples:
     force: np.ndarray
     friction: np.ndarray
     stuck: np.ndarray
+    current: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
@@ -110,8 +122,22 @@ def _as_sample_times(sample_times, total: float) -> np.ndarray:
     return times
 
 
+def _samples(times: np.ndarray, out: np.ndarray, current: np.ndarray) -> Samples:
+    return Samples(t=times, x=out[_kernel.OUT_X], x_dot=out[_kernel.OUT_X_DOT], xi=out[_kernel.OUT_XI],
+                   xi_dot=out[_kernel.OUT_XI_DOT], force=out[_kernel.OUT_FORCE],
+                   friction=out[_kernel.OUT_FRICTION], stuck=out[_kernel.OUT_STUCK] != 0.0, current=current)
+
+
+def _require_closed_form(params: ModelParams) -> None:
+    if not params.closed_form:
+        raise ValueError('this model\'s force depends on the coil current and the core position '
+                         '(coil_time_constant or force_gradient set): drive it by voltages '
+                         '(propagate_voltages), not by forces')
+
+
 def _run(params: ModelParams, state: CapsuleState, force_array: np.ndarray, duration_array: np.ndarray,
-         total: float, sample_times) -> tuple[CapsuleState, Samples | None]:
+         total: float, sample_times, current: float) -> tuple[CapsuleState, Samples | None]:
+    """Closed-form motion through force pieces; `current` is the final state's coil current."""
     no_samples = sample_times is None
     times = _NO_TIMES if no_samples else _as_sample_times(sample_times, total)
     out = np.empty((_kernel.N_OUT, times.size))
@@ -119,13 +145,10 @@ def _run(params: ModelParams, state: CapsuleState, force_array: np.ndarray, dura
     x, v, xi, w, mode, _ = _kernel.run_pieces(params.kernel_constants, float(state.x), float(state.x_dot),
                                               float(state.xi), float(state.xi_dot), force_array,
                                               duration_array, times, out, acc)
-    final = CapsuleState(x=x, x_dot=v, xi=xi, xi_dot=w, slip=int(mode))
+    final = CapsuleState(x=x, x_dot=v, xi=xi, xi_dot=w, slip=int(mode), current=current)
     if no_samples:
         return final, None
-    samples = Samples(t=times, x=out[_kernel.OUT_X], x_dot=out[_kernel.OUT_X_DOT], xi=out[_kernel.OUT_XI],
-                      xi_dot=out[_kernel.OUT_XI_DOT], force=out[_kernel.OUT_FORCE],
-                      friction=out[_kernel.OUT_FRICTION], stuck=out[_kernel.OUT_STUCK] != 0.0)
-    return final, samples
+    return final, _samples(times, out, np.full(times.size, np.nan))
 
 
 _NO_TIMES = np.empty(0)
@@ -133,27 +156,84 @@ _NO_TIMES = np.empty(0)
 
 def propagate_piecewise(params: ModelParams, state: CapsuleState, forces, durations,
                         sample_times=None) -> tuple[CapsuleState, Samples | None]:
-    """Exact motion through consecutive pieces of constant solenoid force.
+    """Exact motion through consecutive pieces of constant solenoid force (closed-form models only).
 
     forces: force Fe of each piece (N); durations: length of each piece (s, >= 0).
     sample_times: sorted offsets (s) from the start in [0, sum(durations)]
     at which to report the motion, or None. Returns the final state and the
-    samples (None without sample_times).
+    samples (None without sample_times). A model with coil lag or a force
+    gradient has no force independent of the motion: use propagate_voltages.
     """
+    _require_closed_form(params)
     force_array, duration_array = _as_pieces(forces, durations)
-    return _run(params, state, force_array, duration_array, float(duration_array.sum()), sample_times)
+    return _run(params, state, force_array, duration_array, float(duration_array.sum()), sample_times,
+                state.current)
 
 
 def propagate(params: ModelParams, state: CapsuleState, force: float, duration: float,
               sample_times=None) -> tuple[CapsuleState, Samples | None]:
-    """Exact motion under a constant solenoid force (N) for duration (s, >= 0).
+    """Exact motion under a constant solenoid force (N) for duration (s, >= 0) (closed-form models only).
 
     sample_times: sorted offsets (s) in [0, duration], or None. Returns the
     final state and the samples (None without sample_times).
     """
+    _require_closed_form(params)
     if not math.isfinite(force):
         raise ValueError(f'force must be finite (N), got {force!r}')
     if not (math.isfinite(duration) and duration >= 0.0):
         raise ValueError(f'duration must be finite and >= 0 s, got {duration!r}')
     return _run(params, state, np.array((float(force),)), np.array((float(duration),)), float(duration),
-                sample_times)
+                sample_times, state.current)
+
+
+def voltage_forces(params: ModelParams, voltages: np.ndarray) -> np.ndarray:
+    """Force (N) of each voltage (V) for a closed-form model: F0 sign(u) |u|^n, u = U / nominal_voltage.
+
+    With the ideal force law it is U * (F0 / nominal_voltage), the same
+    floating-point operations the simulator always used.
+    """
+    if params.force_exponent == 1.0:
+        return voltages * (params.F0 / params.nominal_voltage)
+    u = voltages / params.nominal_voltage
+    return np.sign(u) * params.F0 * np.abs(u) ** params.force_exponent
+
+
+def propagate_voltages(params: ModelParams, state: CapsuleState, voltages, durations,
+                       sample_times=None, *,
+                       steps_per_period: float | None = None) -> tuple[CapsuleState, Samples | None]:
+    """Motion through consecutive pieces of constant supply voltage, for any model of the family.
+
+    voltages: the voltage U of each piece (V); durations: length of each
+    piece (s, >= 0); sample_times as for propagate_piecewise. The coil
+    current starts at state.current and the final state carries it on.
+    Closed-form models are solved exactly; otherwise by the integrator
+    (steps_per_period: its accuracy, default 100; see model._kernel).
+    """
+    voltage_array, duration_array = _as_pieces(voltages, durations)
+    total = float(duration_array.sum())
+    drives = voltage_array / params.nominal_voltage
+    if params.closed_form:
+        final_current = float(drives[-1]) if drives.size else state.current
+        final, samples = _run(params, state, voltage_forces(params, voltage_array), duration_array, total,
+                              sample_times, final_current)
+        if samples is not None:
+            if drives.size:
+                edges = np.cumsum(duration_array)
+                piece = np.minimum(np.searchsorted(edges, samples.t, side='right'), drives.size - 1)
+                current = drives[piece]
+            else:
+                current = np.full(samples.t.size, state.current)
+            samples = dataclasses.replace(samples, current=current)
+        return final, samples
+    constants = params.kernel_constants if steps_per_period is None \
+        else params.integrator_constants(steps_per_period)
+    times = _NO_TIMES if sample_times is None else _as_sample_times(sample_times, total)
+    out = np.empty((_kernel.N_OUT, times.size))
+    acc = np.zeros(_kernel.N_ACC)
+    x, v, xi, w, current, mode, _ = _kernel.integrate_pieces(
+        constants, float(state.x), float(state.x_dot), float(state.xi), float(state.xi_dot),
+        float(state.current), drives, duration_array, times, out, acc)
+    final = CapsuleState(x=x, x_dot=v, xi=xi, xi_dot=w, slip=int(mode), current=current)
+    if sample_times is None:
+        return final, None
+    return final, _samples(times, out, out[_kernel.OUT_CURRENT].copy())

@@ -1,11 +1,13 @@
 """Reference solution of eqs. (1)-(5) with scipy's general-purpose integrator (tests and benchmarks only).
 
-An independent check of the exact model: each mode (slide forward, slide
-backward, stick) is integrated numerically with solve_ivp (DOP853 by
-default) and terminal events for its mode switches; the mode logic of eq. (5)
-is written out again here rather than shared with the kernel. The steady
-state is found by plain iteration of periods, as a time-stepping simulation
-would. Slow by design; not for production use.
+An independent check of the exact model and of the integrator of the
+electromechanical model: each mode (slide forward, slide backward, stick)
+is integrated numerically with solve_ivp (DOP853 by default) and terminal
+events for its mode switches; the mode logic of eq. (5), the coil equation
+(integrated as a state, not in closed form) and the force law are written
+out again here rather than shared with the kernels. The steady state is
+found by plain iteration of periods, as a time-stepping simulation would.
+Slow by design; not for production use.
 """
 from __future__ import annotations
 
@@ -118,11 +120,113 @@ def reference_piece(params: ModelParams, y: np.ndarray, fe: float, duration: flo
     return y, friction_work
 
 
+def _force(params: ModelParams, current: float, xi: float) -> float:
+    """Fe = F0 sign(i) |i|^n (1 + force_gradient xi) (N)."""
+    return (math.copysign(params.F0 * abs(current) ** params.force_exponent, current)
+            * (1.0 + params.force_gradient * xi))
+
+
+def _electromechanical_rhs(params: ModelParams, mode: int, drive: float):
+    """Right-hand side on y = (x, x_dot, xi, xi_dot, i) with the coil current as a state."""
+    big_m, small_m, c, n, tau = params.M, params.m, params.c, params.N, params.coil_time_constant
+
+    def rhs(_t, y):
+        current = y[4] if tau > 0.0 else drive
+        fe = _force(params, current, y[2])
+        di = (drive - y[4]) / tau if tau > 0.0 else 0.0
+        if mode == 0:
+            return (0.0, 0.0, y[3], (fe - c * y[2]) / small_m, di)
+        acc_x = (c * y[2] - fe - n * mode) / big_m
+        return (y[1], acc_x, y[3], (fe - c * y[2]) / small_m - acc_x, di)
+
+    return rhs
+
+
+def _electromechanical_mode(params: ModelParams, y: np.ndarray, drive: float) -> int:
+    """Mode following a state at rest (eq. 5), the rate of |c xi - Fe| deciding at the threshold."""
+    if y[1] != 0.0:
+        return 1 if y[1] > 0.0 else -1
+    tau = params.coil_time_constant
+    current = y[4] if tau > 0.0 else drive
+    f = params.c * y[2] - _force(params, current, y[2])
+    band = _THRESHOLD_RTOL * params.N
+    if abs(f) > params.N + band:
+        return 1 if f > 0.0 else -1
+    if abs(f) < params.N - band:
+        return 0
+    # Rate of f by a small forward difference along the stick motion.
+    dt = 1e-9
+    rhs = _electromechanical_rhs(params, 0, drive)
+    later = y + dt * np.asarray(rhs(0.0, y))
+    rate = (params.c * later[2] - _force(params, later[4] if tau > 0.0 else drive, later[2]) - f) / dt
+    direction = math.copysign(1.0, f)
+    return int(direction) if direction * rate > 0.0 else 0
+
+
+def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, duration: float, *,
+                            method: str = 'DOP853', rtol: float = DEFAULT_RTOL,
+                            atol: float = DEFAULT_ATOL) -> np.ndarray:
+    """Integrate y = (x, x_dot, xi, xi_dot, i) through a piece of constant drive u = U / nominal_voltage."""
+    y = np.array(y, dtype=float)
+    t = 0.0
+    mode = _electromechanical_mode(params, y, drive)
+    for _ in range(100000):
+        if t >= duration:
+            break
+        tau = params.coil_time_constant
+
+        def threshold(sign):
+            def event(_t, state):
+                current = state[4] if tau > 0.0 else drive
+                return params.c * state[2] - _force(params, current, state[2]) - sign * params.N
+            event.terminal = True
+            event.direction = sign
+            return event
+
+        if mode != 0:
+            def stops(_t, state):
+                return state[1]
+            stops.terminal = True
+            stops.direction = -mode
+            events = [stops]
+        else:
+            events = [threshold(1.0), threshold(-1.0)]
+        solution = solve_ivp(_electromechanical_rhs(params, mode, drive), (t, duration), y, method=method,
+                             rtol=rtol, atol=atol, events=events)
+        if solution.status < 0:
+            raise RuntimeError(f'solve_ivp failed: {solution.message}')
+        y = solution.y[:, -1].copy()
+        t = float(solution.t[-1])
+        if solution.status != 1:
+            break
+        if mode != 0:
+            y[1] = 0.0
+            mode = _electromechanical_mode(params, y, drive)
+        else:
+            current = y[4] if tau > 0.0 else drive
+            mode = 1 if params.c * y[2] - _force(params, current, y[2]) > 0.0 else -1
+    else:
+        raise RuntimeError('reference integration made no progress')
+    if params.coil_time_constant == 0.0:
+        y[4] = drive
+    return y
+
+
 def reference_steady_state(params: ModelParams, period: float, duty: float, force: float | None = None, *,
-                           tol: float = 1e-10, max_periods: int = 5000, method: str = 'DOP853',
-                           rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> ReferenceSteadyState:
+                           amplitude: float | None = None, tol: float = 1e-10, max_periods: int = 5000,
+                           method: str = 'DOP853', rtol: float = DEFAULT_RTOL,
+                           atol: float = DEFAULT_ATOL) -> ReferenceSteadyState:
     """Steady state of PWM (eq. 4) by simulating period after period from rest until the state at the
-    period boundary changes by less than tol (scaled like the exact model's residual)."""
+    period boundary changes by less than tol (scaled like the exact model's residual).
+
+    Closed-form models are driven by the force (force, N, or that of amplitude, V); the others by
+    the on-voltage amplitude (V, default the nominal voltage) through the coil equation.
+    """
+    if not params.closed_form:
+        return _reference_voltage_steady_state(params, period, duty, amplitude, tol, max_periods,
+                                               method, rtol, atol)
+    if amplitude is not None:
+        force = params.force_at_voltage(amplitude)
     amplitude = params.F0 if force is None else float(force)
     on = duty * period
     v_ref = amplitude * params.omega / params.c
@@ -134,6 +238,31 @@ def reference_steady_state(params: ModelParams, period: float, duty: float, forc
         y_start = y.copy()
         y, _ = reference_piece(params, y, amplitude, on, method=method, rtol=rtol, atol=atol)
         y, _ = reference_piece(params, y, 0.0, period - on, method=method, rtol=rtol, atol=atol)
+        distance = y[0] - y_start[0]
+        change = float(np.max(np.abs((y[1:] - y_start[1:]) / scale)))
+        if change <= tol:
+            break
+        y[0] = 0.0
+    return ReferenceSteadyState(velocity=distance / period, converged=change <= tol, periods=count,
+                                residual=change, orbit=(float(y[1]), float(y[2]), float(y[3])))
+
+
+def _reference_voltage_steady_state(params: ModelParams, period: float, duty: float, amplitude: float | None,
+                                    tol: float, max_periods: int, method: str, rtol: float,
+                                    atol: float) -> ReferenceSteadyState:
+    voltage = params.nominal_voltage if amplitude is None else float(amplitude)
+    drive = voltage / params.nominal_voltage
+    force = params.force_at_voltage(voltage)
+    on = duty * period
+    v_ref = force * params.omega / params.c
+    scale = np.array([v_ref, force / params.c, v_ref, 1.0])
+    y = np.zeros(5)
+    change = math.inf
+    distance = math.nan
+    for count in range(1, max_periods + 1):
+        y_start = y.copy()
+        y = reference_voltage_piece(params, y, drive, on, method=method, rtol=rtol, atol=atol)
+        y = reference_voltage_piece(params, y, 0.0, period - on, method=method, rtol=rtol, atol=atol)
         distance = y[0] - y_start[0]
         change = float(np.max(np.abs((y[1:] - y_start[1:]) / scale)))
         if change <= tol:

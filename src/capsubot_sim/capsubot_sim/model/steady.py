@@ -1,4 +1,4 @@
-"""Steady-state (periodic) motion under periodic solenoid force and its average velocity.
+"""Steady-state (periodic) motion under a periodic supply voltage (or solenoid force) and its average velocity.
 
 The steady state is the fixed point of the Poincare map P on (x_dot, xi,
 xi_dot) at period boundaries (x drops out). It is found by Newton's method on
@@ -15,6 +15,14 @@ being the spectral radius of the map's Jacobian (reported). Within about
 1e-6 relative of a resonance (omega T a multiple of 2 pi without sticking)
 the orbit's size diverges and no steady state converges: the result then
 says so (converged False).
+
+The drive: `amplitude` is the on-voltage U0 (V; default the model's
+nominal voltage, i.e. the force F0); for closed-form models the force
+itself can be given instead (`force`, N). With coil lag the current starts
+on its own periodic orbit (the coil equation is linear and does not depend
+on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot).
+The integrator's results carry its error (below about 1e-7 relative at the
+default 100 steps per natural period, see model._kernel) on top of `tol`.
 """
 from __future__ import annotations
 
@@ -50,7 +58,8 @@ class SteadyState:
     """Steady periodic motion and its per-period figures (SI).
 
     velocity: average housing velocity V over one period, eq. (6) (m/s);
-    velocity_dimensionless: V c / (F omega) with F the force amplitude;
+    velocity_dimensionless: V c / (F omega) with F the force amplitude (at the
+    steady current of the on-voltage, xi = 0);
     converged: the residual of the Poincare map at `orbit` is <= the tolerance
     (see the module docstring), verified by simulating one more period;
     method: 'newton' or 'iteration' when converged; 'period-2' when the motion
@@ -63,7 +72,8 @@ class SteadyState:
     multiplier: spectral radius of the map's Jacobian at the orbit (< 1:
     stable; 1 for orbits on which the housing never moves, stuck_time ==
     period, where the free core swing is neutral; NaN where not computed);
-    orbit: state at the period boundary (x = 0), when the force switches on;
+    orbit: state at the period boundary (x = 0), when the force switches on
+    (its current: the coil current there with coil lag, else 0);
     period: T (s); distance: housing travel per period (m); on_time: time per
     period with nonzero force (s); stuck_time: time per period the housing
     sticks (s); friction_work: N * integral |x_dot| dt per period (J);
@@ -131,15 +141,33 @@ def _check_duty(duty: float) -> float:
     return duty
 
 
-def _amplitude(params: ModelParams, force: float | None) -> float:
-    if force is None:
-        return params.F0
-    if isinstance(force, bool) or not isinstance(force, (int, float, np.floating, np.integer)):
-        raise ValueError(f'force must be a number of newtons, got {force!r}')
-    force = float(force)
-    if not (math.isfinite(force) and force >= 0.0):
-        raise ValueError(f'force must be finite and >= 0 N, got {force!r}')
-    return force
+def _drive(params: ModelParams, force: float | None, amplitude: float | None) -> tuple[float, float]:
+    """(kernel amplitude, force amplitude N): the force for the closed form, else the drive u = U0 / U_nominal."""
+    if force is not None and amplitude is not None:
+        raise ValueError('give the on-voltage (amplitude, V) or the force (N), not both')
+    if force is not None:
+        if isinstance(force, bool) or not isinstance(force, (int, float, np.floating, np.integer)):
+            raise ValueError(f'force must be a number of newtons, got {force!r}')
+        force = float(force)
+        if not (math.isfinite(force) and force >= 0.0):
+            raise ValueError(f'force must be finite and >= 0 N, got {force!r}')
+        if not params.closed_form:
+            raise ValueError('force: this model\'s force depends on the coil current and the core position '
+                             '(coil_time_constant or force_gradient set); give the on-voltage (amplitude, V)')
+        return force, force
+    if amplitude is None:
+        if params.closed_form:
+            return params.F0, params.F0
+        amplitude = params.nominal_voltage
+    if isinstance(amplitude, bool) or not isinstance(amplitude, (int, float, np.floating, np.integer)):
+        raise ValueError(f'amplitude must be a number of volts, got {amplitude!r}')
+    amplitude = float(amplitude)
+    if not (math.isfinite(amplitude) and amplitude >= 0.0):
+        raise ValueError(f'amplitude must be finite and >= 0 V, got {amplitude!r}')
+    force = params.force_at_voltage(amplitude)
+    if params.closed_form:
+        return force, force
+    return amplitude / params.nominal_voltage, force
 
 
 def _check_solver(tol: float, max_periods: int) -> tuple[float, int]:
@@ -157,6 +185,7 @@ def _check_friction(params: ModelParams) -> None:
 
 
 def _scales(params: ModelParams, amplitude: float) -> np.ndarray:
+    """Scales of (x_dot, xi, xi_dot) from the force amplitude (N)."""
     ref = amplitude if amplitude > 0.0 else params.N
     v_ref = ref * params.omega / params.c
     return np.array([v_ref, ref / params.c, v_ref])
@@ -168,28 +197,41 @@ def _dimensionless(params: ModelParams, velocity, amplitude: float):
     return velocity * params.c / (amplitude * params.omega)
 
 
-def _solve(params: ModelParams, forces: np.ndarray, durations: np.ndarray, amplitude: float,
-           tol: float, max_periods: int) -> SteadyState:
+def _constants(params: ModelParams, steps_per_period: float | None) -> np.ndarray:
+    if steps_per_period is None or params.closed_form:
+        return params.kernel_constants
+    return params.integrator_constants(steps_per_period)
+
+
+def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force_amplitude: float,
+           tol: float, max_periods: int, steps_per_period: float | None = None) -> SteadyState:
+    """Steady state of one period of pieces: forces (N) for closed-form models, else drives u."""
     _check_friction(params)
+    constants = _constants(params, steps_per_period)
     period = float(durations.sum())
-    scales = _scales(params, amplitude)
+    scales = _scales(params, force_amplitude)
     orbit = np.empty(3)
     acc = np.empty(_kernel.N_ACC)
     velocity, residual, method, periods, multiplier = _kernel.steady_orbit(
-        params.kernel_constants, forces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
+        constants, pieces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
         tol, max_periods, orbit, acc)
     v, xi, w = orbit * scales
+    if params.closed_form:
+        current = 0.0  # follows the voltage; not part of the state
+        slip = _kernel.select_mode(constants, float(v), float(xi), float(w), float(pieces[0]))
+    else:
+        current = float(_kernel.periodic_current(constants, pieces, durations))
+        slip = _kernel.select_mode_integrator(constants, float(pieces[0]), current, 0.0, float(v), float(xi), float(w))
     return SteadyState(
         velocity=float(velocity),
-        velocity_dimensionless=float(_dimensionless(params, velocity, amplitude)),
+        velocity_dimensionless=float(_dimensionless(params, velocity, force_amplitude)),
         converged=method in (_kernel.METHOD_NEWTON, _kernel.METHOD_ITERATION),
         method=METHOD_NAMES[int(method)],
         periods=int(periods),
         residual=float(residual),
         multiplier=float(multiplier),
-        orbit=CapsuleState(x=0.0, x_dot=float(v), xi=float(xi), xi_dot=float(w),
-                           slip=int(_kernel.select_mode(params.kernel_constants, float(v), float(xi), float(w),
-                                                        float(forces[0])))),
+        orbit=CapsuleState(x=0.0, x_dot=float(v), xi=float(xi), xi_dot=float(w), slip=int(slip),
+                           current=current),
         period=period,
         distance=float(acc[_kernel.ACC_DISTANCE]),
         on_time=float(acc[_kernel.ACC_ON_TIME]),
@@ -200,30 +242,39 @@ def _solve(params: ModelParams, forces: np.ndarray, durations: np.ndarray, ampli
 
 
 def steady_state(params: ModelParams, period: float, duty: float, force: float | None = None, *,
-                 tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS) -> SteadyState:
-    """Steady state under PWM, eq. (4): force F0 (or `force`, N) during duty*period of each period (s).
+                 amplitude: float | None = None, tol: float = DEFAULT_TOL,
+                 max_periods: int = DEFAULT_MAX_PERIODS,
+                 steps_per_period: float | None = None) -> SteadyState:
+    """Steady state under PWM, eq. (4)/(14): on-voltage `amplitude` (V) during duty*period of each period (s).
 
-    Starts from rest; tol and the result are described in SteadyState and the
-    module docstring; max_periods bounds the periods simulated in the search
-    (the Jacobian for `multiplier` and the verifying period come on top).
-    Raises ValueError naming an invalid argument.
+    amplitude defaults to the nominal voltage (force F0); closed-form models
+    may be given the force while on instead (`force`, N). Starts from rest;
+    tol and the result are described in SteadyState and the module
+    docstring; max_periods bounds the periods simulated in the search (the
+    Jacobian for `multiplier` and the verifying period come on top);
+    steps_per_period: the integrator's accuracy (models with coil lag or a
+    force gradient; default 100). Raises ValueError naming an invalid argument.
     """
     period = _check_period(period)
     duty = _check_duty(duty)
-    amplitude = _amplitude(params, force)
+    drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
     on = duty * period
-    return _solve(params, np.array([amplitude, 0.0]), np.array([on, period - on]), amplitude, tol, max_periods)
+    return _solve(params, np.array([drive, 0.0]), np.array([on, period - on]), force_amplitude, tol,
+                  max_periods, steps_per_period)
 
 
 def steady_state_piecewise(params: ModelParams, forces: Sequence[float], durations: Sequence[float], *,
                            tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS) -> SteadyState:
-    """Steady state under any periodic piecewise-constant force; one period given as pieces.
+    """Steady state under any periodic piecewise-constant force (closed-form models); one period as pieces.
 
     forces (N) and durations (s, >= 0, positive sum) of the pieces of one
     period; the period boundary is the start of the first piece. The force
     amplitude for the tolerance and the dimensionless velocity is max |force|.
     """
+    if not params.closed_form:
+        raise ValueError('steady_state_piecewise drives the model by forces; this model\'s force depends on '
+                         'the coil current and the core position: use steady_state with amplitude (V)')
     force_array, duration_array = _as_pieces(forces, durations)
     if force_array.size == 0 or not duration_array.sum() > 0.0:
         raise ValueError('durations must have a positive sum (the period, s)')
@@ -294,11 +345,14 @@ def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, 
 
 
 def steady_state_grid(params: ModelParams, periods, duties, force: float | None = None, *,
-                      tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
-                      progress: Callable[[int], None] | None = None) -> GridResult:
+                      amplitude: float | None = None, tol: float = DEFAULT_TOL,
+                      max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
+                      progress: Callable[[int], None] | None = None,
+                      steps_per_period: float | None = None) -> GridResult:
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
-    Points are solved in order of period then duty, each starting from a
+    The drive (amplitude V, or force N for closed-form models) and
+    steps_per_period as for steady_state. Points are solved in order of period then duty, each starting from a
     neighbour's orbit (from rest when there is none or that fails). jobs > 1
     splits the points over that many processes. progress(n_done) is called
     as batches of points finish.
@@ -313,9 +367,10 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         raise ValueError('duties must lie in the open interval (0, 1)')
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise ValueError(f'jobs must be an integer >= 1, got {jobs!r}')
-    amplitude = _amplitude(params, force)
+    drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
     _check_friction(params)
+    constants = _constants(params, steps_per_period)
     order, warm = _warm_order(period_array, duty_array)
     n = order.size
     p_sorted = period_array[order]
@@ -327,7 +382,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     def chunk_args(a: int, b: int):
         local_warm = warm[a:b] - a
         local_warm[local_warm < 0] = -1
-        return (params.kernel_constants, p_sorted[a:b], d_sorted[a:b], amplitude, local_warm, tol, max_periods)
+        return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods)
 
     results: dict[int, tuple[np.ndarray, ...]] = {}
     done = 0
@@ -367,7 +422,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         period=period_array.copy(),
         duty=duty_array.copy(),
         velocity=velocity,
-        velocity_dimensionless=_dimensionless(params, velocity, amplitude),
+        velocity_dimensionless=_dimensionless(params, velocity, force_amplitude),
         converged=(method == _kernel.METHOD_NEWTON) | (method == _kernel.METHOD_ITERATION),
         method=method_names[method],
         periods=back(n_periods),
