@@ -67,7 +67,7 @@ class Suite:
         self.velocity = None
         self.processes = [
             NodeProcess.node('capsubot_sim', 'sim_node', tmp_path, parameters={
-                'publish_clock': True, 'real_time_factor': RTF, 'mu': sim_mu,
+                'publish_clock': True, 'real_time_factor': RTF, 'model.mu': sim_mu,
                 'state_rate': 200.0}),
             NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, parameters={
                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,

@@ -39,9 +39,9 @@ def test_bad_schedules_are_rejected_with_a_reason_and_the_run_goes_on(ros_client
         link.wait_diagnostics(lambda d: d['end_reached'] == 'True', what='end_time')
 
         # environment change at run time: a slipperier rail
-        assert [r.successful for r in link.set_parameters(mu=0.1)] == [True]
-        rejected = link.set_parameters(mu=-1.0)[0]
-        assert not rejected.successful and 'mu' in rejected.reason
+        assert [r.successful for r in link.set_parameters(**{'model.mu': 0.1})] == [True]
+        rejected = link.set_parameters(**{'model.mu': -1.0})[0]
+        assert not rejected.successful and 'model.mu' in rejected.reason
         rejected = link.set_parameters(step=0.002)[0]
         assert not rejected.successful and 'read-only' in rejected.reason
         rejected = link.set_parameters(real_time_factor=2000.0)[0]
@@ -69,7 +69,7 @@ def test_bad_schedules_are_rejected_with_a_reason_and_the_run_goes_on(ros_client
 
 
 def test_invalid_parameters_at_start_fail_with_the_range(tmp_path):
-    sim = start_sim(tmp_path, M=-1.0)
+    sim = start_sim(tmp_path, **{'model.M': -1.0})
     sim.wait(timeout=30)
     assert sim.returncode == 1
-    assert 'Parameter M out of range' in sim.output()
+    assert 'Parameter model.M out of range' in sim.output()

@@ -7,17 +7,19 @@
 # the others are read-only after start.
 sim_node:
   ros__parameters:
-    # --- model, the paper's Table 1 (runtime: an environment change applies
-    # from the next integration step) ---
-    M: 0.193                  # mass of the housing with the solenoid (kg)
-    m: 0.074                  # mass of the core (kg)
-    c: 256.23                 # spring rate (N/m)
-    F0: 1.25                  # solenoid force at nominal_voltage (N)
-    mu: 0.29                  # dry friction coefficient of the housing on the rail (-)
-    g: 9.81                   # gravitational acceleration (m/s^2)
+    # --- model ---
+    # A model file (YAML with a model: mapping, SI units, as `capsubot identify
+    # --out` writes), or "" for the paper's Table 1 with the ideal solenoid
+    # (read-only). The parameters model.M (kg), model.m (kg), model.c (N/m),
+    # model.F0 (N), model.mu, model.g (m/s^2), model.nominal_voltage (V, the
+    # voltage that gives F0), model.coil_time_constant (s),
+    # model.force_exponent and model.force_gradient (1/m) take their defaults
+    # from it; give one explicitly (here, --params or -p) to override the file.
+    # They are runtime parameters: an environment change applies from the next
+    # integration step. Not listed here so that a model_file is not overridden.
+    model_file: ""
 
     # --- the simulated supply ---
-    nominal_voltage: 12.0     # voltage at which the force is F0 (V); force = F0 * U / nominal_voltage
     max_voltage: 20.0         # highest output (V); schedules above it are rejected (runtime)
     voltage_tolerance: 0.001  # programming resolution (V): within it of 0 V or max_voltage is output at the limit
     step: 0.001               # list sample duration (s); schedules must use it (read-only)

@@ -54,7 +54,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
-from capsubot_sim.model import CapsuleState, ModelParams
+from capsubot_sim.model import CapsuleState, ModelParams, load_model_file
+from capsubot_sim.model.params import DESCRIPTIONS
 from capsubot_sim.simulator import (NS_PER_S, AdvanceResult, Pacer, ScheduleRequest, Simulator,
                                     Submission, SupplySettings, TrackingSettings, seconds_to_ns)
 
@@ -90,16 +91,20 @@ STATE_FIELDS = (('x', '<f8'), ('x_dot', '<f8'), ('xi', '<f8'), ('xi_dot', '<f8')
                 ('friction', '<f8'), ('voltage', '<f8'), ('stuck', '?'))
 TRACKING_FIELDS = (('housing', '<f8'), ('core', '<f8'))
 
-# name -> (default, description, (from, to) or None, read_only)
+# Ranges of the model.* parameters (the model's own validation applies on top).
+MODEL_RANGES = {
+    'M': (1e-4, 100.0), 'm': (1e-4, 100.0), 'c': (1e-3, 1e6), 'F0': (0.0, 1000.0), 'mu': (0.0, 10.0),
+    'g': (0.01, 100.0), 'nominal_voltage': (0.01, 1000.0), 'coil_time_constant': (0.0, 10.0),
+    'force_exponent': (0.1, 10.0), 'force_gradient': (-1e4, 1e4),
+}
+MODEL_PREFIX = 'model.'
+
+# name -> (default, description, (from, to) or None, read_only); the model.* parameters are
+# declared after model_file is read (their defaults come from it), see SimNode._declare_model.
 PARAMETERS = {
-    'M': (0.193, 'Mass of the housing with the solenoid (kg), Table 1.', (1e-4, 100.0), False),
-    'm': (0.074, 'Mass of the core (kg), Table 1.', (1e-4, 100.0), False),
-    'c': (256.23, 'Spring rate (N/m), Table 1.', (1e-3, 1e6), False),
-    'F0': (1.25, 'Solenoid force at nominal_voltage (N), Table 1.', (0.0, 1000.0), False),
-    'mu': (0.29, 'Dry friction coefficient of the housing on the rail (-), Table 1.', (0.0, 10.0), False),
-    'g': (9.81, 'Gravitational acceleration (m/s^2).', (0.01, 100.0), False),
-    'nominal_voltage': (12.0, 'Voltage at which the solenoid force is F0 (V); the force is '
-                        'proportional to the voltage (ideal model).', (0.01, 1000.0), False),
+    'model_file': ('', 'Model file (YAML with a model: mapping, SI units; capsubot identify --out writes '
+                   'one): the defaults of the model.* parameters; empty: Table 1 and the ideal solenoid. '
+                   'A model.* parameter given explicitly overrides the file.', None, True),
     'max_voltage': (20.0, 'Highest voltage the simulated supply outputs (V); schedules above it '
                     'are rejected. Applies to schedules received afterwards.', (0.01, 1000.0), False),
     'voltage_tolerance': (0.001, 'Programming resolution (V): samples within it below 0 V or above '
@@ -131,8 +136,8 @@ PARAMETERS = {
     'xi_dot0': (0.0, 'Initial core rate (m/s).', (-10.0, 10.0), False),
     'frame_id': ('rail', 'frame_id of the state and tracking headers (the rail, inertial).', None, True),
 }
-MODEL_FIELDS = ('M', 'm', 'c', 'F0', 'mu', 'g')
-SUPPLY_FIELDS = ('step', 'nominal_voltage', 'max_voltage', 'voltage_tolerance')
+MODEL_FIELDS = tuple(MODEL_RANGES)
+SUPPLY_FIELDS = ('step', 'max_voltage', 'voltage_tolerance')
 INITIAL_FIELDS = ('x0', 'x_dot0', 'xi0', 'xi_dot0')
 
 
@@ -187,7 +192,7 @@ def _descriptor(name: str, default, description: str, bounds, read_only: bool) -
 
 
 def _model_params(values) -> ModelParams:
-    return ModelParams(**{name: values[name] for name in MODEL_FIELDS})
+    return ModelParams(**{name: values[MODEL_PREFIX + name] for name in MODEL_FIELDS})
 
 
 def _supply(values) -> SupplySettings:
@@ -221,7 +226,10 @@ class SimNode(Node):
         self.stop_requested = threading.Event()
         for name, (default, description, bounds, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name, default, description, bounds, read_only))
+        self._declare_model(self.get_parameter('model_file').value)
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values.update({MODEL_PREFIX + name: self.get_parameter(MODEL_PREFIX + name).value
+                       for name in MODEL_FIELDS})
         self._values = values
         self.publish_clock = bool(values['publish_clock'])
         self._simulator = Simulator(
@@ -272,6 +280,26 @@ class SimNode(Node):
             f'{self._simulator.tracking_rate:g} Hz; {"paused" if self._pacer.paused else "running"}')
         if self._clock_pub is not None:
             self._publish_clock()
+
+    def _declare_model(self, model_file: str) -> None:
+        """Declare model.* with the model file's values (or the defaults) as their defaults.
+
+        Raises ValueError (the node does not start) when the file is not a valid model file.
+        """
+        base = load_model_file(model_file) if model_file else ModelParams()
+        for name in MODEL_FIELDS:
+            default = getattr(base, name)
+            description = (f'{DESCRIPTIONS[name]}. Runtime: an environment change, applied from the next '
+                           'integration step.')
+            self.declare_parameter(MODEL_PREFIX + name, default,
+                                   _descriptor(MODEL_PREFIX + name, default, description, MODEL_RANGES[name],
+                                               False))
+        if model_file:
+            overridden = [f'{MODEL_PREFIX}{name} = {self.get_parameter(MODEL_PREFIX + name).value!r} '
+                          f'(file: {getattr(base, name)!r})' for name in MODEL_FIELDS
+                          if self.get_parameter(MODEL_PREFIX + name).value != getattr(base, name)]
+            self.get_logger().info(f'model from {model_file}' + (
+                '; given explicitly, overriding the file: ' + ', '.join(overridden) if overridden else ''))
 
     @staticmethod
     def _end_ns(end_time: float) -> int | None:

@@ -2,8 +2,11 @@
 
 `Simulator` executes voltage schedules the way the supply's list mode does
 (one period of `step`-long samples, repeated from a start time until the
-next schedule) and moves the capsule with the exact event-driven model of
-`capsubot_sim.model`, so the motion is never a fixed-step approximation.
+next schedule) and moves the capsule with the event-driven model of
+`capsubot_sim.model` driven by the output voltage: exact for the ideal
+solenoid (never a fixed-step approximation), the event-located integrator
+where the model has coil lag or a force gradient (the coil current then
+carries over from one advance to the next).
 It samples the capsule state (1 kHz by default) and the camera's marker
 tracking (240 Hz by default) on fixed grids of simulated time.
 
@@ -23,7 +26,8 @@ from typing import Sequence
 
 import numpy as np
 
-from capsubot_sim.model import CapsuleState, ModelParams, propagate_piecewise
+from capsubot_sim.model import CapsuleState, ModelParams, propagate_voltages
+from capsubot_sim.model.dynamics import voltage_forces
 
 NS_PER_S = 1_000_000_000
 # A schedule's step must equal the supply's step to within this (ns).
@@ -37,11 +41,9 @@ def seconds_to_ns(seconds: float) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class SupplySettings:
-    """The simulated supply and the solenoid's voltage-to-force map.
+    """The simulated supply (the voltage-to-force law is the model's, ModelParams).
 
     step: duration of one list sample (s); schedules must use this step.
-    nominal_voltage: voltage at which the solenoid force is the model's F0 (V);
-        the force is proportional, F = F0 * U / nominal_voltage (ideal model).
     max_voltage: highest voltage the supply outputs (V).
     voltage_tolerance: programming resolution (V): samples in
         [-voltage_tolerance, 0) are output as 0 V and samples in
@@ -50,15 +52,12 @@ class SupplySettings:
     """
 
     step: float = 0.001
-    nominal_voltage: float = 12.0
     max_voltage: float = 20.0
     voltage_tolerance: float = 1e-3
 
     def __post_init__(self) -> None:
         _require(math.isfinite(self.step) and 1e-6 <= self.step <= 10.0,
                  f'step must be in [1e-6, 10] s, got {self.step!r}')
-        _require(math.isfinite(self.nominal_voltage) and self.nominal_voltage > 0.0,
-                 f'nominal_voltage must be finite and > 0 V, got {self.nominal_voltage!r}')
         _require(math.isfinite(self.max_voltage) and self.max_voltage > 0.0,
                  f'max_voltage must be finite and > 0 V, got {self.max_voltage!r}')
         _require(math.isfinite(self.voltage_tolerance) and 0.0 <= self.voltage_tolerance <= 1.0,
@@ -381,8 +380,7 @@ class Simulator:
     def set_supply(self, supply: SupplySettings) -> None:
         """Change the supply; the step may not change (schedules are on its grid).
 
-        nominal_voltage applies from the next advance, max_voltage and
-        voltage_tolerance to schedules submitted afterwards.
+        max_voltage and voltage_tolerance apply to schedules submitted afterwards.
         """
         if supply.step_ns != self.supply.step_ns:
             raise ValueError(f'step cannot change while running (is {self.supply.step!r} s)')
@@ -452,12 +450,11 @@ class Simulator:
         sorted_times = times[order]
 
         params = self.params
-        volts_to_force = params.F0 / self.supply.nominal_voltage
         # Offsets from the same float conversion as the segment edges, so the
         # last sample lies exactly at the end of the last segment.
         durations = np.diff((edges - from_ns) * 1e-9)
-        self._state, samples = propagate_piecewise(
-            params, self._state, volts * volts_to_force, durations,
+        self._state, samples = propagate_voltages(
+            params, self._state, volts, durations,
             sample_times=(sorted_times - from_ns) * 1e-9 if len(times) else None)
         self._time_ns = to_ns
         if not len(times):
@@ -470,10 +467,15 @@ class Simulator:
         # The voltage is right-continuous: a sample at to_ns shows the step starting there.
         voltage[times == to_ns] = self.voltage_at(to_ns)
         state_rows, tracking_rows = row[:n_state], row[n_state:]
+        if params.closed_form:
+            # The force follows the voltage at once: right-continuous like it.
+            force = voltage_forces(params, voltage[:n_state])
+        else:
+            force = samples.force[state_rows]
         states = StateSamples(
             time_ns=state_times, x=samples.x[state_rows], x_dot=samples.x_dot[state_rows],
             xi=samples.xi[state_rows], xi_dot=samples.xi_dot[state_rows],
-            force=voltage[:n_state] * volts_to_force, friction=samples.friction[state_rows],
+            force=force, friction=samples.friction[state_rows],
             voltage=voltage[:n_state], stuck=samples.stuck[state_rows])
         tracking = self._track(tracking_times, samples.x[tracking_rows], samples.xi[tracking_rows])
         return AdvanceResult(states, tracking, activated)

@@ -51,8 +51,8 @@ def test_zeros_or_output_off_means_no_force(req):
 
 
 def test_force_is_proportional_to_voltage_below_nominal():
-    params = ModelParams()
-    sim = Simulator(params, supply=SupplySettings(nominal_voltage=12.0))
+    params = ModelParams(nominal_voltage=12.0)
+    sim = Simulator(params)
     sim.submit(request([12.0, 6.0, 3.0, 0.0]))
     states, _ = run(sim, 4 * MS)
     assert states['voltage'][:4].tolist() == [12.0, 6.0, 3.0, 0.0]
@@ -238,8 +238,6 @@ def test_advance_backwards_is_an_error_and_zero_advance_returns_nothing():
 
 
 def test_supply_settings_validate_with_the_field_name():
-    with pytest.raises(ValueError, match='nominal_voltage'):
-        SupplySettings(nominal_voltage=0.0)
     with pytest.raises(ValueError, match='max_voltage'):
         SupplySettings(max_voltage=math.nan)
     sim = Simulator()
