@@ -1041,7 +1041,7 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
 def reference_force(k, amplitude):
     """Force (N) that scales the steady-state tolerance: the amplitude, or with the integrator
     engine the force of the drive amplitude at xi = 0; N when that is zero."""
-    ref = abs(force_law(k, amplitude)) if k[K_ENGINE] == ENGINE_INTEGRATOR else amplitude
+    ref = abs(force_law(k, amplitude)) if k[K_ENGINE] == ENGINE_INTEGRATOR else abs(amplitude)
     return ref if ref > 0.0 else k[_N]
 
 

@@ -17,8 +17,8 @@ the orbit's size diverges and no steady state converges: the result then
 says so (converged False).
 
 The drive: `amplitude` is the on-voltage U0 (V; default the model's
-nominal voltage, i.e. the force F0); for closed-form models the force
-itself can be given instead (`force`, N). With coil lag the current starts
+nominal voltage, i.e. the force F0; negative reverses the current); for
+closed-form models the force itself can be given instead (`force`, N, >= 0). With coil lag the current starts
 on its own periodic orbit (the coil equation is linear and does not depend
 on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot).
 The integrator's results carry its error (below about 1e-7 relative at the
@@ -142,7 +142,7 @@ def _check_duty(duty: float) -> float:
 
 
 def _drive(params: ModelParams, force: float | None, amplitude: float | None) -> tuple[float, float]:
-    """(kernel amplitude, force amplitude N): the force for the closed form, else the drive u = U0 / U_nominal."""
+    """(kernel amplitude, |force amplitude| N): the force for the closed form, else the drive u = U0 / U_nominal."""
     if force is not None and amplitude is not None:
         raise ValueError('give the on-voltage (amplitude, V) or the force (N), not both')
     if force is not None:
@@ -162,12 +162,12 @@ def _drive(params: ModelParams, force: float | None, amplitude: float | None) ->
     if isinstance(amplitude, bool) or not isinstance(amplitude, (int, float, np.floating, np.integer)):
         raise ValueError(f'amplitude must be a number of volts, got {amplitude!r}')
     amplitude = float(amplitude)
-    if not (math.isfinite(amplitude) and amplitude >= 0.0):
-        raise ValueError(f'amplitude must be finite and >= 0 V, got {amplitude!r}')
+    if not math.isfinite(amplitude):
+        raise ValueError(f'amplitude must be a finite voltage (V), got {amplitude!r}')
     force = params.force_at_voltage(amplitude)
     if params.closed_form:
-        return force, force
-    return amplitude / params.nominal_voltage, force
+        return force, abs(force)
+    return amplitude / params.nominal_voltage, abs(force)
 
 
 def _check_solver(tol: float, max_periods: int) -> tuple[float, int]:
