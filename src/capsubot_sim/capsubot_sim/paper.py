@@ -2,7 +2,11 @@
 
 All quantities here are the paper's dimensionless ones: omega*T for the
 period, V c / (F0 omega) for the average velocity (named *_dimensionless or
-omega_T). Plots are written with matplotlib's Agg backend.
+omega_T), with the scales of the reproduced model (Table 1). Another model
+(e.g. one identified from the prototype) can be overlaid: it is evaluated at
+the same periods in seconds and on-voltage (its nominal voltage), and its V
+shown in the same scales, beside what the paper measured (Table 2, the sign
+changes of sect. 7.2). Plots are written with matplotlib's Agg backend.
 """
 from __future__ import annotations
 
@@ -27,6 +31,11 @@ FIG3_RANGE_2PI = (0.2, 2.5)
 SIGN_CHANGE_TOLERANCE_2PI = 0.01
 # Step either side of a sign change at which V is sampled to tell a jump (through resonance) from a zero.
 _SIDE_STEP_2PI = 1e-3
+# What the paper measured on the prototype (sect. 7): Table 2's extremes of V at the Fig. 2 periods
+# (dimensionless, value and uncertainty) and the sign changes of V(omega T) at tau = 0.3 and 0.7.
+MEASURED_EXTREMES = {0.66: {'max': (0.032, 0.0008), 'min': (-0.029, 0.0015)},
+                     1.10: {'max': (0.104, 0.0009), 'min': (-0.112, 0.0023)}}
+MEASURED_SIGN_CHANGES_2PI = {0.3: 0.82, 0.7: 0.77}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,8 +128,46 @@ def _write_csv(path: pathlib.Path, header: list[str], columns: list[np.ndarray])
             writer.writerow([f'{value:.12g}' for value in row])
 
 
-def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) -> dict:
-    """Write fig2.png/.csv, fig3.png/.csv and summary.md into out_dir; return the summary figures."""
+def overlay_velocity_dimensionless(params: ModelParams, model: ModelParams, omega_T: np.ndarray,
+                                   duties: np.ndarray) -> np.ndarray:
+    """V of `model` on the outer grid omega_T x duties, in the dimensionless units of `params`.
+
+    The periods are omega_T / params.omega seconds, the on-voltage the model's
+    nominal voltage; V is divided by params' F0 omega / c. NaN where unconverged.
+    """
+    omega_T = np.asarray(omega_T, dtype=float)
+    duties = np.asarray(duties, dtype=float)
+    periods = np.repeat(omega_T / params.omega, duties.size)
+    result = steady_state_grid(model, periods, np.tile(duties, omega_T.size), amplitude=model.nominal_voltage)
+    values = np.where(result.converged, result.velocity / params.velocity_scale, np.nan)
+    return values.reshape(omega_T.size, duties.size)
+
+
+def _overlay_sign_changes(params: ModelParams, model: ModelParams, omega_T: np.ndarray, duty: float) -> list[float]:
+    """omega*T / 2 pi (in params' omega) where the overlaid model's V changes sign at `duty` (brentq)."""
+    def velocity(w: float) -> float:
+        return float(overlay_velocity_dimensionless(params, model, np.array([w]), np.array([duty]))[0, 0])
+
+    values = overlay_velocity_dimensionless(params, model, omega_T, np.array([duty]))[:, 0]
+    finite = np.flatnonzero(np.isfinite(values) & (values != 0.0))
+    changes = []
+    for i, j in zip(finite[:-1], finite[1:]):
+        if np.sign(values[i]) != np.sign(values[j]):
+            try:
+                changes.append(brentq(velocity, omega_T[i], omega_T[j], xtol=1e-4) / TWO_PI)
+            except ValueError:  # NaN inside the bracket (no steady state at a resonance)
+                changes.append(0.5 * (omega_T[i] + omega_T[j]) / TWO_PI)
+    return changes
+
+
+def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
+              model: ModelParams | None = None, model_label: str = 'identified model') -> dict:
+    """Write fig2.png/.csv, fig3.png/.csv and summary.md into out_dir; return the summary figures.
+
+    params: the reproduced model (Table 1 by default); model: a second model
+    to overlay on Figs. 2 and 3 beside the paper's measurements (labelled
+    model_label), with its own section in the summary.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -132,11 +179,25 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) ->
     duties = np.round(np.arange(0.005, 1.0, 0.005), 12)
     fig2_omega_T = np.array(FIG2_PERIODS_2PI) * TWO_PI
     fig2 = grid_velocity_dimensionless(params, fig2_omega_T, duties)
-    _write_csv(out / 'fig2.csv', ['duty'] + [f'V_dimensionless_omegaT_{k:.2f}x2pi' for k in FIG2_PERIODS_2PI],
-               [duties] + [fig2[i] for i in range(len(FIG2_PERIODS_2PI))])
+    columns = [f'V_dimensionless_omegaT_{k:.2f}x2pi' for k in FIG2_PERIODS_2PI]
+    fig2_model = None if model is None else overlay_velocity_dimensionless(params, model, fig2_omega_T, duties)
+    if fig2_model is not None:
+        columns += [f'V_model_dimensionless_omegaT_{k:.2f}x2pi' for k in FIG2_PERIODS_2PI]
+    _write_csv(out / 'fig2.csv', ['duty'] + columns,
+               [duties] + [fig2[i] for i in range(len(FIG2_PERIODS_2PI))]
+               + ([] if fig2_model is None else [fig2_model[i] for i in range(len(FIG2_PERIODS_2PI))]))
     figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
     for axis, index in zip(axes, (0, 1)):
-        axis.plot(duties, fig2[index], lw=1.5)
+        axis.plot(duties, fig2[index], lw=1.5, label='model, Table 1 (ideal)' if model else None)
+        if fig2_model is not None:
+            axis.plot(duties, fig2_model[index], lw=1.5, ls='--', color='tab:orange', label=model_label)
+            measured = MEASURED_EXTREMES[FIG2_PERIODS_2PI[index]]
+            for key, color in (('max', 'tab:green'), ('min', 'tab:red')):
+                value, error = measured[key]
+                axis.axhspan(value - error, value + error, color=color, alpha=0.25, lw=0)
+                axis.axhline(value, color=color, lw=0.8, ls=':',
+                             label=f'measured V {key} (Table 2)')
+            axis.legend(fontsize=7, loc='best')
         axis.axhline(0.0, color='grey', lw=0.5)
         axis.set_xlabel(r'duty $\tau$')
         axis.set_ylabel(r'$V c / (F_0 \omega)$')
@@ -150,12 +211,29 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) ->
     fig3_omega_T = np.linspace(FIG3_RANGE_2PI[0], FIG3_RANGE_2PI[1], 461) * TWO_PI
     fig3 = grid_velocity_dimensionless(params, fig3_omega_T, np.array([FIG3_DUTY]))[:, 0]
     changes = locate_sign_changes(params, fig3_omega_T, fig3, FIG3_DUTY)
-    _write_csv(out / 'fig3.csv', ['omega_T_2pi', 'V_dimensionless_duty_0.3'], [fig3_omega_T / TWO_PI, fig3])
+    fig3_columns = ['omega_T_2pi', 'V_dimensionless_duty_0.3']
+    fig3_values = [fig3_omega_T / TWO_PI, fig3]
+    model_duties = tuple(MEASURED_SIGN_CHANGES_2PI)
+    fig3_model = None
+    if model is not None:
+        fig3_model = overlay_velocity_dimensionless(params, model, fig3_omega_T, np.array(model_duties))
+        fig3_columns += [f'V_model_dimensionless_duty_{duty:g}' for duty in model_duties]
+        fig3_values += [fig3_model[:, i] for i in range(len(model_duties))]
+    _write_csv(out / 'fig3.csv', fig3_columns, fig3_values)
     figure, axis = plt.subplots(figsize=(7, 4))
-    axis.plot(fig3_omega_T / TWO_PI, fig3, lw=1.5)
+    axis.plot(fig3_omega_T / TWO_PI, fig3, lw=1.5, label=r'model, Table 1 (ideal), $\tau = 0.3$' if model else None)
     axis.axhline(0.0, color='grey', lw=0.5)
     for change in changes:
         axis.axvline(change.omega_T_2pi, color='tab:red', lw=0.7, ls='--')
+    model_changes = {}
+    if fig3_model is not None:
+        for i, (duty, color) in enumerate(zip(model_duties, ('tab:orange', 'tab:purple'))):
+            axis.plot(fig3_omega_T / TWO_PI, fig3_model[:, i], lw=1.5, ls='--', color=color,
+                      label=rf'{model_label}, $\tau = {duty:g}$')
+            axis.axvline(MEASURED_SIGN_CHANGES_2PI[duty], color=color, lw=1.0, ls=':',
+                         label=rf'measured sign change, $\tau = {duty:g}$')
+            model_changes[duty] = _overlay_sign_changes(params, model, fig3_omega_T, duty)
+        axis.legend(fontsize=7, loc='best')
     axis.set_xlabel(r'$\omega T / 2\pi$')
     axis.set_ylabel(r'$V c / (F_0 \omega)$')
     axis.set_title(rf'Fig. 3: average velocity against period, $\tau = {FIG3_DUTY}$ (dashed: sign changes)')
@@ -177,6 +255,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) ->
                         'within_tolerance': bool(abs(found - paper_value) <= SIGN_CHANGE_TOLERANCE_2PI),
                         'jump': None if nearest is None else nearest.jump})
     summary = {
+        'model': params.as_dict(),
         'sign_changes_2pi': [dataclasses.asdict(change) for change in changes],
         'paper_matches': matches,
         'symmetry_residual_max': residual,
@@ -213,7 +292,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) ->
         '|---|---|---|---|---|',
     ]
     for key, extrema in summary['fig2_extrema'].items():
-        lines.append(f"| {key[:-3]} | {extrema['min']:+.6f} | {extrema['duty_of_min']:.3f} | "
+        lines.append(f"| {key[:-4]} | {extrema['min']:+.6f} | {extrema['duty_of_min']:.3f} | "
                      f"{extrema['max']:+.6f} | {extrema['duty_of_max']:.3f} |")
     lines += [
         '',
@@ -225,5 +304,48 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None) ->
         f'- max |V(1/2)| = {v_half:.3e}',
         '',
     ]
+    if model is not None:
+        summary['overlay'] = _overlay_summary(params, model, duties, fig2_model, model_changes)
+        lines += _overlay_lines(summary['overlay'], model_label)
     (out / 'summary.md').write_text('\n'.join(lines))
     return summary
+
+
+def _overlay_summary(params: ModelParams, model: ModelParams, duties: np.ndarray, fig2_model: np.ndarray,
+                     model_changes: dict[float, list[float]]) -> dict:
+    """The overlaid model's Fig. 2 extremes and Fig. 3 sign changes beside the paper's measurements."""
+    extremes = {}
+    for i, k in enumerate(FIG2_PERIODS_2PI):
+        row = fig2_model[i]
+        extremes[f'{k:.2f}x2pi'] = {
+            'max': float(np.nanmax(row)), 'duty_of_max': float(duties[np.nanargmax(row)]),
+            'min': float(np.nanmin(row)), 'duty_of_min': float(duties[np.nanargmin(row)]),
+            'measured_max': MEASURED_EXTREMES[k]['max'][0], 'measured_min': MEASURED_EXTREMES[k]['min'][0]}
+    sign_changes = {f'{duty:g}': {'model_2pi': values, 'measured_2pi': MEASURED_SIGN_CHANGES_2PI[duty]}
+                    for duty, values in model_changes.items()}
+    return {'model': model.as_dict(), 'fig2_extremes': extremes, 'fig3_sign_changes': sign_changes,
+            'dimensionless_scales_of': 'the reproduced model (omega, F0 omega / c)'}
+
+
+def _overlay_lines(overlay: dict, label: str) -> list[str]:
+    model = overlay['model']
+    lines = [
+        f'## Overlay: {label}',
+        '',
+        'Parameters: ' + ', '.join(f'{name} = {value:.6g}' for name, value in model.items()) + '.',
+        'Evaluated at the same periods in seconds and at its nominal voltage; V in the same dimensionless',
+        'units as above.',
+        '',
+        '| omega*T / 2pi | model max V | measured max (Table 2) | model min V | measured min (Table 2) |',
+        '|---|---|---|---|---|',
+    ]
+    for key, extremes in overlay['fig2_extremes'].items():
+        lines.append(f"| {key[:-4]} | {extremes['max']:+.4f} at tau {extremes['duty_of_max']:.3f} | "
+                     f"{extremes['measured_max']:+.3f} | {extremes['min']:+.4f} at tau "
+                     f"{extremes['duty_of_min']:.3f} | {extremes['measured_min']:+.3f} |")
+    lines += ['', '| tau | model sign changes of V(omega*T), omega*T / 2pi | measured (sect. 7.2) |', '|---|---|---|']
+    for duty, changes in overlay['fig3_sign_changes'].items():
+        found = ', '.join(f'{value:.3f}' for value in changes['model_2pi']) or 'none'
+        lines.append(f"| {duty} | {found} | {changes['measured_2pi']:.2f} |")
+    lines.append('')
+    return lines

@@ -145,8 +145,10 @@ def test_amplitude_force_scales_the_dimensionless_velocity():
 
 
 @pytest.mark.parametrize('kwargs, message', [
-    ({'period': 0.0, 'duty': 0.3}, 'period must be finite and > 0 s'),
-    ({'period': math.nan, 'duty': 0.3}, 'period must be finite and > 0 s'),
+    ({'period': 0.0, 'duty': 0.3}, r'period must lie in \(0, 90\.78\d*\] s \(1000 natural periods'),
+    ({'period': math.nan, 'duty': 0.3}, r'period must lie in \(0, '),
+    ({'period': 1e6, 'duty': 0.3}, r'period must lie in \(0, 90\.78\d*\] s .* got 1000000\.0'),
+    ({'period': 0.05, 'duty': 0.3, 'amplitude': math.inf}, 'amplitude must be a finite voltage'),
     ({'period': 0.05, 'duty': 0.0}, r'duty must lie in the open interval \(0, 1\)'),
     ({'period': 0.05, 'duty': 1.0}, r'duty must lie in the open interval \(0, 1\)'),
     ({'period': 0.05, 'duty': math.nan}, r'duty must lie in the open interval \(0, 1\)'),

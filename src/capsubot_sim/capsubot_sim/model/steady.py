@@ -44,6 +44,10 @@ DEFAULT_TOL = 1e-10
 DEFAULT_MAX_PERIODS = 3000
 # Plain periods from rest before Newton starts (lets the stick/slip pattern form).
 COLD_START_PERIODS = 3
+# Longest PWM period, in natural periods 2 pi / omega of the model: the cost of a steady
+# state grows with it (seconds at this limit with the integrator), and V tends to the
+# quasi-static limit long before.
+MAX_NATURAL_PERIODS = 1000
 
 METHOD_NAMES = {
     _kernel.METHOD_NONE: 'none',
@@ -123,12 +127,22 @@ class GridResult:
         return len(self.period)
 
 
-def _check_period(period: float) -> float:
+def max_period(params: ModelParams) -> float:
+    """Longest period (s) a steady state is computed for: MAX_NATURAL_PERIODS natural periods."""
+    return MAX_NATURAL_PERIODS * params.natural_period
+
+
+def _period_range_text(params: ModelParams) -> str:
+    return (f'(0, {max_period(params):.6g}] s ({MAX_NATURAL_PERIODS} natural periods 2 pi / omega = '
+            f'{params.natural_period * 1e3:.4g} ms of this model)')
+
+
+def _check_period(period: float, params: ModelParams) -> float:
     if isinstance(period, bool) or not isinstance(period, (int, float, np.floating, np.integer)):
         raise ValueError(f'period must be a number of seconds, got {period!r}')
     period = float(period)
-    if not (math.isfinite(period) and period > 0.0):
-        raise ValueError(f'period must be finite and > 0 s, got {period!r}')
+    if not (math.isfinite(period) and 0.0 < period <= max_period(params)):
+        raise ValueError(f'period must lie in {_period_range_text(params)}, got {period!r}')
     return period
 
 
@@ -255,7 +269,7 @@ def steady_state(params: ModelParams, period: float, duty: float, force: float |
     steps_per_period: the integrator's accuracy (models with coil lag or a
     force gradient; default 100). Raises ValueError naming an invalid argument.
     """
-    period = _check_period(period)
+    period = _check_period(period, params)
     duty = _check_duty(duty)
     drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
@@ -361,8 +375,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     duty_array = np.ascontiguousarray(duties, dtype=np.float64)
     if period_array.ndim != 1 or period_array.shape != duty_array.shape:
         raise ValueError('periods and duties must be 1-D arrays of the same length')
-    if not np.all(np.isfinite(period_array) & (period_array > 0.0)):
-        raise ValueError('periods must be finite and > 0 s')
+    if not np.all(np.isfinite(period_array) & (period_array > 0.0) & (period_array <= max_period(params))):
+        raise ValueError(f'periods must lie in {_period_range_text(params)}')
     if not np.all((duty_array > 0.0) & (duty_array < 1.0)):
         raise ValueError('duties must lie in the open interval (0, 1)')
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
