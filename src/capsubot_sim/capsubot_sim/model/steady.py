@@ -105,7 +105,8 @@ class GridResult:
     """Steady states of many PWM points; arrays align with the input `period` and `duty`.
 
     Fields as in SteadyState (velocity m/s, distance m, works J, times s);
-    method holds the names of SteadyState.method.
+    method holds the names of SteadyState.method; orbit: (x_dot m/s, xi m,
+    xi_dot m/s) at the period boundary per point (n x 3).
     """
 
     period: np.ndarray
@@ -122,6 +123,7 @@ class GridResult:
     stuck_time: np.ndarray
     friction_work: np.ndarray
     solenoid_work: np.ndarray
+    orbit: np.ndarray
 
     def __len__(self) -> int:
         return len(self.period)
@@ -344,7 +346,13 @@ def _warm_order(periods: np.ndarray, duties: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, amplitude: float,
-                warm: np.ndarray, tol: float, max_periods: int) -> tuple[np.ndarray, ...]:
+                warm: np.ndarray, tol: float, max_periods: int,
+                seeds: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Steady states of a chunk; seeds (n x 3, scaled orbits, NaN rows: none) start points from there.
+
+    A seeded point warm-starts from itself: the kernel reads orbit[i] (the
+    seed, marked converged) before it writes point i's own orbit there.
+    """
     n = periods.size
     velocity = np.empty(n)
     residual = np.empty(n)
@@ -353,20 +361,28 @@ def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, 
     multiplier = np.empty(n)
     acc = np.empty((n, _kernel.N_ACC))
     orbit = np.empty((n, 3))
+    if seeds is not None:
+        seeded = np.all(np.isfinite(seeds), axis=1)
+        orbit[seeded] = seeds[seeded]
+        method[seeded] = _kernel.METHOD_NEWTON
+        warm = np.where(seeded, np.arange(n), warm)
     _kernel.steady_grid(constants, periods, duties, amplitude, warm, COLD_START_PERIODS, tol, max_periods,
                         velocity, residual, method, n_periods, multiplier, acc, orbit)
-    return velocity, residual, method, n_periods, multiplier, acc
+    return velocity, residual, method, n_periods, multiplier, acc, orbit
 
 
 def steady_state_grid(params: ModelParams, periods, duties, force: float | None = None, *,
                       amplitude: float | None = None, tol: float = DEFAULT_TOL,
                       max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
                       progress: Callable[[int], None] | None = None,
-                      steps_per_period: float | None = None) -> GridResult:
+                      steps_per_period: float | None = None,
+                      start_orbits: np.ndarray | None = None) -> GridResult:
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
     The drive (amplitude V, or force N for closed-form models) and
-    steps_per_period as for steady_state. Points are solved in order of period then duty, each starting from a
+    steps_per_period as for steady_state. start_orbits (n x 3: x_dot m/s, xi
+    m, xi_dot m/s per point, e.g. GridResult.orbit of a nearby model; NaN
+    rows: none) start Newton there instead of at a neighbour. Points are solved in order of period then duty, each starting from a
     neighbour's orbit (from rest when there is none or that fails). jobs > 1
     splits the points over that many processes. progress(n_done) is called
     as batches of points finish.
@@ -389,6 +405,14 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     n = order.size
     p_sorted = period_array[order]
     d_sorted = duty_array[order]
+    scales = _scales(params, force_amplitude)
+    seeds = None
+    if start_orbits is not None:
+        start = np.asarray(start_orbits, dtype=np.float64)
+        if start.shape != (n, 3):
+            raise ValueError(f'start_orbits must have shape ({n}, 3) (x_dot, xi, xi_dot per point), '
+                             f'got {start.shape}')
+        seeds = start[order] / scales
     n_chunks = max(1, min(n, 8 * jobs if jobs > 1 else max(1, n // 1000)))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
     chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
@@ -396,7 +420,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     def chunk_args(a: int, b: int):
         local_warm = warm[a:b] - a
         local_warm[local_warm < 0] = -1
-        return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods)
+        return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods,
+                None if seeds is None else seeds[a:b])
 
     results: dict[int, tuple[np.ndarray, ...]] = {}
     done = 0
@@ -420,8 +445,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
                 if progress is not None:
                     progress(done)
     parts = [results[a] for a, _ in chunks]
-    velocity, residual, method, n_periods, multiplier, acc = (np.concatenate([part[i] for part in parts])
-                                                              for i in range(6))
+    velocity, residual, method, n_periods, multiplier, acc, orbit = (
+        np.concatenate([part[i] for part in parts]) for i in range(7))
     inverse = np.empty(n, dtype=np.int64)
     inverse[order] = np.arange(n)
 
@@ -447,4 +472,5 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         stuck_time=acc[:, _kernel.ACC_STUCK_TIME].copy(),
         friction_work=acc[:, _kernel.ACC_FRICTION_WORK].copy(),
         solenoid_work=acc[:, _kernel.ACC_SOLENOID_WORK].copy(),
+        orbit=back(orbit) * scales,
     )
