@@ -41,9 +41,9 @@ from . import rosbag2
 TRACKING_TOPIC = '/capsubot/tracking'
 SCHEDULE_TOPIC = '/capsubot/schedule'
 CONFIDENCE = 0.95
-DEFAULT_NOMINAL_VOLTAGE = 12.0
-"""Voltage at which the solenoid gives the model's F0 (V): capsubot_sim's default supply map."""
 MIN_SWEEP_POINTS = 3
+# Whole PWM periods a stretch must span to count as a measured point (measured_points).
+MIN_POINT_PERIODS = 3
 MIN_FIT_POINTS = 4
 
 
@@ -261,6 +261,31 @@ def split_stretches(recording: Recording, settle: float = 0.0) -> list[Stretch]:
     return stretches
 
 
+def measured_points(bag, settle: float = 0.0, tracking_topic: str = TRACKING_TOPIC,
+                    schedule_topic: str = SCHEDULE_TOPIC, min_periods: int = MIN_POINT_PERIODS):
+    """The measured average velocities of a recording as capsubot_sim.identify.MeasuredPoints.
+
+    One point per driving stretch measured over at least min_periods whole
+    periods after `settle` s: its period, duty, amplitude, x_t / t and that
+    velocity's standard uncertainty (NaN when the scatter gave none).
+    Raises ValueError when the bag has no such stretch.
+    """
+    from capsubot_sim.identify import MeasuredPoints
+
+    stretches = split_stretches(load_recording(bag, tracking_topic, schedule_topic), settle)
+    chosen = [s for s in stretches if s.command.driving and s.estimate is not None
+              and s.estimate.periods >= min_periods and math.isfinite(s.estimate.velocity)]
+    if not chosen:
+        raise ValueError(f'{bag}: no driving stretch measured over {min_periods} or more whole periods '
+                         f'(after settling {settle:g} s)')
+    uncertainty = [s.estimate.velocity_uncertainty for s in chosen]
+    return MeasuredPoints(
+        period=[s.command.period for s in chosen], duty=[s.command.duty for s in chosen],
+        amplitude=[s.command.amplitude for s in chosen], velocity=[s.estimate.velocity for s in chosen],
+        uncertainty=[u if math.isfinite(u) and u > 0.0 else math.nan for u in uncertainty],
+        origin=tuple(f'{pathlib.Path(bag).name} stretch {s.index}' for s in chosen))
+
+
 # -- sweeps, eq. (15) ----------------------------------------------------------------
 
 @dataclasses.dataclass
@@ -442,29 +467,28 @@ def sign_changes(x: Sequence[float], velocity: Sequence[float]) -> list[float]:
     return found
 
 
-def model_curve(sweep: Sweep, points: int = 41, params=None,
-                nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE) -> dict | None:
-    """The model's steady-state V along a sweep, or None without capsubot_sim.
+def model_curve(sweep: Sweep, points: int = 41, params=None) -> dict | None:
+    """The model's steady-state V along a sweep at the sweep's on-voltage, or None without capsubot_sim.
 
-    The force is F0 * amplitude / nominal_voltage (capsubot_sim's ideal supply map);
-    params: capsubot_sim.model.ModelParams (Table 1 by default).
+    params: capsubot_sim.model.ModelParams (Table 1 and the ideal solenoid by
+    default; a model file's, e.g. an identified one, with --model).
     """
     try:
         from capsubot_sim.model import ModelParams, steady_state_grid
     except ImportError:
         return None
     params = params or ModelParams()
-    force = params.F0 * sweep.amplitude / nominal_voltage
+    force = abs(params.force_at_voltage(sweep.amplitude))
     if sweep.kind == 'duty':
         x = np.linspace(max(0.02, sweep.x.min() - 0.02), min(0.98, sweep.x.max() + 0.02), points)
         periods, duties = np.full_like(x, sweep.fixed), x
     else:
         x = np.linspace(sweep.x.min(), sweep.x.max(), points)
         periods, duties = x, np.full_like(x, sweep.fixed)
-    grid = steady_state_grid(params, periods, duties, force)
+    grid = steady_state_grid(params, periods, duties, amplitude=sweep.amplitude)
     velocity = np.where(grid.converged, grid.velocity, np.nan)
     return {'x': x.tolist(), 'velocity': np.asarray(velocity, dtype=float).tolist(), 'force_N': force,
-            'params': params.as_dict(), 'nominal_voltage_V': nominal_voltage,
+            'params': params.as_dict(), 'nominal_voltage_V': params.nominal_voltage,
             'velocity_scale_m_s': force * params.omega / params.c, 'omega_rad_s': params.omega}
 
 
@@ -593,8 +617,7 @@ def _json_safe(value):
     return value
 
 
-def analyze_sweep(sweep: Sweep, model: bool = True, params=None,
-                  nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE) -> dict:
+def analyze_sweep(sweep: Sweep, model: bool = True, params=None) -> dict:
     """Numbers of one sweep: points, eq. (15) fit and symmetry (duty sweeps), sign
     changes, the model curve; with the fit's A and the period in the paper's units
     when the model parameters are known."""
@@ -605,7 +628,7 @@ def analyze_sweep(sweep: Sweep, model: bool = True, params=None,
         'sign_changes': sign_changes(sweep.x, sweep.velocity),
         'fit': None, 'symmetry': None, 'model': None,
     }
-    curve = model_curve(sweep, params=params, nominal_voltage=nominal_voltage) if model else None
+    curve = model_curve(sweep, params=params) if model else None
     result['model'] = curve
     if sweep.kind == 'duty' and len(sweep.x) >= MIN_FIT_POINTS:
         fit = fit_eq15(sweep.x, sweep.velocity)
@@ -626,14 +649,16 @@ def default_output_dir(bag) -> pathlib.Path:
 
 def analyze_bag(bag, out_dir=None, settle: float = 0.0, tracking_topic: str = TRACKING_TOPIC,
                 schedule_topic: str = SCHEDULE_TOPIC, plots: bool = True, model: bool = True,
-                params=None, nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE) -> dict:
+                params=None) -> dict:
     """Analyse a bag: stretches (table), sweeps (curves, fits, symmetry); writes
-    stretches.csv/.md, table3.md, report.json and PNGs to out_dir; returns the report."""
+    stretches.csv/.md, table3.md, report.json and PNGs to out_dir; returns the report.
+
+    params: the model of the curves (capsubot_sim.model.ModelParams; Table 1 by default)."""
     recording = load_recording(bag, tracking_topic, schedule_topic)
     stretches = split_stretches(recording, settle)
     rows = [s.row() for s in stretches]
     sweeps = find_sweeps(stretches)
-    sweep_results = [analyze_sweep(s, model, params, nominal_voltage) for s in sweeps]
+    sweep_results = [analyze_sweep(s, model, params) for s in sweeps]
     out = pathlib.Path(out_dir) if out_dir is not None else default_output_dir(bag)
     out.mkdir(parents=True, exist_ok=True)
     fits = [(s.fixed, Eq15Fit.from_dict(r['fit'])) for s, r in zip(sweeps, sweep_results) if r['fit']]

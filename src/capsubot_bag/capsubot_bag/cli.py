@@ -1,14 +1,17 @@
-"""`capsubot record | play | analyze | sweep`: recording, replay and analysis of experiments.
+"""`capsubot record | play | analyze | sweep | identify`: recording, replay and analysis of experiments.
 
-record  runs the recorder node in this process until Ctrl-C (bag closed whole).
-play    runs the player node until the bag is replayed (or Ctrl-C).
-analyze prints the stretch table and Table 3 of a bag; files go to --out.
-sweep   drives the running suite through a duty or period sweep (sect. 7).
+record   runs the recorder node in this process until Ctrl-C (bag closed whole).
+play     runs the player node until the bag is replayed (or Ctrl-C).
+analyze  prints the stretch table and Table 3 of a bag; files go to --out.
+sweep    drives the running suite through a duty or period sweep (sect. 7).
+identify fits model parameters to sweeps and tables of measured velocities (identify_cli).
 """
 from __future__ import annotations
 
 import argparse
 import sys
+
+from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
 
 
 def add_subcommands(subparsers) -> None:
@@ -62,8 +65,10 @@ def add_subcommands(subparsers) -> None:
     analyze.add_argument('--schedule-topic', default='/capsubot/schedule')
     analyze.add_argument('--no-plots', action='store_true', help='do not write PNG plots')
     analyze.add_argument('--no-model', action='store_true', help='do not compute the model curve')
-    analyze.add_argument('--nominal-voltage', type=float, default=12.0, metavar='V',
-                         help='voltage giving the model force F0, for the model curve (default 12 V)')
+    add_model_argument(analyze, 'the model curves (e.g. an identified model)')
+    analyze.add_argument('--nominal-voltage', type=bounded_float(0.0, unit='V'), default=None, metavar='V',
+                         help="voltage giving the model force F0, overriding the model's nominal_voltage "
+                              '(12 V in Table 1)')
     analyze.set_defaults(func=_analyze)
 
     recover = subparsers.add_parser(
@@ -91,6 +96,9 @@ def add_subcommands(subparsers) -> None:
     sweep.add_argument('--topic', default='/capsubot/pwm')
     sweep.add_argument('--sim-time', action='store_true', help='dwell in simulated seconds (/clock)')
     sweep.set_defaults(func=_sweep)
+
+    from .identify_cli import add_identify
+    add_identify(subparsers)
 
 
 def _string_array(name: str, values) -> list:
@@ -139,11 +147,16 @@ def _analyze(args: argparse.Namespace) -> int:
     import sys
 
     from . import analysis, rosbag2
+    params = load_model_argument(args.model, 'capsubot analyze')
+    if params is None:
+        return 2
+    if args.nominal_voltage is not None:
+        params = params.replace(nominal_voltage=args.nominal_voltage)
     try:
         report = analysis.analyze_bag(
             args.bag, args.out, settle=args.settle, tracking_topic=args.tracking_topic,
             schedule_topic=args.schedule_topic, plots=not args.no_plots, model=not args.no_model,
-            nominal_voltage=args.nominal_voltage)
+            params=params)
     except (rosbag2.BagError, ValueError, OSError) as error:
         print(f'capsubot analyze: {error}', file=sys.stderr)
         return 1

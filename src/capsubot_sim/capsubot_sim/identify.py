@@ -47,8 +47,9 @@ CONFIDENCE = 0.95
 MAX_RELATIVE_HALF_WIDTH = 1.0
 # ... or when it correlates more strongly than this with another fitted parameter ...
 MAX_CORRELATION = 0.98
-# ... or when the Jacobian's singular values fall below this share of the largest.
-RANK_TOLERANCE = 1e-7
+# ... or when a singular value of the column-normalised Jacobian falls below this share of
+# the largest (above the finite-difference noise of ~DIFF_STEP).
+RANK_TOLERANCE = 1e-4
 # Typical sizes (SI) of the parameters: the scale they are fitted in, and the size below
 # which a value counts as "near zero" for the interval test.
 TYPICAL_SCALE = {'M': 0.1, 'm': 0.05, 'c': 100.0, 'F0': 1.0, 'mu': 0.1, 'g': 10.0, 'nominal_voltage': 10.0,
@@ -443,34 +444,39 @@ def identify(points: MeasuredPoints, fit: Sequence[str], start: ModelParams | No
 
 
 def _covariance(jac: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, dict]:
-    """(J^T J)^-1 by SVD (inf along directions the data do not see) and the rank problems found."""
-    _, singular, vt = np.linalg.svd(jac, full_matrices=False)
-    problems = {}
-    if singular.size == 0 or not singular[0] > 0.0:
-        return np.full((len(names), len(names)), np.inf), {name: 'the data do not depend on it'
-                                                           for name in names}
-    # Relative to the largest singular value of the column-normalised Jacobian.
+    """(J^T J)^-1 and the rank problems found, in the space of column-normalised J.
+
+    Directions whose normalised singular value is below RANK_TOLERANCE of the
+    largest are dropped (pseudo-inverse); a parameter with a share of such a
+    direction gets an infinite variance and is reported with its partners.
+    """
+    p = len(names)
     column = np.linalg.norm(jac, axis=0)
-    normalised = np.linalg.svd(jac / np.where(column > 0, column, 1.0), compute_uv=False)
-    weak = normalised < RANK_TOLERANCE * normalised[0]
-    if np.any(column == 0.0):
-        for i in np.flatnonzero(column == 0.0):
-            problems[names[i]] = 'the data do not depend on it'
-    elif np.any(weak):
-        _, _, vt_normalised = np.linalg.svd(jac / column, full_matrices=False)
-        for direction in vt_normalised[weak]:
-            involved = [names[i] for i in np.flatnonzero(np.abs(direction) > 0.2)]
-            for name in involved:
-                others = [other for other in involved if other != name]
-                problems[name] = ('the data depend only on a combination of it with ' + ', '.join(others)
-                                  if others else 'the data hardly depend on it')
-    inverse = np.where(singular > RANK_TOLERANCE * singular[0], 1.0 / singular ** 2, np.inf)
-    with np.errstate(invalid='ignore'):
-        covariance = (vt.T * inverse) @ vt
-    for i, name in enumerate(names):
-        if name in problems:
-            covariance[i, :] = np.where(np.arange(len(names)) == i, np.inf, np.nan)
-            covariance[:, i] = covariance[i, :]
+    problems = {names[i]: 'the data do not depend on it' for i in np.flatnonzero(~(column > 0.0))}
+    seen = np.flatnonzero(column > 0.0)
+    covariance = np.full((p, p), np.nan)
+    for i in range(p):
+        covariance[i, i] = np.inf
+    if seen.size == 0:
+        return covariance, problems
+    normalised = jac[:, seen] / column[seen]
+    _, singular, vt = np.linalg.svd(normalised, full_matrices=False)
+    weak = singular < RANK_TOLERANCE * singular[0]
+    strong = ~weak
+    inner = (vt[strong].T / singular[strong] ** 2) @ vt[strong]
+    block = inner / np.outer(column[seen], column[seen])
+    covariance[np.ix_(seen, seen)] = block
+    for direction in vt[weak]:
+        involved = [int(seen[i]) for i in np.flatnonzero(np.abs(direction) > 0.1)]
+        for index in involved:
+            others = [names[j] for j in involved if j != index]
+            problems[names[index]] = ('the data depend only on a combination of it with ' + ', '.join(others)
+                                      if others else 'the data hardly depend on it')
+    for name in problems:
+        i = names.index(name)
+        covariance[i, :] = np.nan
+        covariance[:, i] = np.nan
+        covariance[i, i] = np.inf
     return covariance, problems
 
 

@@ -74,6 +74,9 @@ MAX_NEWTON = 40
 MAX_UPHILL = 3
 # Periods of plain iteration after the first failed Newton attempt (doubling after each).
 ITERATION_STRETCH = 50
+# Scaled state beyond which the plain iteration counts as diverging (an unbounded resonance:
+# with a force gradient the stiffness changes with the current, a parametric excitation).
+DIVERGED = 1e12
 # Steady-state methods.
 METHOD_NONE, METHOD_NEWTON, METHOD_ITERATION, METHOD_PERIOD2 = 0, 1, 2, 3
 
@@ -960,6 +963,7 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
     residual = np.inf
     stretch = ITERATION_STRETCH
     first_plain = True
+    diverged = False
     while periods < max_periods:
         # Newton from where the plain iteration is.
         s[:] = plain
@@ -996,6 +1000,9 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
         while periods < end:
             period_map(k, forces, durations, scales, plain, p_s, acc, no_t, no_out)
             periods += 1
+            if not _residual(p_s, np.zeros(3)) <= DIVERGED:
+                diverged = True  # growing without bound (or overflowed): no orbit to find
+                break
             residual = _residual(p_s, plain)
             if residual <= tol:
                 method = METHOD_ITERATION
@@ -1012,6 +1019,8 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
             plain[:] = p_s
         if method != METHOD_NONE:
             s[:] = plain
+            break
+        if diverged:
             break
         stretch *= 2
     if method == METHOD_ITERATION:
@@ -1034,7 +1043,8 @@ def steady_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_perio
             acc[:] = acc_prev  # the last period of the plain iteration
     orbit[:] = s
     acc_out[:] = acc
-    return acc[ACC_DISTANCE] / period, residual, method, periods, multiplier
+    velocity = np.nan if diverged else acc[ACC_DISTANCE] / period
+    return velocity, residual, method, periods, multiplier
 
 
 @njit(cache=True)

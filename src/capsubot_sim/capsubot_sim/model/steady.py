@@ -70,7 +70,9 @@ class SteadyState:
     settles on a cycle of two periods (not a T-periodic steady state: velocity
     and per-period figures are then means over the two periods); 'none' when
     nothing converged within max_periods (velocity is then that of the last
-    period of plain iteration from rest and is NOT a steady-state value);
+    period of plain iteration from rest and is NOT a steady-state value; NaN,
+    with the orbit at rest, where the motion grew without bound, e.g. at a
+    resonance that a force gradient excites parametrically);
     periods: periods simulated in all (map evaluations, Jacobians included);
     residual: of the Poincare map at the orbit (dimensionless, see above);
     multiplier: spectral radius of the map's Jacobian at the orbit (< 1:
@@ -232,6 +234,9 @@ def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force
         constants, pieces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
         tol, max_periods, orbit, acc)
     v, xi, w = orbit * scales
+    if not (np.all(np.isfinite(orbit)) and math.isfinite(velocity)):  # grew without bound: no orbit
+        v = xi = w = 0.0
+        velocity = math.nan
     if params.closed_form:
         current = 0.0  # follows the voltage; not part of the state
         slip = _kernel.select_mode(constants, float(v), float(xi), float(w), float(pieces[0]))
