@@ -95,7 +95,7 @@ def _integrator_steady_state(params, period, duty, steps=None):
 @pytest.mark.parametrize('period, duty', [(0.06, 0.3), (0.1, 0.7), (0.03, 0.4), (0.15, 0.2)])
 def test_the_integrator_matches_the_closed_form_on_the_ideal_model(period, duty):
     exact = steady_state(IDEAL, period, duty)
-    assert abs(_integrator_steady_state(IDEAL, period, duty) - exact.velocity) <= 5e-10 * SCALE
+    assert abs(_integrator_steady_state(IDEAL, period, duty) - exact.velocity) <= 1e-8 * SCALE
 
 
 @pytest.mark.parametrize('params', [EXTENDED, ModelParams(coil_time_constant=0.001),
@@ -104,11 +104,11 @@ def test_the_integrator_matches_the_closed_form_on_the_ideal_model(period, duty)
 @pytest.mark.parametrize('period, duty', [(0.06, 0.3), (0.1, 0.7)])
 def test_the_integrator_is_within_its_stated_accuracy_of_a_4x_finer_step(params, period, duty):
     default = steady_state(params, period, duty)
-    coarse = steady_state(params, period, duty, steps_per_period=50)
-    fine = steady_state(params, period, duty, steps_per_period=400)
+    coarse = steady_state(params, period, duty, steps_per_period=30)
+    fine = steady_state(params, period, duty, steps_per_period=240)
     assert default.converged and fine.converged and default.method == 'newton'
     error = abs(default.velocity - fine.velocity)
-    assert error <= 1e-7 * abs(fine.velocity)
+    assert error <= 1e-6 * abs(fine.velocity)
     # Fifth order: halving the step cuts the error about 32x; at least 12x is asked here.
     assert abs(coarse.velocity - fine.velocity) >= 12.0 * error
 
@@ -161,6 +161,22 @@ def test_the_coil_current_carries_over_and_lags_the_voltage():
     whole, _ = propagate_voltages(EXTENDED, CapsuleState(), [12.0, 0.0, 0.0], [0.02, 0.01, 0.02])
     assert rest.current == pytest.approx(whole.current, rel=1e-12)
     assert rest.x == pytest.approx(whole.x, rel=1e-7)
+
+
+def test_an_event_that_begins_and_ends_inside_one_step_is_found():
+    """A backward slip of 1e-7 m/s that stops after 2 us, sticks 70 us and slips back, all inside the
+    integrator's first 1.5 ms step (found by hypothesis against the closed form)."""
+    start = CapsuleState(x_dot=-1.192092896e-07, xi_dot=-0.5, slip=-1)
+    exact, _ = propagate(IDEAL, start, 0.75, 0.0625)
+    constants = IDEAL.kernel_constants.copy()
+    constants[_kernel.K_ENGINE] = _kernel.ENGINE_INTEGRATOR
+    x, v, xi, w, _, mode, events = _kernel.integrate_pieces(
+        constants, 0.0, start.x_dot, 0.0, start.xi_dot, 0.6, np.array([0.6]), np.array([0.0625]), np.empty(0),
+        np.empty((_kernel.N_OUT, 0)), np.zeros(_kernel.N_ACC))
+    assert events == 3 and mode == exact.slip == 1
+    assert x == pytest.approx(exact.x, rel=1e-7) and v == pytest.approx(exact.x_dot, rel=1e-6)
+    y = _reference_run(IDEAL, [0.75 / 1.25 * 12.0], [0.0625], start)
+    assert y[0] == pytest.approx(exact.x, rel=1e-7)
 
 
 def test_the_closed_form_by_voltage_equals_the_closed_form_by_force():

@@ -75,8 +75,9 @@ MAX_UPHILL = 3
 # Periods of plain iteration after the first failed Newton attempt (doubling after each).
 ITERATION_STRETCH = 50
 # Scaled state beyond which the plain iteration counts as diverging (an unbounded resonance:
-# with a force gradient the stiffness changes with the current, a parametric excitation).
-DIVERGED = 1e12
+# with a force gradient the stiffness changes with the current, a parametric excitation):
+# 1e4 static deflections F/c, tens of metres for the prototype, whose stroke is millimetres.
+DIVERGED = 1e4
 # Steady-state methods.
 METHOD_NONE, METHOD_NEWTON, METHOD_ITERATION, METHOD_PERIOD2 = 0, 1, 2, 3
 
@@ -426,15 +427,15 @@ def run_pieces(k, x, v, xi, w, forces, durations, sample_t, out, acc):
 # machine precision in time, and the integration goes on from the event to
 # the same grid point; so the map from initial state to final state is
 # continuous, which the Newton search of the periodic orbit needs. The error
-# falls as steps_per_period**-5; at the default 100 steps per natural period
-# the average velocity is within about 1e-7 relative of the converged value
-# (2e-8 typical), checked against a 4x finer step and scipy's DOP853 with
-# events in the tests and bench/bench_identify.py.
+# falls as steps_per_period**-5; at the default 60 steps per natural period
+# the average velocity is within 1e-6 relative of the converged value (about
+# 3e-7 at worst, 1e-8 typical), checked against a 4x finer step and scipy's
+# DOP853 with events in the tests and bench/bench_model_family.py.
 #
 # The state is (x, x_dot, xi, xi_dot, W) with W the solenoid work integral
 # int Fe xi_dot dt; the current is exact and carried separately.
 
-DEFAULT_STEPS_PER_PERIOD = 100.0
+DEFAULT_STEPS_PER_PERIOD = 60.0
 # A last step of a piece shorter than this share of the step is merged into the one before.
 _MERGE_SHARE = 0.25
 
@@ -498,12 +499,23 @@ def _force_rate(k, u, i0, t, xi, w):
 
 
 @njit(cache=True)
-def _derivatives(k, mode, u, i0, t, xi, w):
-    """(x_dot', xi_dot', W') at a time t into a piece, in a mode (+1/-1 slide, 0 stick).
+def _stage_currents(k, u, i0, t, h):
+    """The coil current at the six stage times of a step of length h from t (into a piece)."""
+    tau = k[K_COIL_TAU]
+    if not tau > 0.0:
+        return u, u, u, u, u, u
+    d = (i0 - u) * math.exp(-t / tau)
+    return (u + d, u + d * math.exp(-_C2 * h / tau), u + d * math.exp(-_C3 * h / tau),
+            u + d * math.exp(-_C4 * h / tau), u + d * math.exp(-_C5 * h / tau), u + d * math.exp(-h / tau))
+
+
+@njit(cache=True)
+def _derivatives(k, mode, current, xi, w):
+    """(x_dot', xi_dot', W') for the coil current `current`, in a mode (+1/-1 slide, 0 stick).
 
     x' = x_dot and xi' = xi_dot need no evaluation; in a stick x_dot' = 0.
     """
-    fe = solenoid_force(k, u, i0, t, xi)
+    fe = force_law(k, current) * (1.0 + k[K_GRADIENT] * xi)
     spring = k[K_C] * xi
     core = (fe - spring) / k[K_SMALL_M]
     if mode == 0:
@@ -513,30 +525,30 @@ def _derivatives(k, mode, u, i0, t, xi, w):
 
 
 @njit(cache=True)
-def _step(k, mode, u, i0, t, x, v, xi, w, work, h):
-    """One Dormand-Prince step of length h (s) from (t, state); returns the new (x, x_dot, xi, xi_dot, W)."""
-    a1, b1, e1 = _derivatives(k, mode, u, i0, t, xi, w)
+def _rk_step(k, mode, i1, i2, i3, i4, i5, i6, x, v, xi, w, work, h):
+    """One Dormand-Prince step of length h (s) with the coil current i1..i6 at its stage times."""
+    a1, b1, e1 = _derivatives(k, mode, i1, xi, w)
     v1, w1 = v, w
     v2 = v + h * _A21 * a1
     xi2 = xi + h * _A21 * w1
     w2 = w + h * _A21 * b1
-    a2, b2, e2 = _derivatives(k, mode, u, i0, t + _C2 * h, xi2, w2)
+    a2, b2, e2 = _derivatives(k, mode, i2, xi2, w2)
     v3 = v + h * (_A31 * a1 + _A32 * a2)
     xi3 = xi + h * (_A31 * w1 + _A32 * w2)
     w3 = w + h * (_A31 * b1 + _A32 * b2)
-    a3, b3, e3 = _derivatives(k, mode, u, i0, t + _C3 * h, xi3, w3)
+    a3, b3, e3 = _derivatives(k, mode, i3, xi3, w3)
     v4 = v + h * (_A41 * a1 + _A42 * a2 + _A43 * a3)
     xi4 = xi + h * (_A41 * w1 + _A42 * w2 + _A43 * w3)
     w4 = w + h * (_A41 * b1 + _A42 * b2 + _A43 * b3)
-    a4, b4, e4 = _derivatives(k, mode, u, i0, t + _C4 * h, xi4, w4)
+    a4, b4, e4 = _derivatives(k, mode, i4, xi4, w4)
     v5 = v + h * (_A51 * a1 + _A52 * a2 + _A53 * a3 + _A54 * a4)
     xi5 = xi + h * (_A51 * w1 + _A52 * w2 + _A53 * w3 + _A54 * w4)
     w5 = w + h * (_A51 * b1 + _A52 * b2 + _A53 * b3 + _A54 * b4)
-    a5, b5, e5 = _derivatives(k, mode, u, i0, t + _C5 * h, xi5, w5)
+    a5, b5, e5 = _derivatives(k, mode, i5, xi5, w5)
     v6 = v + h * (_A61 * a1 + _A62 * a2 + _A63 * a3 + _A64 * a4 + _A65 * a5)
     xi6 = xi + h * (_A61 * w1 + _A62 * w2 + _A63 * w3 + _A64 * w4 + _A65 * w5)
     w6 = w + h * (_A61 * b1 + _A62 * b2 + _A63 * b3 + _A64 * b4 + _A65 * b5)
-    a6, b6, e6 = _derivatives(k, mode, u, i0, t + h, xi6, w6)
+    a6, b6, e6 = _derivatives(k, mode, i6, xi6, w6)
     xi_new = xi + h * (_B1 * w1 + _B3 * w3 + _B4 * w4 + _B5 * w5 + _B6 * w6)
     w_new = w + h * (_B1 * b1 + _B3 * b3 + _B4 * b4 + _B5 * b5 + _B6 * b6)
     work_new = work + h * (_B1 * e1 + _B3 * e3 + _B4 * e4 + _B5 * e5 + _B6 * e6)
@@ -545,6 +557,13 @@ def _step(k, mode, u, i0, t, x, v, xi, w, work, h):
     x_new = x + h * (_B1 * v1 + _B3 * v3 + _B4 * v4 + _B5 * v5 + _B6 * v6)
     v_new = v + h * (_B1 * a1 + _B3 * a3 + _B4 * a4 + _B5 * a5 + _B6 * a6)
     return x_new, v_new, xi_new, w_new, work_new
+
+
+@njit(cache=True)
+def _step(k, mode, u, i0, t, x, v, xi, w, work, h):
+    """One Dormand-Prince step of length h (s) from (t, state) in a piece of drive u begun at current i0."""
+    i1, i2, i3, i4, i5, i6 = _stage_currents(k, u, i0, t, h)
+    return _rk_step(k, mode, i1, i2, i3, i4, i5, i6, x, v, xi, w, work, h)
 
 
 @njit(cache=True)
@@ -588,7 +607,7 @@ def _event_function(k, mode, u, i0, t, v, xi, w, sign_f):
     slip threshold on the side sign_f.
     """
     if mode != 0:
-        a, _, _ = _derivatives(k, mode, u, i0, t, xi, w)
+        a, _, _ = _derivatives(k, mode, coil_current(k, u, i0, t), xi, w)
         return mode * v, mode * a
     fe = solenoid_force(k, u, i0, t, xi)
     f = k[K_C] * xi - fe
@@ -652,6 +671,65 @@ def _locate_event(k, mode, u, i0, t_base, x, v, xi, w, work, h, sign_f):
 
 
 @njit(cache=True)
+def _hidden_event(k, mode, u, i0, t_base, x, v, xi, w, work, h, v_n, xi_n, w_n, sign_f):
+    """Offset (s) of an event inside a step whose ends both have g > 0, or -1 when there is none.
+
+    g (see _event_function) can dip to <= 0 and come back within one step: a
+    slide that stops and is pushed on within the step, or a stick whose
+    |c xi - Fe| touches N between grid points. That needs a minimum of g
+    inside (dg/dt < 0 at the start, > 0 at the end). A cubic Hermite model of
+    g over the step rules most such minima out at once; the others are
+    located (regula falsi on dg/dt of the Runge-Kutta step) and g evaluated
+    there. The event then lies in (0, offset].
+    """
+    g0, r0 = _event_function(k, mode, u, i0, t_base, v, xi, w, sign_f)
+    g1, r1 = _event_function(k, mode, u, i0, t_base + h, v_n, xi_n, w_n, sign_f)
+    if not (r0 < 0.0 < r1 and g0 > 0.0 and g1 > 0.0):
+        return -1.0
+    # Hermite cubic p(s), s in [0, 1]: p(0) = g0, p(1) = g1, p'(0) = h r0, p'(1) = h r1.
+    d0 = h * r0
+    d1 = h * r1
+    qa = 6.0 * g0 + 3.0 * d0 - 6.0 * g1 + 3.0 * d1  # p'(s) = qa s^2 + qb s + d0
+    qb = -6.0 * g0 - 4.0 * d0 + 6.0 * g1 - 2.0 * d1
+    if qa != 0.0:
+        disc = max(qb * qb - 4.0 * qa * d0, 0.0)
+        s_min = (-qb + math.sqrt(disc)) / (2.0 * qa)
+        if not (0.0 < s_min < 1.0):
+            s_min = (-qb - math.sqrt(disc)) / (2.0 * qa)
+    else:
+        s_min = -d0 / qb if qb != 0.0 else 0.5
+    s_min = min(max(s_min, 0.0), 1.0)
+    p_min = (g0 * (2.0 * s_min ** 3 - 3.0 * s_min ** 2 + 1.0) + d0 * (s_min ** 3 - 2.0 * s_min ** 2 + s_min)
+             + g1 * (-2.0 * s_min ** 3 + 3.0 * s_min ** 2) + d1 * (s_min ** 3 - s_min ** 2))
+    if p_min > 0.25 * min(g0, g1):
+        return -1.0
+    lo = 0.0
+    hi = h
+    r_lo = r0
+    r_hi = r1
+    t = s_min * h
+    for _ in range(60):
+        if not (lo < t < hi):
+            t = 0.5 * (lo + hi)
+        _, v_t, xi_t, w_t, _ = _step(k, mode, u, i0, t_base, x, v, xi, w, work, t)
+        g, r = _event_function(k, mode, u, i0, t_base + t, v_t, xi_t, w_t, sign_f)
+        if g <= 0.0:
+            return t
+        if r < 0.0:
+            lo = t
+            r_lo = r
+        else:
+            hi = t
+            r_hi = r
+        if hi - lo <= 1e-9 * h:
+            return -1.0
+        t_new = lo + (hi - lo) * r_lo / (r_lo - r_hi)
+        # Regula falsi, kept from stalling at one end.
+        t = t_new if 0.05 * (hi - lo) < t_new - lo < 0.95 * (hi - lo) else 0.5 * (lo + hi)
+    return -1.0
+
+
+@njit(cache=True)
 def mechanical_step(k, drives, i_start):
     """The integrator's step (s) away from coil transients: 2 pi / omega_max / steps_per_period.
 
@@ -670,15 +748,17 @@ def mechanical_step(k, drives, i_start):
 
 @njit(cache=True)
 def _next_grid_point(k, u, i0, t, h_mech, duration):
-    """The grid point after t in a piece of drive u (starting current i0) and length duration.
+    """(next grid point, coil still limits the step) after t in a piece of drive u, current i0 at its start.
 
     Three limits on the step: h_mech; in a coil transient, equal local error
     of the forcing's exponential and of the mechanics (h ~ tau_eff |u - i|^(-1/6));
     and for a force exponent n != 1, near i = 0 where |i|^n is not smooth,
     h ~ tau |i|^(1 - n/6) / |u - i| (the step shrinks with the time i takes
-    to grow by itself, weighted by the force it gives).
+    to grow by itself, weighted by the force it gives). Once h_mech is the
+    limit it stays so for the rest of the piece (|u - i| only falls).
     """
     h = h_mech
+    coil_limits = False
     tau = k[K_COIL_TAU]
     if tau > 0.0:
         i = coil_current(k, u, i0, t)
@@ -686,14 +766,17 @@ def _next_grid_point(k, u, i0, t, h_mech, duration):
         if deviation > 0.0:
             exponent = k[K_EXPONENT]
             scale = _TWO_PI / k[K_STEPS_PER_PERIOD] * tau
-            h = min(h, scale / max(1.0, exponent) * deviation ** (-1.0 / 6.0))
+            h_coil = scale / max(1.0, exponent) * deviation ** (-1.0 / 6.0)
             if exponent != 1.0:
-                h = min(h, scale * abs(i) ** (1.0 - exponent / 6.0) / deviation)
+                h_coil = min(h_coil, scale * abs(i) ** (1.0 - exponent / 6.0) / deviation)
+            if h_coil < h:
+                h = h_coil
+                coil_limits = True
     h = max(h, _EPS * duration)
     t_next = t + h
     if t_next >= duration - _MERGE_SHARE * h:
-        return duration
-    return t_next
+        return duration, coil_limits
+    return t_next, coil_limits
 
 
 @njit(cache=True)
@@ -721,6 +804,7 @@ def integrate_pieces(k, x, v, xi, w, current, drives, durations, sample_t, out, 
     n_samples = sample_t.shape[0]
     c = k[K_C]
     n = k[K_N]
+    tau = k[K_COIL_TAU]
     x_begin = x
     work = 0.0
     h_mech = mechanical_step(k, drives, current)
@@ -740,25 +824,55 @@ def integrate_pieces(k, x, v, xi, w, current, drives, durations, sample_t, out, 
             acc[ACC_ON_TIME] += duration
         mode = select_mode_integrator(k, u, i_piece, 0.0, v, xi, w)
         t_base = 0.0
-        t_next = _next_grid_point(k, u, i_piece, 0.0, h_mech, duration)
+        t_next, coil_limits = _next_grid_point(k, u, i_piece, 0.0, h_mech, duration)
+        # exp(-c h / tau) of the stage times, kept while the step length repeats
+        h_factors = -1.0
+        f2 = f3 = f4 = f5 = f6 = 1.0
         while True:
             h = t_next - t_base
-            x_n, v_n, xi_n, w_n, work_n = _step(k, mode, u, i_piece, t_base, x, v, xi, w, work, h)
+            if tau > 0.0:
+                if h != h_factors:
+                    f2 = math.exp(-_C2 * h / tau)
+                    f3 = math.exp(-_C3 * h / tau)
+                    f4 = math.exp(-_C4 * h / tau)
+                    f5 = math.exp(-_C5 * h / tau)
+                    f6 = math.exp(-h / tau)
+                    h_factors = h
+                d = (i_piece - u) * math.exp(-t_base / tau)
+                i_end = u + d * f6
+                x_n, v_n, xi_n, w_n, work_n = _rk_step(k, mode, u + d, u + d * f2, u + d * f3, u + d * f4,
+                                                       u + d * f5, i_end, x, v, xi, w, work, h)
+            else:
+                i_end = u
+                x_n, v_n, xi_n, w_n, work_n = _rk_step(k, mode, u, u, u, u, u, u, x, v, xi, w, work, h)
             event = False
             sign_f = 0.0
             if mode != 0:
                 event = mode * v_n <= 0.0
             else:
-                fe = solenoid_force(k, u, i_piece, t_next, xi_n)
+                fe = force_law(k, i_end) * (1.0 + k[K_GRADIENT] * xi_n)
                 f = c * xi_n - fe
                 band = THRESHOLD_RTOL * (n + abs(fe) + abs(c * xi_n))
                 if abs(f) > n + band:
                     event = True
                     sign_f = 1.0 if f > 0.0 else -1.0
             delta = h
+            h_event = h
+            if not event:
+                if mode != 0:
+                    h_event = _hidden_event(k, mode, u, i_piece, t_base, x, v, xi, w, work, h, v_n, xi_n, w_n,
+                                            0.0)
+                else:
+                    for side in (1.0, -1.0):
+                        h_event = _hidden_event(k, mode, u, i_piece, t_base, x, v, xi, w, work, h, v_n, xi_n,
+                                                w_n, side)
+                        if h_event > 0.0:
+                            sign_f = side
+                            break
+                event = h_event > 0.0
             if event:
                 delta, x_n, v_n, xi_n, w_n, work_n = _locate_event(k, mode, u, i_piece, t_base, x, v, xi, w,
-                                                                   work, h, sign_f)
+                                                                   work, h_event, sign_f)
             t_end = t_base + delta
             while j < n_samples and sample_t[j] < t_piece + t_end:
                 offset = max(0.0, sample_t[j] - t_piece - t_base)
@@ -791,7 +905,10 @@ def integrate_pieces(k, x, v, xi, w, current, drives, durations, sample_t, out, 
             t_base = t_next
             if t_next >= duration:
                 break
-            t_next = _next_grid_point(k, u, i_piece, t_next, h_mech, duration)
+            if coil_limits:
+                t_next, coil_limits = _next_grid_point(k, u, i_piece, t_next, h_mech, duration)
+            else:
+                t_next = duration if t_next + h_mech >= duration - _MERGE_SHARE * h_mech else t_next + h_mech
         t_piece += duration
         i_piece = coil_current(k, u, i_piece, duration)
     while j < n_samples:

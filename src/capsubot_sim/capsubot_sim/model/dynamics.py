@@ -207,7 +207,7 @@ def propagate_voltages(params: ModelParams, state: CapsuleState, voltages, durat
     piece (s, >= 0); sample_times as for propagate_piecewise. The coil
     current starts at state.current and the final state carries it on.
     Closed-form models are solved exactly; otherwise by the integrator
-    (steps_per_period: its accuracy, default 100; see model._kernel).
+    (steps_per_period: its accuracy, default 60; see model._kernel).
     """
     voltage_array, duration_array = _as_pieces(voltages, durations)
     total = float(duration_array.sum())

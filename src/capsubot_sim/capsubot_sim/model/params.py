@@ -146,7 +146,7 @@ class ModelParams:
         return self.integrator_constants()
 
     def integrator_constants(self, steps_per_period: float | None = None) -> np.ndarray:
-        """Kernel constants; steps_per_period sets the integrator's accuracy (default 100, see model._kernel)."""
+        """Kernel constants; steps_per_period sets the integrator's accuracy (default 60, see model._kernel)."""
         from capsubot_sim.model import _kernel
         constants = _kernel.make_constants(self.M, self.m, self.c, self.N)
         constants[_kernel.K_ENGINE] = (_kernel.ENGINE_CLOSED_FORM if self.closed_form

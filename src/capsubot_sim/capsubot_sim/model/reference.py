@@ -3,7 +3,8 @@
 An independent check of the exact model and of the integrator of the
 electromechanical model: each mode (slide forward, slide backward, stick)
 is integrated numerically with solve_ivp (DOP853 by default) and terminal
-events for its mode switches; the mode logic of eq. (5), the coil equation
+events for its mode switches and for the extrema of the quantity a switch
+watches (so that no switch hides inside one step); the mode logic of eq. (5), the coil equation
 (integrated as a state, not in closed form) and the force law are written
 out again here rather than shared with the kernels. The steady state is
 found by plain iteration of periods, as a time-stepping simulation would.
@@ -86,6 +87,54 @@ def _events(params: ModelParams, mode: int, fe: float):
     return [exceeds_forward, exceeds_backward]
 
 
+def _turning_event(turns, direction: float):
+    """A terminal event at the next extremum of the quantity the mode's switch watches.
+
+    Between such extrema that quantity is monotone, so solve_ivp's sign test
+    cannot step over a switch whose crossing and return fall in one step.
+    direction: of the next crossing of `turns` (0 at first; then opposite to the last).
+    A quantity that is zero and stays so (an equilibrium) would stop every
+    segment at its start: the callers then leave the event out (turns None).
+    """
+    def event(t, y):
+        return turns(t, y)
+    event.terminal = True
+    event.direction = direction
+    return event
+
+
+def _solve_segment(rhs, t: float, t_end: float, y: np.ndarray, switches: list, turns, direction: float,
+                   **options):
+    """solve_ivp to the first mode switch or extremum; a switch before the extremum is always found.
+
+    solve_ivp tests each event's sign over whole steps only; a step that
+    ends at an extremum may hide a switch that crossed and came back over
+    the full step. Between the segment start and the extremum the watched
+    quantity is monotone, so a switch there shows as a sign change of its
+    event between the two ends: then that stretch is solved again with the
+    switches alone, which finds it.
+    """
+    if turns is None:  # the watched quantity stands still (an equilibrium): switches only
+        return solve_ivp(rhs, (t, t_end), y, events=switches, **options)
+    solution = solve_ivp(rhs, (t, t_end), y, events=switches + [_turning_event(turns, direction)], **options)
+    if solution.status != 1 or any(len(times) for times in solution.t_events[:-1]):
+        return solution
+    t_turn = float(solution.t[-1])
+    end = solution.y[:, -1]
+    if any(event(t, y) * event(t_turn, end) < 0.0 for event in switches):
+        again = solve_ivp(rhs, (t, t_turn), y, events=switches, **options)
+        if again.status == 1:
+            return again
+    return solution
+
+
+def _next_direction(turns, rhs, t: float, y: np.ndarray) -> float:
+    """Direction for the turning event after one at (t, y): opposite to how `turns` crossed there."""
+    dt = 1e-9
+    rate = turns(t + dt, y + dt * np.asarray(rhs(t, y))) - turns(t, y)
+    return -1.0 if rate > 0.0 else 1.0
+
+
 def reference_piece(params: ModelParams, y: np.ndarray, fe: float, duration: float, *,
                     method: str = 'DOP853', rtol: float = DEFAULT_RTOL,
                     atol: float = DEFAULT_ATOL) -> tuple[np.ndarray, float]:
@@ -97,19 +146,35 @@ def reference_piece(params: ModelParams, y: np.ndarray, fe: float, duration: flo
     t = 0.0
     friction_work = 0.0
     mode = _mode_after(params, y[1], y[2], y[3], fe)
+    direction = 0.0
+    stalled = 0  # segments in a row that ended at their start on an extremum
     for _ in range(100000):
         if t >= duration:
             break
-        solution = solve_ivp(_rhs(params, mode, fe), (t, duration), y, method=method, rtol=rtol, atol=atol,
-                             events=_events(params, mode, fe))
+        rhs = _rhs(params, mode, fe)
+        if mode != 0:  # extrema of x_dot (x'' = 0)
+            def turns(_t, state, mode=mode):
+                return params.c * state[2] - fe - params.N * mode
+        else:  # extrema of c xi - Fe (xi_dot = 0)
+            def turns(_t, state):
+                return state[3]
+        switches = _events(params, mode, fe)
+        solution = _solve_segment(rhs, t, duration, y, switches, None if stalled > 1 else turns, direction,
+                                  method=method, rtol=rtol, atol=atol)
         if solution.status < 0:
             raise RuntimeError(f'solve_ivp failed: {solution.message}')
         if mode != 0:
             friction_work += params.N * abs(solution.y[0, -1] - y[0])
         y = solution.y[:, -1].copy()
+        stalled = stalled + 1 if float(solution.t[-1]) == t else 0
         t = float(solution.t[-1])
         if solution.status != 1:
             break
+        if not any(len(times) for times in solution.t_events[:len(switches)]):  # an extremum: same mode on
+            direction = _next_direction(turns, rhs, t, y)
+            continue
+        stalled = 0
+        direction = 0.0
         if mode != 0:
             y[1] = 0.0
             mode = _mode_after(params, 0.0, y[2], y[3], fe)
@@ -163,6 +228,16 @@ def _electromechanical_mode(params: ModelParams, y: np.ndarray, drive: float) ->
     return int(direction) if direction * rate > 0.0 else 0
 
 
+def _force_rate(params: ModelParams, current: float, drive: float, xi: float, w: float) -> float:
+    """dFe/dt (N/s) along the motion, the current following tau di/dt = u - i."""
+    tau = params.coil_time_constant
+    di = (drive - current) / tau if tau > 0.0 else 0.0
+    n = params.force_exponent
+    law = math.copysign(params.F0 * abs(current) ** n, current)
+    slope = params.F0 * n * abs(current) ** (n - 1.0) if current != 0.0 else (params.F0 if n == 1.0 else 0.0)
+    return slope * di * (1.0 + params.force_gradient * xi) + law * params.force_gradient * w
+
+
 def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, duration: float, *,
                             method: str = 'DOP853', rtol: float = DEFAULT_RTOL,
                             atol: float = DEFAULT_ATOL) -> np.ndarray:
@@ -170,15 +245,20 @@ def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, du
     y = np.array(y, dtype=float)
     t = 0.0
     mode = _electromechanical_mode(params, y, drive)
+    tau = params.coil_time_constant
+    direction = 0.0
+    stalled = 0  # segments in a row that ended at their start on an extremum
+
+    def current_of(state):
+        return state[4] if tau > 0.0 else drive
+
     for _ in range(100000):
         if t >= duration:
             break
-        tau = params.coil_time_constant
 
         def threshold(sign):
             def event(_t, state):
-                current = state[4] if tau > 0.0 else drive
-                return params.c * state[2] - _force(params, current, state[2]) - sign * params.N
+                return params.c * state[2] - _force(params, current_of(state), state[2]) - sign * params.N
             event.terminal = True
             event.direction = sign
             return event
@@ -189,25 +269,37 @@ def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, du
             stops.terminal = True
             stops.direction = -mode
             events = [stops]
+
+            def turns(_t, state, mode=mode):  # x'' = 0
+                return params.c * state[2] - _force(params, current_of(state), state[2]) - params.N * mode
         else:
             events = [threshold(1.0), threshold(-1.0)]
-        solution = solve_ivp(_electromechanical_rhs(params, mode, drive), (t, duration), y, method=method,
-                             rtol=rtol, atol=atol, events=events)
+
+            def turns(_t, state):  # d(c xi - Fe)/dt = 0
+                return params.c * state[3] - _force_rate(params, current_of(state), drive, state[2], state[3])
+        rhs = _electromechanical_rhs(params, mode, drive)
+        solution = _solve_segment(rhs, t, duration, y, events, None if stalled > 1 else turns, direction,
+                                  method=method, rtol=rtol, atol=atol)
         if solution.status < 0:
             raise RuntimeError(f'solve_ivp failed: {solution.message}')
         y = solution.y[:, -1].copy()
+        stalled = stalled + 1 if float(solution.t[-1]) == t else 0
         t = float(solution.t[-1])
         if solution.status != 1:
             break
+        if not any(len(times) for times in solution.t_events[:len(events)]):  # an extremum: same mode on
+            direction = _next_direction(turns, rhs, t, y)
+            continue
+        stalled = 0
+        direction = 0.0
         if mode != 0:
             y[1] = 0.0
             mode = _electromechanical_mode(params, y, drive)
         else:
-            current = y[4] if tau > 0.0 else drive
-            mode = 1 if params.c * y[2] - _force(params, current, y[2]) > 0.0 else -1
+            mode = 1 if params.c * y[2] - _force(params, current_of(y), y[2]) > 0.0 else -1
     else:
         raise RuntimeError('reference integration made no progress')
-    if params.coil_time_constant == 0.0:
+    if tau == 0.0:
         y[4] = drive
     return y
 

@@ -21,8 +21,8 @@ nominal voltage, i.e. the force F0; negative reverses the current); for
 closed-form models the force itself can be given instead (`force`, N, >= 0). With coil lag the current starts
 on its own periodic orbit (the coil equation is linear and does not depend
 on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot).
-The integrator's results carry its error (below about 1e-7 relative at the
-default 100 steps per natural period, see model._kernel) on top of `tol`.
+The integrator's results carry its error (below 1e-6 relative at the
+default 60 steps per natural period, see model._kernel) on top of `tol`.
 """
 from __future__ import annotations
 
@@ -274,7 +274,7 @@ def steady_state(params: ModelParams, period: float, duty: float, force: float |
     docstring; max_periods bounds the periods simulated in the search (the
     Jacobian for `multiplier` and the verifying period come on top);
     steps_per_period: the integrator's accuracy (models with coil lag or a
-    force gradient; default 100). Raises ValueError naming an invalid argument.
+    force gradient; default 60). Raises ValueError naming an invalid argument.
     """
     period = _check_period(period, params)
     duty = _check_duty(duty)
