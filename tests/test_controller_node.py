@@ -221,3 +221,47 @@ def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
         assert node.stop(signal.SIGINT) == 0, node.output()[-2000:]
     final = wait_for(lambda: ros_client.messages(PWM)[count:], 5, what='stop on shutdown')
     assert final[-1].amplitude == 0.0
+
+
+def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps):
+    """model_file sets model.*: a map of that model is taken, one of Table 1 refused; a measured map has
+    no model to check and is driven by its interpolated velocities."""
+    from capsubot_sim.identify import MeasuredPoints
+    from capsubot_sim.model import save_model_file, steady_state_grid
+
+    identified = ModelParams(mu=0.27, coil_time_constant=0.002, force_gradient=20.0)
+    model_file = save_model_file(tmp_path / 'robot.yaml', identified)
+    own = vm.build(identified, OTHER_GRID).save(tmp_path / 'own.npz')
+    duties = [0.1 * k for k in range(1, 10)]
+    truth = steady_state_grid(identified, [0.053] * 9, duties, amplitude=12.0)
+    points = MeasuredPoints([0.053] * 9, duties, [12.0] * 9, truth.velocity, [float('nan')] * 9,
+                            tuple(f'row {k}' for k in range(9)))
+    measured = vm.build_measured(points, OTHER_GRID, sources=['bench.csv']).save(tmp_path / 'measured.npz')
+    ros_client.collect(PwmCommand, PWM)
+    node = start_controller(tmp_path, model_file=str(model_file), map_file=str(own), cmd_timeout=0.0)
+    driving = Driving(ros_client)
+    try:
+        wait_for(lambda: 'map ' in node.output() and 'points, built' in node.output(), 30,
+                 what='the identified model map loaded')
+        assert f'model from {model_file}' in node.output()
+        result = set_parameter(ros_client, 'map_file', str(maps['other']))  # Table 1, same grid
+        assert not result.successful and 'coil_time_constant: file 0.0, expected 0.002' in result.reason
+        assert set_parameter(ros_client, 'map_file', str(measured)).successful
+        wait_for(lambda: 'measured (9 points from bench.csv' in node.output(), 10, what='measured map log')
+        expected = VelocityChooser(vm.load(measured)).choose(0.004)
+        assert expected.period == pytest.approx(0.053) and expected.predicted_velocity > 0
+        since = mark(ros_client)
+        driving.velocity = 0.004
+        wait_pwm(ros_client, lambda m: m.amplitude > 0 and m.period == pytest.approx(expected.period)
+                 and m.duty == pytest.approx(expected.duty), 'a point of the measured map', since)
+    finally:
+        driving.close()
+        assert node.stop(signal.SIGINT) == 0, node.output()[-2000:]
+
+
+def test_a_bad_model_file_stops_the_controller_naming_the_field(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('model:\n  force_exponent: 0\n')
+    node = start_controller(tmp_path, model_file=str(bad))
+    assert node.wait(timeout=60) == 2
+    assert 'model.force_exponent must be finite and > 0' in node.output()

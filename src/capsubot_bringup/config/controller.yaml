@@ -2,13 +2,26 @@
 # Load with: controller_node --ros-args --params-file controller.yaml
 controller_node:
   ros__parameters:
-    # Velocity map file written by `capsubot map build --out FILE`. Empty: the
-    # default map (periods 20..200 ms on the 1 ms step) for model.* and
-    # amplitude, built on first use (a few seconds) into the cache
-    # ($CAPSUBOT_CACHE_DIR, else $XDG_CACHE_HOME/capsubot, else ~/.cache/capsubot).
-    # A file built for other model parameters, amplitude or nominal voltage is refused.
-    # Changing it at run time, or calling ~/reload_map (std_srvs/Trigger), reloads it.
+    # Velocity map file written by `capsubot map build --out FILE` (from a model,
+    # or from measurements with --from-points/--from-bag). Empty: the default
+    # map (periods 20..200 ms on the 1 ms step) for the model and amplitude,
+    # built on first use (a few seconds for the ideal model, up to a minute
+    # with coil lag or a force gradient) into the cache ($CAPSUBOT_CACHE_DIR,
+    # else $XDG_CACHE_HOME/capsubot, else ~/.cache/capsubot). A model map built
+    # for other model parameters or amplitude is refused; a measured map is
+    # checked for its amplitude only. Changing it at run time, or calling
+    # ~/reload_map (std_srvs/Trigger), reloads it.
     map_file: ""
+    # The robot (read only): a model file (YAML with a model: mapping, SI
+    # units, as `capsubot identify --out` writes), or "" for the paper's
+    # Table 1 with the ideal solenoid. The parameters model.M (kg), model.m
+    # (kg), model.c (N/m), model.F0 (N), model.mu, model.g (m/s^2),
+    # model.nominal_voltage (V, the voltage that gives F0),
+    # model.coil_time_constant (s), model.force_exponent and
+    # model.force_gradient (1/m) take their defaults from it; give one
+    # explicitly (--params or -p) to override the file. Not listed here so
+    # that a model_file is not overridden.
+    model_file: ""
     # nearest: any (T, tau) of the map, the lowest energy per metre among
     # near-equal ones; fixed_period: T where |V| is largest, only the duty
     # varied (paper sect. 8).
@@ -33,13 +46,3 @@ controller_node:
     publish_rate: 20.0
     # V: on-voltage of the PWM; the map must have been built for it (read only).
     amplitude: 12.0
-    # V at which the solenoid force is model.F0 (read only).
-    nominal_voltage: 12.0
-    # The robot the map is for (read only; paper Table 1).
-    model:
-      M: 0.193     # kg, housing with the solenoid
-      m: 0.074     # kg, core
-      c: 256.23    # N/m, spring rate
-      F0: 1.25     # N, solenoid force at nominal_voltage
-      mu: 0.29     # dry friction coefficient
-      g: 9.81      # m/s^2

@@ -10,7 +10,7 @@ import json
 import os
 import sys
 
-from capsubot_sim.cli import bounded_float
+from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
 
 _positive_float = bounded_float(0.0)
 
@@ -43,9 +43,12 @@ def add_subcommands(subparsers) -> None:
     commands = parser.add_subparsers(dest='map_command', required=True, metavar='ACTION')
 
     build = commands.add_parser(
-        'build', help='compute a map file',
+        'build', help='compute a map file from a model or from measurements',
         description='Compute V(T, tau) for every period on the step grid in [period-min, '
-                    'period-max] and every whole number of on-steps, and write one map file.')
+                    'period-max] and every whole number of on-steps, and write one map file: from the '
+                    'model (Table 1, or --model FILE, e.g. identified by `capsubot identify`), or '
+                    'interpolated from measured velocities (--from-points, --from-bag) where no model '
+                    'fits. The file records what it was built from.')
     build.add_argument('--out', required=True, help='map file to write (.npz)')
     build.add_argument('--period-min', type=_positive_float, default=defaults.DEFAULT_PERIOD_MIN,
                        metavar='S', help='shortest period, s (default %(default)s)')
@@ -53,11 +56,18 @@ def add_subcommands(subparsers) -> None:
                        metavar='S', help='longest period, s (default %(default)s)')
     build.add_argument('--step', type=_positive_float, default=defaults.DEFAULT_STEP, metavar='S',
                        help="the supply's time step, s (default %(default)s)")
-    build.add_argument('--amplitude', type=_positive_float, default=defaults.DEFAULT_AMPLITUDE,
-                       metavar='V', help='on-voltage U0, V (default %(default)s)')
-    build.add_argument('--nominal-voltage', type=_positive_float,
-                       default=defaults.DEFAULT_NOMINAL_VOLTAGE, metavar='V',
-                       help='voltage at which the solenoid force is F0, V (default %(default)s)')
+    build.add_argument('--amplitude', type=_positive_float, default=None, metavar='V',
+                       help='on-voltage U0, V (default: %s V for a model map; for a measured map the '
+                            'one the points share)' % defaults.DEFAULT_AMPLITUDE)
+    source = build.add_mutually_exclusive_group()
+    add_model_argument(source, 'the map')
+    source.add_argument('--from-points', action='append', default=[], metavar='FILE.csv',
+                        help='measured points: columns period_s, duty, amplitude_v, velocity_mps'
+                             '[, velocity_uncertainty_mps] (repeatable, with --from-bag too)')
+    build.add_argument('--from-bag', action='append', default=[], metavar='SWEEP',
+                       help='a recorded sweep (bag): one point per stretch of constant command (repeatable)')
+    build.add_argument('--settle', type=bounded_float(0.0, low_inclusive=True, unit='s'), default=0.0,
+                       metavar='S', help='with --from-bag: seconds after each command change left out')
     build.add_argument('--jobs', type=_positive_int, default=_available_cores(), metavar='N',
                        help='worker processes (default: the cores available, %(default)s)')
     build.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -87,28 +97,78 @@ def add_subcommands(subparsers) -> None:
     query.set_defaults(func=_query)
 
 
+def _measured_points(args):
+    """MeasuredPoints of --from-points and --from-bag, and their sources; prints and returns None on error."""
+    from capsubot_sim import identify
+
+    parts, sources = [], []
+    for path in args.from_points:
+        try:
+            parts.append(identify.read_points_csv(path))
+        except identify.PointsFileError as error:
+            print(f'capsubot map build: --from-points: {error}', file=sys.stderr)
+            return None
+        sources.append(str(path))
+    if args.from_bag:
+        from capsubot_bag import analysis, rosbag2
+        for bag in args.from_bag:
+            try:
+                parts.append(analysis.measured_points(bag, settle=args.settle))
+            except (rosbag2.BagError, ValueError, OSError) as error:
+                print(f'capsubot map build: --from-bag: {error}', file=sys.stderr)
+                return None
+            sources.append(str(bag))
+    return identify.MeasuredPoints.concatenate(parts), sources
+
+
 def _build(args) -> int:
+    import numpy as np
     from tqdm import tqdm
 
+    from capsubot_controller import defaults
     from capsubot_controller import velocity_map as vm
 
+    if args.model and args.from_bag:
+        print('capsubot map build: --model and --from-bag exclude each other (a map is from a model or '
+              'from measurements)', file=sys.stderr)
+        return 2
     try:
         grid = vm.MapGrid(period_min=args.period_min, period_max=args.period_max, step=args.step)
     except ValueError as error:
         print(f'capsubot map build: {error}', file=sys.stderr)
         return 2
-    with tqdm(total=grid.size, unit='point', desc='map', disable=args.no_progress) as bar:
-        def progress(done: int) -> None:
-            bar.update(done - bar.n)
+    if args.from_points or args.from_bag:
+        measured = _measured_points(args)
+        if measured is None:
+            return 2
+        points, sources = measured
+        try:
+            velocity_map = vm.build_measured(points, grid, amplitude=args.amplitude, sources=sources)
+        except ValueError as error:
+            print(f'capsubot map build: {error}', file=sys.stderr)
+            return 2
+        known = int(velocity_map.converged.sum())
+        print(f'measured map from {len(points)} points ({", ".join(sources)}), '
+              f'{velocity_map.source["interpolation"]}: {known} of {len(velocity_map)} grid points known')
+    else:
+        params = load_model_argument(args.model, 'capsubot map build')
+        if params is None:
+            return 2
+        amplitude = defaults.DEFAULT_AMPLITUDE if args.amplitude is None else args.amplitude
+        with tqdm(total=grid.size, unit='point', desc='map', disable=args.no_progress) as bar:
+            def progress(done: int) -> None:
+                bar.update(done - bar.n)
 
-        velocity_map = vm.build(grid=grid, amplitude=args.amplitude,
-                                nominal_voltage=args.nominal_voltage, jobs=args.jobs,
-                                progress=progress)
+            velocity_map = vm.build(params, grid=grid, amplitude=amplitude, jobs=args.jobs,
+                                    progress=progress)
+        known = int(velocity_map.converged.sum())
+    if not known:
+        print('capsubot map build: no point of the map has a velocity', file=sys.stderr)
+        return 1
     path = velocity_map.save(args.out)
-    converged = int(velocity_map.converged.sum())
-    print(f'wrote {path}: {len(velocity_map)} points ({converged} converged), '
-          f'V from {velocity_map.velocity[velocity_map.converged].min():+.5f} to '
-          f'{velocity_map.velocity[velocity_map.converged].max():+.5f} m/s')
+    print(f'wrote {path}: {len(velocity_map)} points ({known} known), '
+          f'V from {np.nanmin(velocity_map.velocity):+.5f} to '
+          f'{np.nanmax(velocity_map.velocity):+.5f} m/s')
     return 0
 
 

@@ -7,12 +7,17 @@ running. Publishes the chosen PWM on /capsubot/pwm, re-sent at
 `publish_rate` while driving (the driver's watchdog stops the output without
 it), and /capsubot/controller_status at the same rate.
 
+The model: `model_file` (a model file, e.g. from `capsubot identify --out`)
+gives the defaults of the `model.*` parameters, Table 1 and the ideal
+solenoid when empty; a `model.*` parameter given explicitly overrides it.
 The map: `map_file`, or when empty the default map (20..200 ms, 1 ms step)
-for the `model.*` parameters and `amplitude`, built on first use into the
-cache ($CAPSUBOT_CACHE_DIR, else $XDG_CACHE_HOME/capsubot, else
-~/.cache/capsubot) and loaded from there afterwards. A map file built for
-other model parameters, amplitude or nominal voltage is refused. The service
-~/reload_map (std_srvs/Trigger) and a change of `map_file` reload it.
+for the model and `amplitude`, built on first use into the cache
+($CAPSUBOT_CACHE_DIR, else $XDG_CACHE_HOME/capsubot, else
+~/.cache/capsubot) and loaded from there afterwards. A model map built for
+other model parameters or amplitude is refused; a measured map (`capsubot
+map build --from-points/--from-bag`) has no model to compare and is
+accepted at its amplitude. The service ~/reload_map (std_srvs/Trigger) and
+a change of `map_file` reload it.
 
 All timing (publish timer, command timeout, integration) runs on the node's
 ROS clock, so `use_sim_time:=true` works with the simulator's /clock.
@@ -42,11 +47,8 @@ from std_srvs.srv import Trigger
 from capsubot_controller import closed_loop, defaults
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import Choice, VelocityChooser
-from capsubot_sim.model import ModelParams
-
-MODEL_FIELDS = {'M': 'housing mass, kg', 'm': 'core mass, kg', 'c': 'spring rate, N/m',
-                'F0': 'solenoid force at nominal_voltage, N', 'mu': 'dry friction coefficient',
-                'g': 'gravitational acceleration, m/s^2'}
+from capsubot_sim.model import ModelParams, load_model_file
+from capsubot_sim.model.params import DESCRIPTIONS, FIELDS as MODEL_FIELDS
 
 
 # Sensor data (best effort, volatile), deep enough for the bursts of a fast simulation: a
@@ -100,7 +102,6 @@ class ControllerNode(Node):
         self.closed_loop = self.get_parameter('closed_loop').value
         self.cmd_timeout = self.get_parameter('cmd_timeout').value
         self.amplitude = self.get_parameter('amplitude').value
-        self.nominal_voltage = self.get_parameter('nominal_voltage').value
         self.model_params = ModelParams(**{name: self.get_parameter(f'model.{name}').value
                                            for name in MODEL_FIELDS})
         self.estimator = closed_loop.VelocityEstimator(self.get_parameter('velocity_window').value)
@@ -177,16 +178,23 @@ class ControllerNode(Node):
                 _range(0.1, 1000.0))
         declare('amplitude', defaults.DEFAULT_AMPLITUDE, 'V: on-voltage of the PWM; the map '
                 'must have been built for it', _range(1e-3, 1000.0), read_only=True)
-        declare('nominal_voltage', defaults.DEFAULT_NOMINAL_VOLTAGE, 'V at which the solenoid '
-                'force is model.F0; the map must have been built for it', _range(1e-3, 1000.0),
-                read_only=True)
-        model_defaults = ModelParams().as_dict()
-        for name, text in MODEL_FIELDS.items():
-            declare(f'model.{name}', model_defaults[name], f'Robot the map is for: {text} '
-                    '(a map_file built for other values is refused)', read_only=True)
+        declare('model_file', '', 'Model file (YAML, a model: mapping in SI units, e.g. from capsubot '
+                'identify --out): the defaults of the model.* parameters; empty: Table 1 and the ideal '
+                'solenoid. A model.* parameter given explicitly overrides the file', read_only=True)
+        model_file = self.get_parameter('model_file').value
+        base = load_model_file(model_file) if model_file else ModelParams()
+        for name in MODEL_FIELDS:
+            declare(f'model.{name}', getattr(base, name), f'Robot the map is for: {DESCRIPTIONS[name]} '
+                    '(a model map_file built for other values is refused)', read_only=True)
+        if model_file:
+            overridden = [f'model.{name} = {self.get_parameter(f"model.{name}").value!r} (file: '
+                          f'{getattr(base, name)!r})' for name in MODEL_FIELDS
+                          if self.get_parameter(f'model.{name}').value != getattr(base, name)]
+            self.get_logger().info(f'model from {model_file}' + (
+                '; given explicitly, overriding the file: ' + ', '.join(overridden) if overridden else ''))
         self._checked_names = ('map_file', 'policy', 'tolerance', 'hysteresis', 'closed_loop',
                                'integral_gain', 'velocity_window', 'cmd_timeout',
-                               'publish_rate', 'amplitude', 'nominal_voltage')
+                               'publish_rate', 'amplitude')
 
     @staticmethod
     def _validate(values: dict) -> str:
@@ -194,7 +202,7 @@ class ControllerNode(Node):
         if 'policy' in values and values['policy'] not in defaults.POLICIES:
             return f'policy must be one of {", ".join(defaults.POLICIES)}, got {values["policy"]!r}'
         for name, unit in (('integral_gain', '1/s'), ('velocity_window', 's'),
-                           ('publish_rate', 'Hz'), ('amplitude', 'V'), ('nominal_voltage', 'V')):
+                           ('publish_rate', 'Hz'), ('amplitude', 'V')):
             if name in values and not values[name] > 0.0:
                 return f'{name} must be > 0 {unit}, got {values[name]!r}'
         return ''
@@ -245,18 +253,24 @@ class ControllerNode(Node):
 
     # -- map -----------------------------------------------------------------
     def _load_map(self, map_file: str):
-        expectations = dict(expected_params=self.model_params,
-                            expected_amplitude=self.amplitude,
-                            expected_nominal_voltage=self.nominal_voltage)
         if map_file:
-            velocity_map = vm.load(os.path.expanduser(map_file), **expectations)
-            self.get_logger().info(f'map {map_file}: {len(velocity_map)} points, built '
-                                   f'{velocity_map.created} by {velocity_map.code_version}')
+            velocity_map = vm.load(os.path.expanduser(map_file), expected_params=self.model_params,
+                                   expected_amplitude=self.amplitude)
+            if velocity_map.measured:
+                source = velocity_map.source
+                self.get_logger().info(
+                    f'map {map_file}: measured ({source.get("points")} points from '
+                    f'{", ".join(source.get("from", [])) or "?"}; {source.get("interpolation")}), '
+                    f'{int(velocity_map.converged.sum())} of {len(velocity_map)} points known; no model '
+                    'to check against model.*')
+            else:
+                self.get_logger().info(f'map {map_file}: {len(velocity_map)} points, built '
+                                       f'{velocity_map.created} by {velocity_map.code_version}')
             return velocity_map
         jobs = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else 1
         velocity_map, path = vm.load_or_build_cached(
-            self.model_params, vm.MapGrid(), amplitude=self.amplitude,
-            nominal_voltage=self.nominal_voltage, jobs=jobs, log=self.get_logger().info)
+            self.model_params, vm.MapGrid(), amplitude=self.amplitude, jobs=jobs,
+            log=self.get_logger().info)
         self.get_logger().info(f'default map {path}: {len(velocity_map)} points')
         return velocity_map
 

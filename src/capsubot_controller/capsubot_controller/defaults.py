@@ -3,7 +3,6 @@
 DEFAULT_PERIOD_MIN = 0.020      # s
 DEFAULT_PERIOD_MAX = 0.200      # s
 DEFAULT_STEP = 0.001            # s, the supply's list step (paper sect. 6.1)
-DEFAULT_NOMINAL_VOLTAGE = 12.0  # V at which the solenoid force is F0
 DEFAULT_AMPLITUDE = 12.0        # V
 
 POLICIES = ('nearest', 'fixed_period')

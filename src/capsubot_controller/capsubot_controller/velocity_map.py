@@ -1,24 +1,35 @@
-"""Lookup map of the steady-state velocity V(T, tau): build, save, load.
+"""Lookup map of the steady-state velocity V(T, tau): build (from a model or from measurements), save, load.
 
 The map covers exactly the commands the supply can produce (paper sect. 6.1:
 a voltage list on a fixed time step, 1 ms by default): every period of a whole
 number n of steps in [period_min, period_max] and, for each, every whole
 number of on-steps k = 1..n-1, i.e. duty k/n. For each point it holds the
-steady-state average velocity V (m/s, paper eq. 6) from the exact model
-(`capsubot_sim.model.steady_state_grid`), whether the periodic orbit was found
-(unconverged points are kept for inspection but never chosen), how many
-periods it took, and the energy per metre travelled (J/m: solenoid work per
-period over |distance per period|), the cost that breaks ties between points
-of equal V.
+average velocity V (m/s, paper eq. 6), whether it is known (`converged`:
+unknown points are kept for inspection but never chosen), and a cost that
+breaks ties between points of equal V.
+
+Two sources (`VelocityMap.source`, recorded in the file):
+
+* a model (`build`): V is the steady state of `capsubot_sim.model` for the
+  map's ModelParams (the ideal model of the paper or an identified one, e.g.
+  with coil lag), `converged` says whether the periodic orbit was found, and
+  the cost is the energy per metre (J/m: solenoid work per period over
+  |distance per period|);
+* measurements (`build_measured`): V interpolated linearly between measured
+  points (a table or recorded sweeps) where no model fits, known only inside
+  what the points cover, and the cost the on-time per metre (s/m: duty /
+  |V|; the energy is not measured, and at a fixed on-voltage the coil's
+  energy grows with the on-time). Its model_params are null.
 
 File format (`FORMAT_NAME`, version `FORMAT_VERSION`): one zip archive, the
 layout of numpy's .npz, with a UTF-8 JSON member `header.json` (format name
-and version, grid, model parameters, amplitude, nominal voltage, code version,
-creation time, units) and one .npy member per per-point array. Why: a single
-self-describing file, arrays stored exactly (float64, no text round trip) and
-compressed, no pickle anywhere (loading cannot execute code), and readable
-without this package: `numpy.load(path)['velocity']`, and the header with any
-zip tool (`unzip -p map.npz header.json`).
+and version, grid, source, model parameters (null for a measured map),
+amplitude, nominal voltage, code version, creation time, units) and one .npy
+member per per-point array. Why: a single self-describing file, arrays
+stored exactly (float64, no text round trip) and compressed, no pickle
+anywhere (loading cannot execute code), and readable without this package:
+`numpy.load(path)['velocity']`, and the header with any zip tool (`unzip -p
+map.npz header.json`). Version 1 files (ideal model only) are still read.
 """
 from __future__ import annotations
 
@@ -33,18 +44,26 @@ import pathlib
 import subprocess
 import tempfile
 import zipfile
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from capsubot_controller.defaults import (DEFAULT_AMPLITUDE, DEFAULT_NOMINAL_VOLTAGE,
-                                          DEFAULT_PERIOD_MAX, DEFAULT_PERIOD_MIN, DEFAULT_STEP)
+from capsubot_controller.defaults import DEFAULT_AMPLITUDE, DEFAULT_PERIOD_MAX, DEFAULT_PERIOD_MIN, DEFAULT_STEP
 
 FORMAT_NAME = 'capsubot.velocity_map'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 HEADER_MEMBER = 'header.json'
+#: Map sources (VelocityMap.source['kind']).
+SOURCE_MODEL, SOURCE_MEASURED = 'model', 'measured'
+#: Unit of the cost array of each source.
+COST_UNIT = {SOURCE_MODEL: 'J/m', SOURCE_MEASURED: 's/m (on-time per metre)'}
+#: Periods a map point's steady state may take: a motion that settles only
+#: later (a minute at 0.1 s) is of no use to the controller; the ideal model's
+#: default map needs at most 171.
+MAP_MAX_PERIODS = 600
 
-#: Per-point arrays stored in the file: name -> (numpy dtype kind, unit).
+#: Per-point arrays stored in the file: name -> (numpy dtype kind, unit of a model map).
 ARRAYS: Mapping[str, tuple[str, str]] = {
     'period_steps': ('i', 'steps'),
     'on_steps': ('i', 'steps'),
@@ -143,22 +162,31 @@ def code_version() -> str:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class VelocityMap:
-    """V(T, tau) over a `MapGrid` for one robot (`params`) at one supply amplitude.
+    """V(T, tau) over a `MapGrid` for one robot at one supply amplitude.
 
+    params: the model it was computed with (capsubot_sim.model.ModelParams),
+    None for a map of measurements; amplitude: the on-voltage U0 (V); source:
+    what it was built from ({'kind': 'model'} or {'kind': 'measured', ...}).
     Arrays are per point (see `ARRAYS`); `period` in s, `velocity` in m/s,
-    `energy_per_metre` in J/m (inf where the point does not move, NaN where it
-    did not converge). They are checked against the grid and made read-only.
+    `energy_per_metre` the cost (J/m for a model map, inf where the point
+    does not move, NaN where unknown; s/m on-time per metre for a measured
+    map). They are checked against the grid and made read-only.
     """
 
     grid: MapGrid
-    params: object  # capsubot_sim.model.ModelParams
+    params: object  # capsubot_sim.model.ModelParams, or None for a measured map
     amplitude: float        # V, the supply's on-voltage U0
-    nominal_voltage: float  # V at which the force is params.F0
     arrays: Mapping[str, np.ndarray]
     code_version: str
     created: str  # ISO 8601, UTC
+    source: Mapping = dataclasses.field(default_factory=lambda: {'kind': SOURCE_MODEL})
 
     def __post_init__(self) -> None:
+        kind = self.source.get('kind') if isinstance(self.source, Mapping) else None
+        if kind not in COST_UNIT:
+            raise MapFileError(f'map source kind must be one of {sorted(COST_UNIT)}, got {kind!r}')
+        if (kind == SOURCE_MODEL) != (self.params is not None):
+            raise MapFileError('a model map needs its model parameters, a measured map has none')
         _check_arrays(self.grid, self.arrays)
         for array in self.arrays.values():
             array.setflags(write=False)
@@ -178,23 +206,36 @@ class VelocityMap:
     energy_per_metre = property(lambda self: self.arrays['energy_per_metre'], doc='J/m')
 
     @property
-    def force(self) -> float:
-        """Solenoid force while on (N): F0 * amplitude / nominal_voltage."""
-        return self.params.F0 * self.amplitude / self.nominal_voltage
+    def measured(self) -> bool:
+        """True for a map interpolated from measurements (no model)."""
+        return self.source['kind'] == SOURCE_MEASURED
+
+    @property
+    def nominal_voltage(self) -> float | None:
+        """V giving the force F0 (the model's), None for a measured map."""
+        return None if self.params is None else self.params.nominal_voltage
+
+    @property
+    def force(self) -> float | None:
+        """Solenoid force while on at xi = 0 (N): the model's force at the amplitude; None if measured."""
+        return None if self.params is None else abs(self.params.force_at_voltage(self.amplitude))
 
     def header(self) -> dict:
         """The JSON header written to the file."""
+        cost_unit = COST_UNIT[self.source['kind']]
         return {
             'format': FORMAT_NAME,
             'format_version': FORMAT_VERSION,
             'created': self.created,
             'code_version': self.code_version,
-            'model_params': self.params.as_dict(),
+            'source': dict(self.source),
+            'model_params': None if self.params is None else self.params.as_dict(),
             'amplitude': self.amplitude,
             'nominal_voltage': self.nominal_voltage,
             'force': self.force,
             'grid': {**self.grid.as_dict(), 'points': len(self)},
-            'arrays': {name: {'unit': unit, 'dtype': str(self.arrays[name].dtype),
+            'arrays': {name: {'unit': cost_unit if name == 'energy_per_metre' else unit,
+                              'dtype': str(self.arrays[name].dtype),
                               'shape': list(self.arrays[name].shape)}
                        for name, (_, unit) in ARRAYS.items()},
             'converged_points': int(np.count_nonzero(self.arrays['converged'])),
@@ -262,30 +303,38 @@ def _energy_per_metre(solenoid_work: np.ndarray, distance: np.ndarray,
     return np.where(converged, cost, np.nan)
 
 
-def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAULT_AMPLITUDE,
-          nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE, jobs: int = 1,
-          progress: Callable[[int], None] | None = None) -> VelocityMap:
-    """Compute the map with the exact model.
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
 
-    params: capsubot_sim.model.ModelParams (Table 1 defaults when None);
-    amplitude, nominal_voltage: V, the force is F0 * amplitude / nominal_voltage;
-    jobs: worker processes for the model; progress: called with the number of
-    points done so far.
+
+def _check_amplitude(amplitude: float) -> float:
+    if isinstance(amplitude, bool) or not isinstance(amplitude, (int, float)) or not math.isfinite(amplitude) \
+            or amplitude <= 0:
+        raise ValueError(f'amplitude must be a finite number > 0 V, got {amplitude!r}')
+    return float(amplitude)
+
+
+def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAULT_AMPLITUDE, jobs: int = 1,
+          progress: Callable[[int], None] | None = None) -> VelocityMap:
+    """Compute the map with the model.
+
+    params: capsubot_sim.model.ModelParams (Table 1 and the ideal solenoid
+    when None; nominal_voltage and the force law are the model's);
+    amplitude: the on-voltage (V); jobs: worker processes for the model;
+    progress: called with the number of points done so far.
     """
     from capsubot_sim.model import ModelParams, steady_state_grid
 
     params = ModelParams() if params is None else params
     grid = MapGrid() if grid is None else grid
-    for name, value in (('amplitude', amplitude), ('nominal_voltage', nominal_voltage)):
-        if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f'{name} must be a finite number > 0 V, got {value!r}')
+    amplitude = _check_amplitude(amplitude)
     if not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f'jobs must be an integer >= 1, got {jobs!r}')
-    force = params.F0 * amplitude / nominal_voltage
     period_steps, on_steps = grid.points()
     period = period_steps * grid.step
     duty = on_steps / period_steps
-    result = steady_state_grid(params, period, duty, force, jobs=jobs, progress=progress)
+    result = steady_state_grid(params, period, duty, amplitude=amplitude, jobs=jobs, progress=progress,
+                               max_periods=MAP_MAX_PERIODS)
     converged = np.asarray(result.converged, dtype=bool).reshape(-1)
     velocity = np.asarray(result.velocity, dtype=np.float64).reshape(-1)
     arrays = {
@@ -301,11 +350,110 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
             np.asarray(result.solenoid_work, dtype=np.float64).reshape(-1),
             np.asarray(result.distance, dtype=np.float64).reshape(-1), converged),
     }
-    return VelocityMap(grid=grid, params=params, amplitude=float(amplitude),
-                       nominal_voltage=float(nominal_voltage), arrays=arrays,
-                       code_version=code_version(),
-                       created=datetime.datetime.now(datetime.timezone.utc).isoformat(
-                           timespec='seconds'))
+    source = {'kind': SOURCE_MODEL, 'engine': 'closed form' if params.closed_form else 'integrator'}
+    return VelocityMap(grid=grid, params=params, amplitude=amplitude, arrays=arrays,
+                       code_version=code_version(), created=_now(), source=source)
+
+
+def build_measured(points, grid: MapGrid | None = None, *, amplitude: float | None = None,
+                   sources: Sequence[str] = ()) -> VelocityMap:
+    """A map interpolated from measured average velocities (capsubot_sim.identify.MeasuredPoints).
+
+    The points at one on-voltage (`amplitude`, V; by default the one all the
+    points share) give V at the grid points by linear interpolation: over
+    the triangles between the points (in period scaled to the grid's span,
+    and duty) when they cover an area, along the sweep when they lie on one
+    period (a duty sweep) or one duty (a period sweep: the grid points
+    nearest that duty at each period). Grid points outside are unknown
+    (`converged` False) and never chosen. Repeated points are averaged
+    (weighted by 1/uncertainty^2 where all have one). sources: what the
+    points came from, recorded in the file. ValueError for unusable points.
+    """
+    grid = MapGrid() if grid is None else grid
+    amplitudes = np.unique(np.round(points.amplitude, 9))
+    if amplitude is None:
+        if amplitudes.size != 1:
+            raise ValueError(f'the points are at several on-voltages ({", ".join(f"{a:g}" for a in amplitudes)} V): '
+                             'a map is for one; choose it with amplitude (--amplitude)')
+        amplitude = float(amplitudes[0])
+    amplitude = _check_amplitude(amplitude)
+    chosen = np.flatnonzero(np.isclose(points.amplitude, amplitude, rtol=1e-9, atol=0.0))
+    if chosen.size == 0:
+        raise ValueError(f'no points at {amplitude:g} V (the points are at '
+                         f'{", ".join(f"{a:g}" for a in amplitudes)} V)')
+    period, duty, velocity = _average_repeats(points, chosen)
+    if period.size < 2:
+        raise ValueError('a measured map needs at least 2 distinct points (T, tau)')
+    period_steps, on_steps = grid.points()
+    grid_period = period_steps * grid.step
+    grid_duty = on_steps / period_steps
+    span = max(grid.period_max - grid.period_min, grid.step)
+    estimate, method = _interpolate(period / span, duty, velocity, grid_period / span, grid_duty,
+                                    period_steps, grid, period, duty)
+    known = np.isfinite(estimate)
+    if not known.any():
+        raise ValueError('the measured points cover no point of the map grid '
+                         f'(periods {grid.period_min:g}..{grid.period_max:g} s on the {grid.step:g} s step)')
+    moving = known & (estimate != 0.0)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        cost = np.where(moving, grid_duty / np.abs(np.where(moving, estimate, 1.0)), np.inf)
+    arrays = {
+        'period_steps': period_steps,
+        'on_steps': on_steps,
+        'period': grid_period,
+        'duty': grid_duty,
+        'velocity': estimate,
+        'converged': known,
+        'periods_to_converge': np.zeros(grid.size, dtype=np.int64),
+        'residual': np.zeros(grid.size),
+        'energy_per_metre': np.where(known, cost, np.nan),
+    }
+    source = {'kind': SOURCE_MEASURED, 'from': [str(name) for name in sources], 'points': int(period.size),
+              'interpolation': method, 'cost': 'on-time per metre (s/m), duty / |V|'}
+    return VelocityMap(grid=grid, params=None, amplitude=amplitude, arrays=arrays, code_version=code_version(),
+                       created=_now(), source=source)
+
+
+def _average_repeats(points, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(period, duty, V) of the distinct points, repeats averaged (1/sigma^2 weights if all have sigma)."""
+    keys = np.column_stack([np.round(points.period[chosen], 12), np.round(points.duty[chosen], 12)])
+    unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    sigma = points.uncertainty[chosen]
+    weights = 1.0 / sigma ** 2 if np.all(np.isfinite(sigma)) else np.ones(chosen.size)
+    total = np.bincount(inverse, weights=weights)
+    velocity = np.bincount(inverse, weights=weights * points.velocity[chosen]) / total
+    return unique[:, 0], unique[:, 1], velocity
+
+
+def _interpolate(x, y, values, grid_x, grid_y, period_steps, grid: MapGrid, period, duty):
+    """Linear interpolation of values at (x, y) onto the grid points; NaN outside. Returns (V, method)."""
+    if np.ptp(x) <= 1e-12 and np.ptp(y) > 0:  # one period: a duty sweep
+        on_period = np.isclose(grid_x, x[0], rtol=0.0, atol=1e-3 * grid.step / max(
+            grid.period_max - grid.period_min, grid.step))  # the sweep's period, if it is on the grid
+        order = np.argsort(y)
+        inside = on_period & (grid_y >= y[order[0]] - 1e-12) & (grid_y <= y[order[-1]] + 1e-12)
+        estimate = np.full(grid_x.size, np.nan)
+        estimate[inside] = np.interp(grid_y[inside], y[order], values[order])
+        return estimate, f'linear in duty along the sweep at T = {period[0]:.6g} s'
+    if np.ptp(y) <= 1e-12 and np.ptp(x) > 0:  # one duty: a period sweep
+        nearest = np.abs(grid_y - y[0]) <= 0.5 / period_steps + 1e-12
+        order = np.argsort(x)
+        inside = nearest & (grid_x >= x[order[0]] - 1e-12) & (grid_x <= x[order[-1]] + 1e-12)
+        estimate = np.full(grid_x.size, np.nan)
+        estimate[inside] = np.interp(grid_x[inside], x[order], values[order])
+        return estimate, (f'linear in period along the sweep at duty {duty[0]:.6g} (the nearest whole '
+                          'on-step at each period)')
+    from scipy.interpolate import LinearNDInterpolator
+    from scipy.spatial import QhullError
+
+    try:
+        interpolator = LinearNDInterpolator(np.column_stack([x, y]), values, fill_value=np.nan)
+    except (QhullError, ValueError):
+        raise ValueError('the measured points lie on a line that is neither one period nor one duty; '
+                         'add points off it') from None
+    return (np.asarray(interpolator(np.column_stack([grid_x, grid_y])), dtype=np.float64),
+            'linear over the triangles between the points (Delaunay, period scaled to the grid span)')
 
 
 def _read_header(archive: zipfile.ZipFile, path) -> dict:
@@ -319,15 +467,46 @@ def _read_header(archive: zipfile.ZipFile, path) -> dict:
         raise MapFileError(f'{path}: {HEADER_MEMBER} is not a JSON object')
     if header.get('format') != FORMAT_NAME:
         raise MapFileError(f'{path}: format is {header.get("format")!r}, expected {FORMAT_NAME!r}')
-    if header.get('format_version') != FORMAT_VERSION:
-        raise MapFileError(f'{path}: format version {header.get("format_version")!r}; this code '
-                           f'reads version {FORMAT_VERSION} only '
-                           '(rebuild with `capsubot map build`)')
-    for key, kind in (('grid', dict), ('model_params', dict), ('amplitude', (int, float)),
-                      ('nominal_voltage', (int, float)), ('code_version', str), ('created', str)):
+    version = header.get('format_version')
+    if version not in READABLE_VERSIONS:
+        raise MapFileError(f'{path}: format version {version!r}; this code reads versions '
+                           f'{", ".join(map(str, READABLE_VERSIONS))} (rebuild with `capsubot map build`)')
+    required = [('grid', dict), ('amplitude', (int, float)), ('code_version', str), ('created', str)]
+    if version == 1:
+        required += [('model_params', dict), ('nominal_voltage', (int, float))]
+    else:
+        required += [('source', dict)]
+    for key, kind in required:
         if not isinstance(header.get(key), kind) or isinstance(header.get(key), bool):
             raise MapFileError(f'{path}: header field {key!r} missing or of the wrong type')
+    if version == 2 and not (header.get('model_params') is None or isinstance(header['model_params'], dict)):
+        raise MapFileError(f'{path}: header field \'model_params\' must be an object or null')
     return header
+
+
+def _header_params(header: dict, path):
+    """ModelParams of a model map's header (None for a measured map); MapFileError when invalid."""
+    from capsubot_sim.model import ModelParams
+    from capsubot_sim.model.params import FIELDS, TABLE1_FIELDS
+
+    if header['format_version'] == 1:  # the ideal model; the nominal voltage stood beside it
+        expected, values = set(TABLE1_FIELDS), dict(header['model_params'])
+        if set(values) == expected:
+            values['nominal_voltage'] = header['nominal_voltage']
+    else:
+        if header['model_params'] is None:
+            if header['source'].get('kind') != SOURCE_MEASURED:
+                raise MapFileError(f'{path}: model_params missing from a map of kind '
+                                   f'{header["source"].get("kind")!r}')
+            return None
+        expected, values = set(FIELDS), dict(header['model_params'])
+    if set(header['model_params']) != expected:
+        raise MapFileError(f'{path}: model_params must have exactly the fields '
+                           f'{sorted(expected)}, got {sorted(header["model_params"])}')
+    try:
+        return ModelParams.from_dict(values)
+    except (TypeError, ValueError, KeyError) as error:
+        raise MapFileError(f'{path}: model_params invalid: {error}') from None
 
 
 def _differences(expected: Mapping[str, float], actual: Mapping[str, float]) -> list[str]:
@@ -340,15 +519,13 @@ def _differences(expected: Mapping[str, float], actual: Mapping[str, float]) -> 
 
 
 def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: float | None = None,
-         expected_nominal_voltage: float | None = None,
          expected_grid: MapGrid | None = None) -> VelocityMap:
     """Read and check a map file; MapFileError when it is malformed or not what is expected.
 
-    expected_params (ModelParams), expected_amplitude / expected_nominal_voltage
-    (V) and expected_grid: when given, the file must have been built for them.
+    expected_params (ModelParams), expected_amplitude (V) and expected_grid:
+    when given, the file must have been built for them. A measured map has
+    no model: expected_params does not apply to it (see VelocityMap.measured).
     """
-    from capsubot_sim.model import ModelParams
-
     path = pathlib.Path(path)
     try:
         archive = zipfile.ZipFile(path)
@@ -358,14 +535,7 @@ def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: f
         raise MapFileError(f'{path}: not a velocity map file ({error})') from None
     with archive:
         header = _read_header(archive, path)
-        known = set(ModelParams().as_dict())
-        if set(header['model_params']) != known:
-            raise MapFileError(f'{path}: model_params must have exactly the fields '
-                               f'{sorted(known)}, got {sorted(header["model_params"])}')
-        try:
-            params = ModelParams.from_dict(header['model_params'])
-        except (TypeError, ValueError, KeyError) as error:
-            raise MapFileError(f'{path}: model_params invalid: {error}') from None
+        params = _header_params(header, path)
         try:
             grid_fields = {key: header['grid'][key] for key in ('period_min', 'period_max', 'step')}
             grid = MapGrid(**grid_fields)
@@ -382,24 +552,22 @@ def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: f
             except (ValueError, OSError, zipfile.BadZipFile, EOFError) as error:
                 raise MapFileError(f'{path}: array {name!r} unreadable: {error}') from None
     problems = []
-    if expected_params is not None:
+    if expected_params is not None and params is not None:
         problems += [f'model parameter {text}'
                      for text in _differences(expected_params.as_dict(), params.as_dict())]
-    for name, expected in (('amplitude', expected_amplitude),
-                           ('nominal_voltage', expected_nominal_voltage)):
-        if expected is not None and not math.isclose(header[name], expected,
-                                                     rel_tol=_RELATIVE_TOLERANCE):
-            problems.append(f'{name}: file {header[name]!r} V, expected {expected!r} V')
+    if expected_amplitude is not None and not math.isclose(header['amplitude'], expected_amplitude,
+                                                           rel_tol=_RELATIVE_TOLERANCE):
+        problems.append(f'amplitude: file {header["amplitude"]!r} V, expected {expected_amplitude!r} V')
     if expected_grid is not None:
         problems += [f'grid {text}' for text in _differences(expected_grid.as_dict(),
                                                              grid.as_dict())]
     if problems:
         raise MapFileError(f'{path}: built for other parameters than expected: '
                            + '; '.join(problems))
+    source = header.get('source', {'kind': SOURCE_MODEL})
     try:
-        return VelocityMap(grid=grid, params=params, amplitude=float(header['amplitude']),
-                           nominal_voltage=float(header['nominal_voltage']), arrays=arrays,
-                           code_version=header['code_version'], created=header['created'])
+        return VelocityMap(grid=grid, params=params, amplitude=float(header['amplitude']), arrays=arrays,
+                           code_version=header['code_version'], created=header['created'], source=source)
     except MapFileError as error:
         raise MapFileError(f'{path}: {error}') from None
     except ValueError as error:
@@ -428,39 +596,37 @@ def _model_source_digest() -> str:
     return digest.hexdigest()
 
 
-def cached_map_path(params, grid: MapGrid, amplitude: float, nominal_voltage: float,
+def cached_map_path(params, grid: MapGrid, amplitude: float,
                     cache_dir: os.PathLike | str | None = None) -> pathlib.Path:
     """The cache file for these inputs (params, grid, amplitude, model source, format version)."""
     key = json.dumps({'format_version': FORMAT_VERSION, 'params': params.as_dict(),
                       'grid': grid.as_dict(), 'amplitude': amplitude,
-                      'nominal_voltage': nominal_voltage, 'model': _model_source_digest()},
+                      'model': _model_source_digest()},
                      sort_keys=True)
     name = 'velocity_map_' + hashlib.sha256(key.encode()).hexdigest()[:16] + '.npz'
     return pathlib.Path(cache_dir or default_cache_dir()) / 'maps' / name
 
 
 def load_or_build_cached(params=None, grid: MapGrid | None = None, *,
-                         amplitude: float = DEFAULT_AMPLITUDE,
-                         nominal_voltage: float = DEFAULT_NOMINAL_VOLTAGE, jobs: int = 1,
+                         amplitude: float = DEFAULT_AMPLITUDE, jobs: int = 1,
                          cache_dir: os.PathLike | str | None = None,
                          log: Callable[[str], None] | None = None
                          ) -> tuple[VelocityMap, pathlib.Path]:
-    """The map for these inputs from the cache, built and cached first when absent or unreadable."""
+    """The model map for these inputs from the cache, built and cached first when absent or unreadable."""
     from capsubot_sim.model import ModelParams
 
     params = ModelParams() if params is None else params
     grid = MapGrid() if grid is None else grid
-    path = cached_map_path(params, grid, amplitude, nominal_voltage, cache_dir)
+    path = cached_map_path(params, grid, amplitude, cache_dir)
     if path.exists():
         try:
-            return load(path, expected_params=params, expected_amplitude=amplitude,
-                        expected_nominal_voltage=nominal_voltage, expected_grid=grid), path
+            return load(path, expected_params=params, expected_amplitude=amplitude, expected_grid=grid), path
         except MapFileError as error:
             if log:
                 log(f'cached map unusable, rebuilding: {error}')
     if log:
-        log(f'building the velocity map ({grid.size} points, {jobs} job(s)) into {path}')
-    velocity_map = build(params, grid, amplitude=amplitude, nominal_voltage=nominal_voltage,
-                         jobs=jobs)
+        engine = 'exact model' if params.closed_form else 'integrator: up to a minute on 2 cores'
+        log(f'building the velocity map ({grid.size} points, {jobs} job(s), {engine}) into {path}')
+    velocity_map = build(params, grid, amplitude=amplitude, jobs=jobs)
     velocity_map.save(path)
     return velocity_map, path

@@ -45,5 +45,5 @@ def small_map(velocity=VELOCITY, energy=ENERGY, converged=CONVERGED,
         'energy_per_metre': np.array(energy, dtype=float),
     }
     return VelocityMap(grid=SMALL_GRID, params=params or ModelParams(), amplitude=amplitude,
-                       nominal_voltage=12.0, arrays=arrays, code_version='test',
+                       arrays=arrays, code_version='test',
                        created='2024-01-01T00:00:00+00:00')

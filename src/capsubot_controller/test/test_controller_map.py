@@ -39,8 +39,7 @@ def test_invalid_grid_is_rejected_naming_the_field(kwargs, field):
 def test_round_trip_keeps_everything(tmp_path):
     original = small_map()
     path = original.save(tmp_path / 'small.npz')
-    loaded = vm.load(path, expected_params=ModelParams(), expected_amplitude=12.0,
-                     expected_nominal_voltage=12.0, expected_grid=SMALL_GRID)
+    loaded = vm.load(path, expected_params=ModelParams(), expected_amplitude=12.0, expected_grid=SMALL_GRID)
     assert loaded.grid == SMALL_GRID and loaded.params == ModelParams()
     assert loaded.amplitude == 12.0 and loaded.nominal_voltage == 12.0
     assert loaded.code_version == 'test' and loaded.created == original.created
@@ -54,8 +53,9 @@ def test_file_is_readable_without_this_package(tmp_path):
     path = small_map().save(tmp_path / 'small.npz')
     with zipfile.ZipFile(path) as archive:
         header = json.loads(archive.read('header.json'))
-    assert header['format'] == 'capsubot.velocity_map' and header['format_version'] == 1
-    assert header['model_params'] == ModelParams().as_dict()
+    assert header['format'] == 'capsubot.velocity_map' and header['format_version'] == 2
+    assert header['model_params'] == ModelParams().as_dict() and header['source'] == {'kind': 'model'}
+    assert header['nominal_voltage'] == 12.0
     assert header['grid'] == {'period_min': 0.02, 'period_max': 0.05, 'step': 0.01, 'points': 10}
     assert header['arrays']['velocity']['unit'] == 'm/s'
     assert header['force'] == pytest.approx(1.25)
@@ -104,8 +104,8 @@ def test_refuses_a_file_that_is_not_a_map(tmp_path):
 
 
 def test_refuses_other_format_or_version(saved, tmp_path):
-    refused(rewrite(saved, tmp_path / 'v2.npz', header=lambda h: {**h, 'format_version': 2}),
-            'format version 2; this code reads version 1')
+    refused(rewrite(saved, tmp_path / 'v3.npz', header=lambda h: {**h, 'format_version': 3}),
+            'format version 3; this code reads versions 1, 2')
     refused(rewrite(saved, tmp_path / 'other.npz', header=lambda h: {**h, 'format': 'bag'}),
             "format is 'bag'")
     broken = tmp_path / 'broken.npz'
@@ -143,7 +143,10 @@ def test_refuses_a_map_built_for_other_parameters(saved):
                       expected_params=ModelParams(mu=0.348, c=300.0))
     assert 'mu: file 0.29, expected 0.348' in message and 'c: file 256.23' in message
     refused(saved, 'amplitude: file 12.0 V, expected 9.0 V', expected_amplitude=9.0)
-    refused(saved, 'nominal_voltage', expected_nominal_voltage=24.0)
+    refused(saved, 'nominal_voltage: file 12.0, expected 24.0',
+            expected_params=ModelParams(nominal_voltage=24.0))
+    refused(saved, 'coil_time_constant: file 0.0, expected 0.002',
+            expected_params=ModelParams(coil_time_constant=0.002))
     refused(saved, 'grid step', expected_grid=vm.MapGrid(0.02, 0.05, 0.005))
     assert len(vm.load(saved, expected_params=ModelParams())) == 10  # the right ones pass
 
@@ -190,3 +193,106 @@ def test_cached_default_is_built_once(tmp_path):
     np.testing.assert_array_equal(first.velocity, second.velocity)
     other, other_path = vm.load_or_build_cached(ModelParams(mu=0.3), grid, cache_dir=tmp_path)
     assert other_path != path and other.params.mu == 0.3
+
+
+def test_reads_a_version_1_file_of_the_ideal_model(saved, tmp_path):
+    def as_version_1(header):
+        old = {key: value for key, value in header.items() if key != 'source'}
+        table1 = {name: header['model_params'][name] for name in ('M', 'm', 'c', 'F0', 'mu', 'g')}
+        return {**old, 'format_version': 1, 'model_params': table1, 'nominal_voltage': 12.0}
+
+    old = rewrite(saved, tmp_path / 'v1.npz', header=as_version_1)
+    loaded = vm.load(old, expected_params=ModelParams(), expected_amplitude=12.0)
+    assert loaded.params == ModelParams() and not loaded.measured
+    np.testing.assert_array_equal(loaded.velocity, small_map().velocity)
+
+
+def test_a_map_of_an_identified_model_holds_its_velocities():
+    from capsubot_sim.model import steady_state_grid
+    model = ModelParams(coil_time_constant=0.002, force_gradient=20.0, mu=0.27)
+    grid = vm.MapGrid(period_min=0.060, period_max=0.061, step=0.001)
+    built = vm.build(model, grid, amplitude=10.0)
+    assert built.params == model and built.source == {'kind': 'model', 'engine': 'integrator'}
+    expected = steady_state_grid(model, built.period, built.duty, amplitude=10.0, max_periods=vm.MAP_MAX_PERIODS)
+    np.testing.assert_array_equal(built.velocity, np.where(expected.converged, expected.velocity, np.nan))
+    assert built.converged.mean() > 0.95
+    assert built.force == pytest.approx(1.25 * 10.0 / 12.0)
+
+
+def _points(period, duty, velocity, amplitude=12.0, uncertainty=None):
+    from capsubot_sim.identify import MeasuredPoints
+    period, duty, velocity = (np.asarray(a, dtype=float) for a in (period, duty, velocity))
+    sigma = np.full(period.size, np.nan) if uncertainty is None else np.asarray(uncertainty, dtype=float)
+    return MeasuredPoints(period, duty, np.full(period.size, amplitude), velocity, sigma,
+                          tuple(f'p{i}' for i in range(period.size)))
+
+
+MEASURED_GRID = vm.MapGrid(period_min=0.05, period_max=0.08, step=0.01)  # periods of 5..8 steps
+
+
+def test_a_measured_duty_sweep_gives_that_period_only(tmp_path):
+    points = _points([0.06] * 4, [0.2, 0.4, 0.6, 0.8], [-0.01, -0.005, 0.005, 0.01])
+    measured = vm.build_measured(points, MEASURED_GRID, sources=['sweep.csv'])
+    assert measured.measured and measured.params is None and measured.force is None
+    at_60 = measured.period_steps == 6
+    known = measured.converged
+    assert np.all(known == (at_60 & (measured.duty >= 0.2 - 1e-12) & (measured.duty <= 0.8 + 1e-12)))
+    # duty 3/6 = 0.5 lies half-way between 0.4 and 0.6
+    half = np.flatnonzero(at_60 & (measured.on_steps == 3))[0]
+    assert measured.velocity[half] == pytest.approx(0.0, abs=1e-15)
+    quarter = np.flatnonzero(at_60 & (measured.on_steps == 2))[0]  # 1/3: between 0.2 and 0.4
+    assert measured.velocity[quarter] == pytest.approx(-0.01 + (1 / 3 - 0.2) / 0.2 * 0.005)
+    assert np.all(np.isnan(measured.velocity[~known]))
+    assert measured.energy_per_metre[quarter] == pytest.approx((1 / 3) / abs(measured.velocity[quarter]))
+    path = measured.save(tmp_path / 'measured.npz')
+    loaded = vm.load(path, expected_params=ModelParams(mu=0.5), expected_amplitude=12.0)  # no model to refuse
+    assert loaded.measured and loaded.source['from'] == ['sweep.csv'] and loaded.source['points'] == 4
+    assert 'along the sweep at T = 0.06 s' in loaded.source['interpolation']
+    header = loaded.header()
+    assert header['model_params'] is None and header['arrays']['energy_per_metre']['unit'].startswith('s/m')
+    with pytest.raises(vm.MapFileError, match='amplitude: file 12.0 V, expected 10.0 V'):
+        vm.load(path, expected_amplitude=10.0)
+
+
+def test_a_measured_period_sweep_and_an_area_of_points():
+    sweep = vm.build_measured(_points([0.05, 0.06, 0.07, 0.08], [0.4] * 4, [0.001, 0.002, 0.004, 0.008]),
+                              MEASURED_GRID)
+    known = sweep.converged
+    # The on-step nearest duty 0.4 at each period: 2/5, 2/6 or 3/6? |k/n - 0.4| <= 1/(2n)
+    assert set(zip(sweep.period_steps[known].tolist(), sweep.on_steps[known].tolist())) == {
+        (5, 2), (6, 2), (7, 3), (8, 3)}
+    area = vm.build_measured(_points([0.05, 0.08, 0.05, 0.08], [0.2, 0.2, 0.8, 0.8], [1.0, 2.0, 3.0, 4.0]),
+                             MEASURED_GRID)
+    inside = (area.duty > 0.2 + 1e-9) & (area.duty < 0.8 - 1e-9)
+    assert np.all(area.converged[inside]) and not np.any(area.converged[(area.duty < 0.2 - 1e-9)])
+    # linear data V = 1 + (T - 0.05) / 0.03 + 2.5 (tau - 0.2) / 0.6 ... is reproduced exactly
+    at = np.flatnonzero((area.period_steps == 6) & (area.on_steps == 3))[0]  # T = 0.06, tau = 0.5
+    assert area.velocity[at] == pytest.approx(1.0 + (0.01 / 0.03) + 2.0 * 0.5, rel=1e-12)
+    assert 'Delaunay' in area.source['interpolation']
+
+
+def test_measured_points_at_several_voltages_or_off_the_grid_are_refused():
+    from capsubot_sim.identify import MeasuredPoints
+    mixed = MeasuredPoints.concatenate([_points([0.06] * 3, [0.2, 0.5, 0.8], [1.0, 0.0, -1.0]),
+                                        _points([0.06] * 3, [0.2, 0.5, 0.8], [2.0, 0.0, -2.0], amplitude=9.0)])
+    with pytest.raises(ValueError, match='several on-voltages \\(9, 12 V\\)'):
+        vm.build_measured(mixed, MEASURED_GRID)
+    assert vm.build_measured(mixed, MEASURED_GRID, amplitude=9.0).amplitude == 9.0
+    with pytest.raises(ValueError, match='no points at 5 V'):
+        vm.build_measured(mixed, MEASURED_GRID, amplitude=5.0)
+    with pytest.raises(ValueError, match='cover no point of the map grid'):
+        vm.build_measured(_points([0.065] * 3, [0.2, 0.5, 0.8], [1.0, 0.0, -1.0]), MEASURED_GRID)
+    with pytest.raises(ValueError, match='neither one period nor one duty'):
+        vm.build_measured(_points([0.05, 0.06, 0.07], [0.2, 0.3, 0.4], [1.0, 2.0, 3.0]), MEASURED_GRID)
+
+
+def test_repeated_points_are_averaged_by_their_uncertainties():
+    points = _points([0.06] * 4, [0.2, 0.2, 0.5, 0.8], [1.0, 2.0, 0.0, -1.0], uncertainty=[1.0, 0.5, 1.0, 1.0])
+    measured = vm.build_measured(points, MEASURED_GRID)
+    at = np.flatnonzero((measured.period_steps == 6) & (measured.on_steps == 3))[0]
+    assert measured.source['points'] == 3
+    assert measured.velocity[at] == pytest.approx(0.0)
+    low = vm.build_measured(points.subset([0, 1, 2, 3]), vm.MapGrid(0.06, 0.06, 0.01))
+    # duty 1/6 lies below 0.2: unknown; 2/6 between 0.2 (weighted mean 1.8) and 0.5 (0.0)
+    index = np.flatnonzero(low.on_steps == 2)[0]
+    assert low.velocity[index] == pytest.approx(1.8 + (1 / 3 - 0.2) / 0.3 * (0.0 - 1.8))
