@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from capsubot_sim.model import ModelParams, steady_state
+from capsubot_sim.model import ModelParams, save_model_file, steady_state
 
 
 def capsubot(*args, timeout=120):
@@ -46,6 +46,8 @@ def test_velocity_text_and_amplitude_force():
     (['--period', '-0.05', '--duty', '0.3'], '--period'),
     (['--period', '0', '--duty', '0.3'], '--period'),
     (['--period', '0.05', '--duty', '0.3', '--amplitude-force', '-1'], '--amplitude-force'),
+    (['--period', '1e6', '--duty', '0.3'], '--period: must lie in (0, 90.7828] s (1000 natural periods'),
+    (['--period', '0.05', '--duty', '0.3', '--amplitude', '12', '--amplitude-force', '1'], '--amplitude-force'),
 ])
 def test_velocity_rejects_invalid_input_naming_the_argument(args, named):
     run = capsubot('velocity', *args, '--json')
@@ -54,9 +56,30 @@ def test_velocity_rejects_invalid_input_naming_the_argument(args, named):
     assert run.stdout == ''
 
 
+def test_velocity_of_a_model_file_and_its_errors(tmp_path):
+    model = ModelParams(coil_time_constant=0.002, force_gradient=15.0, nominal_voltage=24.0)
+    path = save_model_file(tmp_path / 'robot.yaml', model)
+    run = capsubot('velocity', '--period', '0.08', '--duty', '0.35', '--model', str(path), '--amplitude', '18',
+                   '--json')
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    expected = steady_state(model, 0.08, 0.35, amplitude=18.0)
+    assert result['velocity_mps'] == pytest.approx(expected.velocity, rel=1e-12)
+    assert result['amplitude_v'] == 18.0 and result['model'] == model.as_dict()
+    assert result['amplitude_force'] == pytest.approx(1.25 * 0.75)
+    run = capsubot('velocity', '--period', '0.08', '--duty', '0.35', '--model', str(path), '--amplitude-force', '1')
+    assert run.returncode == 2 and 'give the on-voltage with --amplitude' in run.stderr
+    (tmp_path / 'bad.yaml').write_text('model:\n  mu: -1\n')
+    run = capsubot('velocity', '--period', '0.08', '--duty', '0.35', '--model', str(tmp_path / 'bad.yaml'))
+    assert run.returncode == 2 and 'model.mu must be finite and >= 0' in run.stderr
+
+
 def test_paper_reproduction_writes_plots_tables_and_summary(tmp_path):
     out = tmp_path / 'paper'
-    run = capsubot('paper', '--out', str(out))
+    # The overlaid model: the paper's with a lagging coil and a force that grows as the core is pulled in.
+    overlay = save_model_file(tmp_path / 'prototype.yaml',
+                              ModelParams(coil_time_constant=0.003, force_gradient=30.0, mu=0.25))
+    run = capsubot('paper', '--out', str(out), '--model', str(overlay))
     assert run.returncode == 0, run.stdout + run.stderr
     for name in ('fig2.png', 'fig3.png'):
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
@@ -76,3 +99,10 @@ def test_paper_reproduction_writes_plots_tables_and_summary(tmp_path):
     residual_line = next(line for line in summary.splitlines() if 'max |V(tau) + V(1 - tau)|' in line)
     assert float(residual_line.rsplit('=', 1)[1]) < 1e-9
     assert not math.isnan(float(residual_line.rsplit('=', 1)[1]))
+    # The overlay: its curves in the CSVs, its extremes and sign changes beside the measurements.
+    assert 'V_model_dimensionless_omegaT_1.10x2pi' in rows[0]
+    assert {'V_model_dimensionless_duty_0.3', 'V_model_dimensionless_duty_0.7'} <= set(fig3[0])
+    model_row = float(row['V_model_dimensionless_omegaT_0.66x2pi'])
+    assert math.isfinite(model_row) and model_row != float(row['V_dimensionless_omegaT_0.66x2pi'])
+    assert '## Overlay: prototype' in summary and '| 1.10 |' in summary and '+0.104' in summary
+    assert '| 0.3 |' in summary and '| 0.82 |' in summary
