@@ -1,27 +1,78 @@
-"""Benchmark: building the full default velocity map (issue 5), jobs = 1 vs jobs = 2.
+"""Benchmark: building the full default velocity map (issue 5), jobs = 1 vs jobs = 2, and the map of an
+electromechanical model (issue 12) against solve_ivp.
 
 The default grid: periods 20..200 ms on the 1 ms step, every whole number of
-on-steps (19,729 points), Table 1, 12 V. The map build is
+on-steps (19,729 points), 12 V. The map build is
 capsubot_controller.velocity_map.build (steady_state_grid plus the per-point
-energy per metre and the file's arrays). jobs = 1 is the baseline of the same
-run; the goal is < 10 s on this 2-core machine. Also times writing and reading
-the map file and one choice (VelocityChooser.choose) on the loaded map.
+energy per metre and the file's arrays).
+
+* Table 1 (exact model): jobs = 1 is the baseline of the same run; the goal
+  is < 10 s on this 2-core machine.
+* An identified-like model with coil lag and a force gradient (the
+  integrator), jobs = 2: goal <= 60 s. The baseline of the same run: scipy
+  solve_ivp with events (capsubot_sim.model.reference, period iteration from
+  rest, rtol 1e-9) timed on SAMPLE grid points and extrapolated to the grid;
+  the map's V at those points is compared with it.
+
+Also times writing and reading the map file and one choice
+(VelocityChooser.choose) on the loaded map. Wall and CPU seconds are both
+reported (other jobs on the 2 cores stretch the wall clock).
 
 Run: source env.sh && python bench/bench_map.py
 Writes bench/results/map.json and prints a table.
 """
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
+import time
+
+import numpy as np
 
 from _common import format_table, time_call, write_results
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
+from capsubot_sim.model import ModelParams
+from capsubot_sim.model.reference import reference_steady_state
 
 GOAL_S = 10.0
+GOAL_EXTENDED_S = 60.0
 JOBS = (1, 2)
 CHOICES = 2000
+EXTENDED = ModelParams(mu=0.26, F0=1.38, coil_time_constant=0.0025, force_gradient=25.0)
+SAMPLE = 4  # grid points timed with solve_ivp
+
+
+def cpu_time() -> float:
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
+
+
+def extended_map(grid: vm.MapGrid) -> dict:
+    """The integrator's map (jobs 2) against solve_ivp on SAMPLE points of the same grid."""
+    vm.build(EXTENDED, vm.MapGrid(0.05, 0.052, 0.001))  # load the integrator's kernels
+    wall, cpu = time.perf_counter(), cpu_time()
+    built = vm.build(EXTENDED, grid, jobs=2)
+    wall, cpu = time.perf_counter() - wall, cpu_time() - cpu
+    rng = np.random.default_rng(5)
+    candidates = np.flatnonzero(built.converged & (built.duty > 0.15) & (built.duty < 0.85))
+    sample = rng.choice(candidates, SAMPLE, replace=False)
+    baseline_s, errors = [], []
+    for index in sample:
+        start = time.perf_counter()
+        reference = reference_steady_state(EXTENDED, float(built.period[index]), float(built.duty[index]))
+        baseline_s.append(time.perf_counter() - start)
+        errors.append(abs(built.velocity[index] - reference.velocity) / abs(reference.velocity))
+    per_point = float(np.mean(baseline_s))
+    return {'model': EXTENDED.as_dict(), 'points': len(built), 'converged': int(built.converged.sum()),
+            'jobs': 2, 'build_s': wall, 'cpu_s': cpu, 'goal_s': GOAL_EXTENDED_S,
+            'meets_goal': wall <= GOAL_EXTENDED_S,
+            'baseline': 'solve_ivp DOP853 rtol 1e-9 with events, period iteration from rest',
+            'baseline_sample_points': [[float(built.period[i]), float(built.duty[i])] for i in sample],
+            'baseline_s_per_point': per_point, 'baseline_estimate_s': per_point * len(built),
+            'speedup_over_baseline': per_point * len(built) / wall,
+            'max_rel_dv_map_vs_baseline': float(max(errors))}
 
 
 def main() -> int:
@@ -46,20 +97,29 @@ def main() -> int:
     chooser = VelocityChooser(loaded)
     speeds = [(-1) ** i * 0.02 * (i % 97) / 97 + 1e-5 for i in range(CHOICES)]
     choose_s, _ = time_call(lambda: [chooser.choose(v) for v in speeds])
+    extended = extended_map(grid)
+    rows.append(['2 (coil lag, gradient)', extended['points'], extended['converged'], extended['build_s'],
+                 extended['points'] / extended['build_s'],
+                 f"{'yes' if extended['meets_goal'] else 'no'} (<= {GOAL_EXTENDED_S:g} s)"])
     print(format_table(['jobs', 'points', 'converged', 'build s', 'points/s', f'< {GOAL_S:g} s'],
                        rows))
     print(f'speed-up jobs 2 / jobs 1: {speedup:.2f}x; file {size / 1e3:.0f} kB, save '
           f'{save_s * 1e3:.0f} ms, load {load_s * 1e3:.0f} ms; choose '
           f'{choose_s / CHOICES * 1e6:.0f} us per command')
+    print(f"electromechanical model: {extended['build_s']:.1f} s wall, {extended['cpu_s']:.1f} s CPU; solve_ivp "
+          f"with events {extended['baseline_s_per_point']:.2f} s per point, {extended['baseline_estimate_s'] / 3600:.1f} h "
+          f"for the grid ({extended['speedup_over_baseline']:.0f}x); largest |dV|/V at the sampled points "
+          f"{extended['max_rel_dv_map_vs_baseline']:.1e}")
     path = write_results('map', {
         'grid': {**grid.as_dict(), 'points': grid.size},
         'runs': records,
         'speedup_jobs2_over_jobs1': speedup,
         'file_bytes': size, 'save_s': save_s, 'load_s': load_s,
         'choose_s_per_command': choose_s / CHOICES,
+        'electromechanical': extended,
     })
     print(f'wrote {path}')
-    return 0
+    return 0 if extended['meets_goal'] else 1
 
 
 if __name__ == '__main__':

@@ -88,6 +88,7 @@ def launched_nodes(launch_file, values, monkeypatch):
 @pytest.mark.parametrize('launch_file, backend, overrides', [
     ('sim.launch.py', 'sim', {'sim_time': 'true', 'real_time_factor': '0', 'record': '/tmp/b'}),
     ('sim.launch.py', 'sim', {'closed_loop': 'true'}),
+    ('sim.launch.py', 'sim', {'model': '/tmp/robot.yaml'}),
     ('supply.launch.py', 'scpi', {'resource': 'TCPIP::127.0.0.1::5025::SOCKET'}),
 ])
 def test_launch_file_lists_the_nodes_and_parameters_of_capsubot_up(

@@ -26,6 +26,9 @@ def add_subcommands(subparsers) -> None:
     up.add_argument('--map', dest='map_file', default='', metavar='FILE',
                     help='velocity map for the controller (default: the controller builds '
                          'and caches one)')
+    up.add_argument('--model', dest='model_file', default='', metavar='FILE',
+                    help='model file of the robot (capsubot identify --out): model_file of the '
+                         'controller, and of the simulator with the sim backend')
     up.add_argument('--closed-loop', action='store_true', default=None,
                     help='correct the map with the velocity measured from tracking '
                          '(default: the parameter files\' closed_loop)')
@@ -81,7 +84,7 @@ def _run_up(args: argparse.Namespace) -> int:
         options = UpOptions(backend=args.backend, resource=args.resource,
                             params_file=args.params, record=args.record, sim_time=args.sim_time,
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
-                            closed_loop=args.closed_loop)
+                            closed_loop=args.closed_loop, model_file=args.model_file)
     except ValueError as error:
         raise SystemExit(f'capsubot up: error: {error}') from None
     return up.run(options)

@@ -16,6 +16,7 @@ LAUNCH_ARGUMENTS = {
     'sim_time': ('false', 'simulated time: the simulator publishes /clock (sim backend only)'),
     'real_time_factor': ('1.0', 'simulated seconds per wall second, 0 = as fast as possible'),
     'map': ('', 'velocity map file for the controller'),
+    'model': ('', 'model file of the robot (controller, and simulator with the sim backend)'),
     'closed_loop': ('', 'true/false: closed-loop velocity control from tracking (empty: the '
                         'parameter files decide)'),
 }
@@ -42,7 +43,7 @@ def options_from_arguments(backend: str, values: dict[str, str]) -> UpOptions:
     return UpOptions(backend=backend, resource=values['resource'],
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
-                     map_file=values['map'], closed_loop=flag('closed_loop'))
+                     map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'])
 
 
 def node_actions(specs: list[NodeSpec]) -> list:

@@ -25,6 +25,7 @@ class UpOptions:
     real_time_factor: float = 1.0
     map_file: str = ''
     closed_loop: bool | None = None
+    model_file: str = ''
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -73,7 +74,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     the options imply: the time mode (use_sim_time, publish_clock,
     real_time_factor) and the backend, which must agree across the nodes,
     the driver's autostart (off: `capsubot up` activates it), and
-    closed_loop, map_file and resource only where the options give them.
+    closed_loop, map_file, model_file (controller, and simulator with the
+    sim backend) and resource only where the options give them.
     """
     def files(node_file: str) -> tuple[str, ...]:
         chosen = [str(config_dir / node_file)]
@@ -86,10 +88,11 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.record:
         specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml'),
                               {**sim_time, 'output': str(pathlib.Path(options.record).resolve())}))
+    model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
     if options.backend == 'sim':
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml'),
                               {'publish_clock': options.sim_time,
-                               'real_time_factor': float(options.real_time_factor)},
+                               'real_time_factor': float(options.real_time_factor), **model},
                               ready_subscription='/capsubot/schedule'))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:
@@ -101,7 +104,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         driver['resource'] = options.resource
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml'),
                           driver, lifecycle=True))
-    controller = dict(sim_time)
+    controller = {**sim_time, **model}
     if options.closed_loop is not None:
         controller['closed_loop'] = options.closed_loop
     if options.map_file:

@@ -58,3 +58,15 @@ def test_ros_arguments_render_booleans_and_floats_for_the_command_line():
     assert args[:3] == ['--ros-args', '-r', '__node:=sim_node']
     assert '--params-file' in args and '/cfg/sim.yaml' in args
     assert 'publish_clock:=true' in args and 'real_time_factor:=5.0' in args
+
+
+def test_a_model_file_goes_to_the_controller_and_the_simulator(tmp_path):
+    model = tmp_path / 'robot.yaml'
+    specs = {spec.name: spec for spec in plan(UpOptions(model_file=str(model)), CONFIG)}
+    assert specs['controller_node'].parameters['model_file'] == str(model.resolve())
+    assert specs['sim_node'].parameters['model_file'] == str(model.resolve())
+    assert 'model_file' not in specs['driver_node'].parameters
+    supply = {spec.name: spec for spec in plan(UpOptions(backend='scpi', resource='TCPIP::h::5025::SOCKET',
+                                                         model_file=str(model)), CONFIG)}
+    assert 'sim_node' not in supply and supply['controller_node'].parameters['model_file'] == str(model.resolve())
+    assert 'model_file' not in plan(UpOptions(), CONFIG)[-1].parameters
