@@ -106,9 +106,10 @@ def main() -> int:
     print(f'speed-up jobs 2 / jobs 1: {speedup:.2f}x; file {size / 1e3:.0f} kB, save '
           f'{save_s * 1e3:.0f} ms, load {load_s * 1e3:.0f} ms; choose '
           f'{choose_s / CHOICES * 1e6:.0f} us per command')
-    print(f"electromechanical model: {extended['build_s']:.1f} s wall, {extended['cpu_s']:.1f} s CPU; solve_ivp "
-          f"with events {extended['baseline_s_per_point']:.2f} s per point, {extended['baseline_estimate_s'] / 3600:.1f} h "
-          f"for the grid ({extended['speedup_over_baseline']:.0f}x); largest |dV|/V at the sampled points "
+    print(f"electromechanical model: {extended['build_s']:.1f} s wall, {extended['cpu_s']:.1f} s CPU; "
+          f"solve_ivp with events {extended['baseline_s_per_point']:.2f} s per point, "
+          f"{extended['baseline_estimate_s'] / 3600:.1f} h for the grid "
+          f"({extended['speedup_over_baseline']:.0f}x); largest |dV|/V at the sampled points "
           f"{extended['max_rel_dv_map_vs_baseline']:.1e}")
     path = write_results('map', {
         'grid': {**grid.as_dict(), 'points': grid.size},

@@ -2,9 +2,10 @@
 
 It is one module on purpose: numba's cache of a function is invalidated by
 a change of its own source file only, so a kernel split over files could
-run a stale copy of a changed callee. Everything in capsubot_sim.model (propagation, sampling, the Poincare map,
-steady states, grids) runs through these numba functions; the public modules
-are thin wrappers that validate input and build result objects.
+run a stale copy of a changed callee. Everything in capsubot_sim.model
+(propagation, sampling, the Poincare map, steady states, grids) runs through
+these numba functions; the public modules are thin wrappers that validate
+input and build result objects.
 
 Two engines. The closed form, where the force Fe is a function of time
 alone (no coil lag, no force gradient), is exact; the integrator (the

@@ -385,12 +385,12 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
     The drive (amplitude V, or force N for closed-form models) and
-    steps_per_period as for steady_state. start_orbits (n x 3: x_dot m/s, xi
+    steps_per_period as for steady_state. Points are solved in order of
+    period then duty, each starting from a neighbour's orbit (from rest when
+    there is none or that fails), or from start_orbits (n x 3: x_dot m/s, xi
     m, xi_dot m/s per point, e.g. GridResult.orbit of a nearby model; NaN
-    rows: none) start Newton there instead of at a neighbour. Points are solved in order of period then duty, each starting from a
-    neighbour's orbit (from rest when there is none or that fails). jobs > 1
-    splits the points over that many processes. progress(n_done) is called
-    as batches of points finish.
+    rows: none) when given. jobs > 1 splits the points over that many
+    processes. progress(n_done) is called as batches of points finish.
     """
     period_array = np.ascontiguousarray(periods, dtype=np.float64)
     duty_array = np.ascontiguousarray(duties, dtype=np.float64)
