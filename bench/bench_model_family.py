@@ -9,7 +9,8 @@
 2. Identification of 4 parameters (mu, F0, coil_time_constant,
    force_gradient) from 60 synthetic points (the design and 1 % noise of
    the acceptance test), jobs = 2; goal <= 60 s. The baseline of the same run
-   is one evaluation of the model at all 60 points (the fit's unit of work).
+   is one evaluation of the model at all 60 points from rest (the fit's unit
+   of work, which it does warm-started from the previous evaluation).
 
 Run: source env.sh && python bench/bench_model_family.py
 Writes bench/results/model_family.json and prints a table.
@@ -92,13 +93,13 @@ def identification_record():
     sigma = 0.01 * np.maximum(np.abs(velocity), 0.1 * np.abs(velocity).max())
     points = MeasuredPoints(period, duty, blank.amplitude, velocity + sigma * rng.standard_normal(period.size),
                             sigma, blank.origin)
-    evaluation_s, _, _ = timed(lambda: predict(ModelParams(), points))
+    evaluation_s, _, _ = timed(lambda: predict(HIDDEN, points))  # from rest, without the fit's warm starts
     wall, cpu, result = timed(lambda: identify(points, FIT, ModelParams(), jobs=2))
     errors = {name: (result.values[name] - getattr(HIDDEN, name)) / getattr(HIDDEN, name) for name in FIT}
     return {
         'points': len(points), 'parameters': list(FIT), 'jobs': 2, 'wall_s': wall, 'cpu_s': cpu,
         'goal_s': GOAL_IDENTIFY_S, 'meets_goal': wall <= GOAL_IDENTIFY_S, 'model_evaluations': result.evaluations,
-        'one_evaluation_from_table1_s': evaluation_s, 'relative_errors': errors,
+        'one_cold_evaluation_s': evaluation_s, 'relative_errors': errors,
         'ci95': {name: list(result.ci95[name]) for name in FIT}, 'not_identifiable': result.not_identifiable,
         'chi2_reduced': result.chi2_reduced,
     }
@@ -120,7 +121,7 @@ def main() -> int:
     print(f"identification of {len(FIT)} parameters from {identification['points']} points, jobs 2: "
           f"{identification['wall_s']:.1f} s wall, {identification['cpu_s']:.1f} s CPU, "
           f"{identification['model_evaluations']} evaluations of all points (one: "
-          f"{identification['one_evaluation_from_table1_s']:.2f} s); goal <= {GOAL_IDENTIFY_S:g} s: "
+          f"{identification['one_cold_evaluation_s']:.2f} s from rest); goal <= {GOAL_IDENTIFY_S:g} s: "
           f"{'yes' if identification['meets_goal'] else 'NO'}; errors {errors}")
     path = write_results('model_family', {
         'model': HIDDEN.as_dict(),

@@ -58,10 +58,14 @@ HEADER_MEMBER = 'header.json'
 SOURCE_MODEL, SOURCE_MEASURED = 'model', 'measured'
 #: Unit of the cost array of each source.
 COST_UNIT = {SOURCE_MODEL: 'J/m', SOURCE_MEASURED: 's/m (on-time per metre)'}
-#: Periods a map point's steady state may take: a motion that settles only
-#: later (a minute at 0.1 s) is of no use to the controller; the ideal model's
-#: default map needs at most 171.
-MAP_MAX_PERIODS = 600
+#: Periods a map point's steady state may take, and no second try from rest
+#: when the warm start from a neighbour fails: a motion that settles only
+#: later (half a minute at 0.1 s), or not near its neighbours' orbits, is of
+#: no use to the controller. The ideal model's default map needs at most 171
+#: periods and no retry (the same map, bit for bit, as with the defaults of
+#: steady_state_grid); for an electromechanical model it halves the cost of
+#: the points around a resonance that a force gradient excites.
+MAP_MAX_PERIODS = 300
 
 #: Per-point arrays stored in the file: name -> (numpy dtype kind, unit of a model map).
 ARRAYS: Mapping[str, tuple[str, str]] = {
@@ -334,7 +338,7 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     period = period_steps * grid.step
     duty = on_steps / period_steps
     result = steady_state_grid(params, period, duty, amplitude=amplitude, jobs=jobs, progress=progress,
-                               max_periods=MAP_MAX_PERIODS)
+                               max_periods=MAP_MAX_PERIODS, retry_from_rest=False)
     converged = np.asarray(result.converged, dtype=bool).reshape(-1)
     velocity = np.asarray(result.velocity, dtype=np.float64).reshape(-1)
     arrays = {

@@ -171,6 +171,14 @@ def test_build_with_the_model_is_antisymmetric_and_consistent():
     assert np.all(np.isnan(built.velocity[~built.converged]))
 
 
+def test_the_ideal_map_holds_the_velocities_of_the_library_defaults():
+    from capsubot_sim.model import steady_state_grid
+    built = vm.build(grid=vm.MapGrid(period_min=0.085, period_max=0.095, step=0.001))  # around resonance
+    expected = steady_state_grid(ModelParams(), built.period, built.duty, amplitude=12.0)
+    assert expected.converged.all()
+    np.testing.assert_array_equal(built.velocity, expected.velocity)
+
+
 def test_amplitude_scales_the_force():
     grid = vm.MapGrid(period_min=0.100, period_max=0.100, step=0.010)
     full = vm.build(grid=grid, amplitude=12.0)
@@ -213,7 +221,8 @@ def test_a_map_of_an_identified_model_holds_its_velocities():
     grid = vm.MapGrid(period_min=0.060, period_max=0.061, step=0.001)
     built = vm.build(model, grid, amplitude=10.0)
     assert built.params == model and built.source == {'kind': 'model', 'engine': 'integrator'}
-    expected = steady_state_grid(model, built.period, built.duty, amplitude=10.0, max_periods=vm.MAP_MAX_PERIODS)
+    expected = steady_state_grid(model, built.period, built.duty, amplitude=10.0, max_periods=vm.MAP_MAX_PERIODS,
+                                 retry_from_rest=False)
     np.testing.assert_array_equal(built.velocity, np.where(expected.converged, expected.velocity, np.nan))
     assert built.converged.mean() > 0.95
     assert built.force == pytest.approx(1.25 * 10.0 / 12.0)

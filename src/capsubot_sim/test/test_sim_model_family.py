@@ -203,6 +203,8 @@ def test_force_driven_calls_refuse_a_model_whose_force_depends_on_the_motion():
         steady_state(IDEAL, 0.05, 0.3, force=1.0, amplitude=12.0)
     with pytest.raises(ValueError, match='steps_per_period must be finite and >= 8'):
         steady_state(EXTENDED, 0.05, 0.3, steps_per_period=2)
+    with pytest.raises(ValueError, match=r'voltages must be finite \(V\)'):
+        propagate_voltages(EXTENDED, CapsuleState(), [math.nan], [0.01])
 
 
 def test_the_simulator_runs_the_extended_model_at_its_steady_state_velocity():

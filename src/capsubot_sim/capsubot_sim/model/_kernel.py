@@ -1174,13 +1174,14 @@ def reference_force(k, amplitude):
 
 
 @njit(cache=True)
-def steady_grid(k, periods, duties, amplitude, warm_from, n_pre_cold, tol, max_periods,
+def steady_grid(k, periods, duties, amplitude, warm_from, n_pre_cold, tol, max_periods, retry_cold,
                 velocity, residual, method, n_periods, multiplier, acc, orbit):
     """Steady states of PWM points (periods s, duties) in the given order.
 
     amplitude: the force while on (N), or with the integrator engine the drive u.
     warm_from[i] is the index of an earlier point whose orbit starts point i,
-    or -1 to start from rest with n_pre_cold plain periods first.
+    or -1 to start from rest with n_pre_cold plain periods first; a warm
+    start that fails is retried from rest when retry_cold is true.
     """
     forces = np.empty(2)
     durations = np.empty(2)
@@ -1206,7 +1207,7 @@ def steady_grid(k, periods, duties, amplitude, warm_from, n_pre_cold, tol, max_p
             n_pre = n_pre_cold
         vel, res, meth, count, mult = steady_orbit(k, forces, durations, periods[i], scales, s0, n_pre,
                                                    tol, max_periods, s_out, acc_i)
-        if meth != METHOD_NEWTON and meth != METHOD_ITERATION and src >= 0:
+        if meth != METHOD_NEWTON and meth != METHOD_ITERATION and src >= 0 and retry_cold:
             # The warm start failed: retry from rest.
             s0[:] = 0.0
             vel, res, meth, count2, mult = steady_orbit(k, forces, durations, periods[i], scales, s0,

@@ -87,20 +87,20 @@ class Samples:
         return len(self.t)
 
 
-def _as_pieces(forces: Sequence[float] | np.ndarray,
-               durations: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validated float64 arrays of piece forces (N) and durations (s)."""
+def _as_pieces(forces: Sequence[float] | np.ndarray, durations: Sequence[float] | np.ndarray,
+               name: str = 'forces', unit: str = 'N') -> tuple[np.ndarray, np.ndarray]:
+    """Validated float64 arrays of the pieces' values (forces N, or `name` in `unit`) and durations (s)."""
     force_array = np.ascontiguousarray(forces, dtype=np.float64)
     duration_array = np.ascontiguousarray(durations, dtype=np.float64)
     if force_array.ndim != 1 or duration_array.ndim != 1:
-        raise ValueError('forces and durations must be 1-D sequences')
+        raise ValueError(f'{name} and durations must be 1-D sequences')
     if force_array.shape != duration_array.shape:
-        raise ValueError('forces and durations must have the same length, '
+        raise ValueError(f'{name} and durations must have the same length, '
                          f'got {force_array.size} and {duration_array.size}')
     if force_array.size:
         # A sum is finite only if every term is (short of overflow near 1e308).
         if not math.isfinite(force_array.sum()):
-            raise ValueError('forces must be finite (N)')
+            raise ValueError(f'{name} must be finite ({unit})')
         if not (math.isfinite(duration_array.sum()) and duration_array.min() >= 0.0):
             raise ValueError('durations must be finite and >= 0 s')
     return force_array, duration_array
@@ -209,7 +209,7 @@ def propagate_voltages(params: ModelParams, state: CapsuleState, voltages, durat
     Closed-form models are solved exactly; otherwise by the integrator
     (steps_per_period: its accuracy, default 60; see model._kernel).
     """
-    voltage_array, duration_array = _as_pieces(voltages, durations)
+    voltage_array, duration_array = _as_pieces(voltages, durations, 'voltages', 'V')
     total = float(duration_array.sum())
     drives = voltage_array / params.nominal_voltage
     if params.closed_form:

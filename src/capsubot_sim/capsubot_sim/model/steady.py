@@ -351,8 +351,8 @@ def _warm_order(periods: np.ndarray, duties: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, amplitude: float,
-                warm: np.ndarray, tol: float, max_periods: int,
-                seeds: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                warm: np.ndarray, tol: float, max_periods: int, seeds: np.ndarray | None = None,
+                retry_from_rest: bool = True) -> tuple[np.ndarray, ...]:
     """Steady states of a chunk; seeds (n x 3, scaled orbits, NaN rows: none) start points from there.
 
     A seeded point warm-starts from itself: the kernel reads orbit[i] (the
@@ -372,7 +372,7 @@ def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, 
         method[seeded] = _kernel.METHOD_NEWTON
         warm = np.where(seeded, np.arange(n), warm)
     _kernel.steady_grid(constants, periods, duties, amplitude, warm, COLD_START_PERIODS, tol, max_periods,
-                        velocity, residual, method, n_periods, multiplier, acc, orbit)
+                        retry_from_rest, velocity, residual, method, n_periods, multiplier, acc, orbit)
     return velocity, residual, method, n_periods, multiplier, acc, orbit
 
 
@@ -381,7 +381,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
                       max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
                       progress: Callable[[int], None] | None = None,
                       steps_per_period: float | None = None,
-                      start_orbits: np.ndarray | None = None) -> GridResult:
+                      start_orbits: np.ndarray | None = None, retry_from_rest: bool = True) -> GridResult:
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
     The drive (amplitude V, or force N for closed-form models) and
@@ -389,8 +389,11 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     period then duty, each starting from a neighbour's orbit (from rest when
     there is none or that fails), or from start_orbits (n x 3: x_dot m/s, xi
     m, xi_dot m/s per point, e.g. GridResult.orbit of a nearby model; NaN
-    rows: none) when given. jobs > 1 splits the points over that many
-    processes. progress(n_done) is called as batches of points finish.
+    rows: none) when given. A point whose warm start fails is solved again
+    from rest unless retry_from_rest is false (its cost doubles; where the
+    motion does not settle near a neighbour's orbit, e.g. around a
+    resonance, it rarely settles from rest). jobs > 1 splits the points over
+    that many processes. progress(n_done) is called as batches of points finish.
     """
     period_array = np.ascontiguousarray(periods, dtype=np.float64)
     duty_array = np.ascontiguousarray(duties, dtype=np.float64)
@@ -426,7 +429,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         local_warm = warm[a:b] - a
         local_warm[local_warm < 0] = -1
         return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods,
-                None if seeds is None else seeds[a:b])
+                None if seeds is None else seeds[a:b], bool(retry_from_rest))
 
     results: dict[int, tuple[np.ndarray, ...]] = {}
     done = 0
