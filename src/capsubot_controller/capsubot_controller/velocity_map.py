@@ -12,9 +12,10 @@ Two sources (`VelocityMap.source`, recorded in the file):
 
 * a model (`build`): V is the steady state of `capsubot_sim.model` for the
   map's ModelParams (the ideal model of the paper or an identified one, e.g.
-  with coil lag), `converged` says whether the periodic orbit was found, and
-  the cost is the energy per metre (J/m: solenoid work per period over
-  |distance per period|);
+  with coil lag), `converged` says whether the periodic orbit was found (and,
+  with a force gradient, lies where the force law holds: force_gradient * xi
+  > -1 over it), and the cost is the energy per metre (J/m: solenoid work
+  per period over |distance per period|);
 * measurements (`build_measured`): V interpolated linearly between measured
   points (a table or recorded sweeps) where no model fits, known only inside
   what the points cover, and the cost the on-time per metre (s/m: duty /
@@ -340,6 +341,12 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     result = steady_state_grid(params, period, duty, amplitude=amplitude, jobs=jobs, progress=progress,
                                max_periods=MAP_MAX_PERIODS, retry_from_rest=False)
     converged = np.asarray(result.converged, dtype=bool).reshape(-1)
+    # An orbit over which force_gradient * xi reaches -1 lies where the force law reverses the
+    # force: outside what the model describes (e.g. metres of core travel at a parametric
+    # resonance). Such points are kept as unknown, never chosen.
+    excursion = np.abs(params.force_gradient) * np.nan_to_num(result.max_core_excursion, nan=0.0)
+    outside = converged & (excursion >= 1.0)
+    converged = converged & ~outside
     velocity = np.asarray(result.velocity, dtype=np.float64).reshape(-1)
     arrays = {
         'period_steps': period_steps,
@@ -355,6 +362,8 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
             np.asarray(result.distance, dtype=np.float64).reshape(-1), converged),
     }
     source = {'kind': SOURCE_MODEL, 'engine': 'closed form' if params.closed_form else 'integrator'}
+    if params.force_gradient != 0.0:
+        source['outside_force_law'] = int(np.count_nonzero(outside))
     return VelocityMap(grid=grid, params=params, amplitude=amplitude, arrays=arrays,
                        code_version=code_version(), created=_now(), source=source)
 

@@ -220,7 +220,7 @@ def test_a_map_of_an_identified_model_holds_its_velocities():
     model = ModelParams(coil_time_constant=0.002, force_gradient=20.0, mu=0.27)
     grid = vm.MapGrid(period_min=0.060, period_max=0.061, step=0.001)
     built = vm.build(model, grid, amplitude=10.0)
-    assert built.params == model and built.source == {'kind': 'model', 'engine': 'integrator'}
+    assert built.params == model and built.source == {'kind': 'model', 'engine': 'integrator', 'outside_force_law': 0}
     expected = steady_state_grid(model, built.period, built.duty, amplitude=10.0, max_periods=vm.MAP_MAX_PERIODS,
                                  retry_from_rest=False)
     np.testing.assert_array_equal(built.velocity, np.where(expected.converged, expected.velocity, np.nan))
@@ -305,3 +305,13 @@ def test_repeated_points_are_averaged_by_their_uncertainties():
     # duty 1/6 lies below 0.2: unknown; 2/6 between 0.2 (weighted mean 1.8) and 0.5 (0.0)
     index = np.flatnonzero(low.on_steps == 2)[0]
     assert low.velocity[index] == pytest.approx(1.8 + (1 / 3 - 0.2) / 0.3 * (0.0 - 1.8))
+
+
+def test_orbits_beyond_the_force_law_are_not_map_points():
+    # At this parametric resonance of the prototype-like model an orbit with metres of core travel
+    # converges (V ~ 2 m/s): the force law, 1 + force_gradient * xi, has long turned negative there.
+    model = ModelParams(mu=0.26, F0=1.38, coil_time_constant=0.0025, force_gradient=25.0)
+    built = vm.build(model, vm.MapGrid(period_min=0.185, period_max=0.185, step=0.001))
+    assert built.source['outside_force_law'] >= 1
+    assert np.nanmax(np.abs(built.velocity)) < 0.2
+    assert not built.converged[built.on_steps == 49][0]  # duty 49/185 = 0.265, the 2 m/s orbit

@@ -293,8 +293,11 @@ class Identification:
         if self.unconverged_points:
             lines.append(f'  warning: the fitted model has no steady state at {self.unconverged_points} point(s)')
         if self.not_identifiable:
-            lines.append('  the data do not determine ' + ', '.join(self.not_identifiable) + ': leave it out of '
-                         '--fit (it keeps its starting value) or add measurements that depend on it')
+            several = len(self.not_identifiable) > 1
+            lines.append('  the data do not determine ' + ', '.join(self.not_identifiable)
+                         + (': leave them out of --fit (they keep their starting values)' if several else
+                            ': leave it out of --fit (it keeps its starting value)')
+                         + ' or add measurements that depend on ' + ('them' if several else 'it'))
         return '\n'.join(lines)
 
 

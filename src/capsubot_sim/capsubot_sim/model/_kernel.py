@@ -56,9 +56,10 @@ THRESHOLD_RTOL = 1e-12
 # consistent mode choice never needs more than two in a row.
 MAX_ZERO_SEGMENTS = 16
 
-# Accumulators filled by run_pieces (added to, in these slots).
-ACC_DISTANCE, ACC_FRICTION_WORK, ACC_SOLENOID_WORK, ACC_STUCK_TIME, ACC_ON_TIME = range(5)
-N_ACC = 5
+# Accumulators filled by run_pieces (added to, in these slots); ACC_MAX_XI: the largest |xi|
+# reached at a grid point (m), kept by the integrator only (where the force depends on xi).
+ACC_DISTANCE, ACC_FRICTION_WORK, ACC_SOLENOID_WORK, ACC_STUCK_TIME, ACC_ON_TIME, ACC_MAX_XI = range(6)
+N_ACC = 6
 # Rows of the sample output array (OUT_CURRENT: the integrator's normalised coil current).
 OUT_X, OUT_X_DOT, OUT_XI, OUT_XI_DOT, OUT_FORCE, OUT_FRICTION, OUT_STUCK, OUT_CURRENT = range(8)
 N_OUT = 8
@@ -884,6 +885,8 @@ def integrate_pieces(k, x, v, xi, w, current, drives, durations, sample_t, out, 
                 acc[ACC_FRICTION_WORK] += n * abs(x_n - x)
             else:
                 acc[ACC_STUCK_TIME] += delta
+            if abs(xi_n) > acc[ACC_MAX_XI]:
+                acc[ACC_MAX_XI] = abs(xi_n)
             x, v, xi, w, work = x_n, v_n, xi_n, w_n, work_n
             if event:
                 n_events += 1

@@ -83,7 +83,10 @@ class SteadyState:
     period: T (s); distance: housing travel per period (m); on_time: time per
     period with nonzero force (s); stuck_time: time per period the housing
     sticks (s); friction_work: N * integral |x_dot| dt per period (J);
-    solenoid_work: integral Fe xi_dot dt per period (J).
+    solenoid_work: integral Fe xi_dot dt per period (J); max_core_excursion:
+    the largest |xi| over the period (m; NaN for the exact engine, whose
+    force does not depend on xi): where force_gradient * xi reaches -1 the
+    force law reverses the force, and the orbit lies outside what it models.
     """
 
     velocity: float
@@ -100,6 +103,7 @@ class SteadyState:
     stuck_time: float
     friction_work: float
     solenoid_work: float
+    max_core_excursion: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,6 +129,7 @@ class GridResult:
     stuck_time: np.ndarray
     friction_work: np.ndarray
     solenoid_work: np.ndarray
+    max_core_excursion: np.ndarray
     orbit: np.ndarray
 
     def __len__(self) -> int:
@@ -259,6 +264,7 @@ def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force
         stuck_time=float(acc[_kernel.ACC_STUCK_TIME]),
         friction_work=float(acc[_kernel.ACC_FRICTION_WORK]),
         solenoid_work=float(acc[_kernel.ACC_SOLENOID_WORK]),
+        max_core_excursion=math.nan if params.closed_form else float(acc[_kernel.ACC_MAX_XI]),
     )
 
 
@@ -480,5 +486,6 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         stuck_time=acc[:, _kernel.ACC_STUCK_TIME].copy(),
         friction_work=acc[:, _kernel.ACC_FRICTION_WORK].copy(),
         solenoid_work=acc[:, _kernel.ACC_SOLENOID_WORK].copy(),
+        max_core_excursion=(np.full(n, np.nan) if params.closed_form else acc[:, _kernel.ACC_MAX_XI].copy()),
         orbit=back(orbit) * scales,
     )
