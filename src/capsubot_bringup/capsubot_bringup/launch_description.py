@@ -31,6 +31,7 @@ COMMON_ARGUMENTS = {
                    '(it must exist; each section must name a node of the suite)'),
     'record': ('', 'record every topic to this rosbag2 MCAP directory (empty: no recording)'),
     'map': ('', 'velocity map file for the controller'),
+    'model': ('', 'model file of the robot (controller, and simulator with the sim backend)'),
     'closed_loop': ('', 'true/false: closed-loop velocity control from tracking (empty: the '
                         'parameter files decide)'),
 }
@@ -68,7 +69,7 @@ def options_from_arguments(backend: str, values: dict[str, str]) -> UpOptions:
     return UpOptions(backend=backend, resource=values.get('resource', ''),
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
-                     map_file=values['map'], closed_loop=flag('closed_loop'))
+                     map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'])
 
 
 def _arguments(context, backend: str) -> dict[str, str]:

@@ -80,6 +80,7 @@ class UpOptions:
     real_time_factor: float = 1.0
     map_file: str = ''
     closed_loop: bool | None = None
+    model_file: str = ''
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -143,7 +144,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     the options imply: the time mode (use_sim_time, publish_clock,
     real_time_factor) and the backend, which must agree across the nodes,
     the driver's autostart (off: `capsubot up` activates it), and
-    closed_loop, map_file and resource only where the options give them.
+    closed_loop, map_file, model_file (controller, and simulator with the
+    sim backend) and resource only where the options give them.
     """
     user_sections = check_params_file(options.params_file) if options.params_file else []
 
@@ -161,7 +163,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
                               {**sim_time, 'output': str(pathlib.Path(options.record).resolve()),
                                'declared_topics': [t.declaration() for t in topics]},
                               ready_subscriptions=tuple(t.name for t in topics)))
-    controller = dict(sim_time)
+    model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
+    controller = {**sim_time, **model}
     if options.closed_loop is not None:
         controller['closed_loop'] = options.closed_loop
     if options.map_file:
@@ -172,7 +175,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.backend == 'sim':
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
                               {'publish_clock': options.sim_time,
-                               'real_time_factor': float(options.real_time_factor)},
+                               'real_time_factor': float(options.real_time_factor), **model},
                               ready_subscriptions=('/capsubot/schedule',)))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:

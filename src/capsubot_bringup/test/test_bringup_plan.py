@@ -137,6 +137,8 @@ def test_a_list_parameter_renders_as_a_yaml_sequence():
     args = ros_arguments(recorder)
     [item] = [a for a in args if a.startswith('declared_topics:=')]
     assert yaml.safe_load(item.split(':=', 1)[1]) == recorder.parameters['declared_topics']
+
+
 def test_each_launch_file_declares_only_its_own_arguments():
     from capsubot_bringup.launch_description import ARGUMENTS
     assert 'resource' not in ARGUMENTS['sim'] and 'sim_time' in ARGUMENTS['sim']
@@ -156,3 +158,15 @@ def test_launch_arguments_are_checked_like_capsubot_up(backend, values, field):
     arguments.update(values)
     with pytest.raises(ValueError, match=field):
         options_from_arguments(backend, arguments)
+
+
+def test_a_model_file_goes_to_the_controller_and_the_simulator(tmp_path):
+    model = tmp_path / 'robot.yaml'
+    specs = {spec.name: spec for spec in plan(UpOptions(model_file=str(model)), CONFIG)}
+    assert specs['controller_node'].parameters['model_file'] == str(model.resolve())
+    assert specs['sim_node'].parameters['model_file'] == str(model.resolve())
+    assert 'model_file' not in specs['driver_node'].parameters
+    supply = {spec.name: spec for spec in plan(UpOptions(backend='scpi', resource='TCPIP::h::5025::SOCKET',
+                                                         model_file=str(model)), CONFIG)}
+    assert 'sim_node' not in supply and supply['controller_node'].parameters['model_file'] == str(model.resolve())
+    assert all('model_file' not in spec.parameters for spec in plan(UpOptions(), CONFIG))

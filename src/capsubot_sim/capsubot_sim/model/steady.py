@@ -1,4 +1,4 @@
-"""Steady-state (periodic) motion under periodic solenoid force and its average velocity.
+"""Steady-state (periodic) motion under a periodic supply voltage (or solenoid force) and its average velocity.
 
 The steady state is the fixed point of the Poincare map P on (x_dot, xi,
 xi_dot) at period boundaries (x drops out). It is found by Newton's method on
@@ -15,6 +15,14 @@ being the spectral radius of the map's Jacobian (reported). Within about
 1e-6 relative of a resonance (omega T a multiple of 2 pi without sticking)
 the orbit's size diverges and no steady state converges: the result then
 says so (converged False).
+
+The drive: `amplitude` is the on-voltage U0 (V; default the model's
+nominal voltage, i.e. the force F0; negative reverses the current); for
+closed-form models the force itself can be given instead (`force`, N, >= 0). With coil lag the current starts
+on its own periodic orbit (the coil equation is linear and does not depend
+on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot).
+The integrator's results carry its error (below 1e-6 relative at the
+default 60 steps per natural period, see model._kernel) on top of `tol`.
 """
 from __future__ import annotations
 
@@ -36,6 +44,10 @@ DEFAULT_TOL = 1e-10
 DEFAULT_MAX_PERIODS = 3000
 # Plain periods from rest before Newton starts (lets the stick/slip pattern form).
 COLD_START_PERIODS = 3
+# Longest PWM period, in natural periods 2 pi / omega of the model: the cost of a steady
+# state grows with it (seconds at this limit with the integrator), and V tends to the
+# quasi-static limit long before.
+MAX_NATURAL_PERIODS = 1000
 
 METHOD_NAMES = {
     _kernel.METHOD_NONE: 'none',
@@ -50,24 +62,31 @@ class SteadyState:
     """Steady periodic motion and its per-period figures (SI).
 
     velocity: average housing velocity V over one period, eq. (6) (m/s);
-    velocity_dimensionless: V c / (F omega) with F the force amplitude;
+    velocity_dimensionless: V c / (F omega) with F the force amplitude (at the
+    steady current of the on-voltage, xi = 0);
     converged: the residual of the Poincare map at `orbit` is <= the tolerance
     (see the module docstring), verified by simulating one more period;
     method: 'newton' or 'iteration' when converged; 'period-2' when the motion
     settles on a cycle of two periods (not a T-periodic steady state: velocity
     and per-period figures are then means over the two periods); 'none' when
     nothing converged within max_periods (velocity is then that of the last
-    period of plain iteration from rest and is NOT a steady-state value);
+    period of plain iteration from rest and is NOT a steady-state value; NaN,
+    with the orbit at rest, where the motion grew without bound, e.g. at a
+    resonance that a force gradient excites parametrically);
     periods: periods simulated in all (map evaluations, Jacobians included);
     residual: of the Poincare map at the orbit (dimensionless, see above);
     multiplier: spectral radius of the map's Jacobian at the orbit (< 1:
     stable; 1 for orbits on which the housing never moves, stuck_time ==
     period, where the free core swing is neutral; NaN where not computed);
-    orbit: state at the period boundary (x = 0), when the force switches on;
+    orbit: state at the period boundary (x = 0), when the force switches on
+    (its current: the coil current there with coil lag, else 0);
     period: T (s); distance: housing travel per period (m); on_time: time per
     period with nonzero force (s); stuck_time: time per period the housing
     sticks (s); friction_work: N * integral |x_dot| dt per period (J);
-    solenoid_work: integral Fe xi_dot dt per period (J).
+    solenoid_work: integral Fe xi_dot dt per period (J); max_core_excursion:
+    the largest |xi| over the period (m; NaN for the exact engine, whose
+    force does not depend on xi): where force_gradient * xi reaches -1 the
+    force law reverses the force, and the orbit lies outside what it models.
     """
 
     velocity: float
@@ -84,6 +103,7 @@ class SteadyState:
     stuck_time: float
     friction_work: float
     solenoid_work: float
+    max_core_excursion: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +111,8 @@ class GridResult:
     """Steady states of many PWM points; arrays align with the input `period` and `duty`.
 
     Fields as in SteadyState (velocity m/s, distance m, works J, times s);
-    method holds the names of SteadyState.method.
+    method holds the names of SteadyState.method; orbit: (x_dot m/s, xi m,
+    xi_dot m/s) at the period boundary per point (n x 3).
     """
 
     period: np.ndarray
@@ -108,17 +129,29 @@ class GridResult:
     stuck_time: np.ndarray
     friction_work: np.ndarray
     solenoid_work: np.ndarray
+    max_core_excursion: np.ndarray
+    orbit: np.ndarray
 
     def __len__(self) -> int:
         return len(self.period)
 
 
-def _check_period(period: float) -> float:
+def max_period(params: ModelParams) -> float:
+    """Longest period (s) a steady state is computed for: MAX_NATURAL_PERIODS natural periods."""
+    return MAX_NATURAL_PERIODS * params.natural_period
+
+
+def _period_range_text(params: ModelParams) -> str:
+    return (f'(0, {max_period(params):.6g}] s ({MAX_NATURAL_PERIODS} natural periods 2 pi / omega = '
+            f'{params.natural_period * 1e3:.4g} ms of this model)')
+
+
+def _check_period(period: float, params: ModelParams) -> float:
     if isinstance(period, bool) or not isinstance(period, (int, float, np.floating, np.integer)):
         raise ValueError(f'period must be a number of seconds, got {period!r}')
     period = float(period)
-    if not (math.isfinite(period) and period > 0.0):
-        raise ValueError(f'period must be finite and > 0 s, got {period!r}')
+    if not (math.isfinite(period) and 0.0 < period <= max_period(params)):
+        raise ValueError(f'period must lie in {_period_range_text(params)}, got {period!r}')
     return period
 
 
@@ -131,15 +164,33 @@ def _check_duty(duty: float) -> float:
     return duty
 
 
-def _amplitude(params: ModelParams, force: float | None) -> float:
-    if force is None:
-        return params.F0
-    if isinstance(force, bool) or not isinstance(force, (int, float, np.floating, np.integer)):
-        raise ValueError(f'force must be a number of newtons, got {force!r}')
-    force = float(force)
-    if not (math.isfinite(force) and force >= 0.0):
-        raise ValueError(f'force must be finite and >= 0 N, got {force!r}')
-    return force
+def _drive(params: ModelParams, force: float | None, amplitude: float | None) -> tuple[float, float]:
+    """(kernel amplitude, |force amplitude| N): the force for the closed form, else the drive u = U0 / U_nominal."""
+    if force is not None and amplitude is not None:
+        raise ValueError('give the on-voltage (amplitude, V) or the force (N), not both')
+    if force is not None:
+        if isinstance(force, bool) or not isinstance(force, (int, float, np.floating, np.integer)):
+            raise ValueError(f'force must be a number of newtons, got {force!r}')
+        force = float(force)
+        if not (math.isfinite(force) and force >= 0.0):
+            raise ValueError(f'force must be finite and >= 0 N, got {force!r}')
+        if not params.closed_form:
+            raise ValueError('force: this model\'s force depends on the coil current and the core position '
+                             '(coil_time_constant or force_gradient set); give the on-voltage (amplitude, V)')
+        return force, force
+    if amplitude is None:
+        if params.closed_form:
+            return params.F0, params.F0
+        amplitude = params.nominal_voltage
+    if isinstance(amplitude, bool) or not isinstance(amplitude, (int, float, np.floating, np.integer)):
+        raise ValueError(f'amplitude must be a number of volts, got {amplitude!r}')
+    amplitude = float(amplitude)
+    if not math.isfinite(amplitude):
+        raise ValueError(f'amplitude must be a finite voltage (V), got {amplitude!r}')
+    force = params.force_at_voltage(amplitude)
+    if params.closed_form:
+        return force, abs(force)
+    return amplitude / params.nominal_voltage, abs(force)
 
 
 def _check_solver(tol: float, max_periods: int) -> tuple[float, int]:
@@ -157,6 +208,7 @@ def _check_friction(params: ModelParams) -> None:
 
 
 def _scales(params: ModelParams, amplitude: float) -> np.ndarray:
+    """Scales of (x_dot, xi, xi_dot) from the force amplitude (N)."""
     ref = amplitude if amplitude > 0.0 else params.N
     v_ref = ref * params.omega / params.c
     return np.array([v_ref, ref / params.c, v_ref])
@@ -168,62 +220,88 @@ def _dimensionless(params: ModelParams, velocity, amplitude: float):
     return velocity * params.c / (amplitude * params.omega)
 
 
-def _solve(params: ModelParams, forces: np.ndarray, durations: np.ndarray, amplitude: float,
-           tol: float, max_periods: int) -> SteadyState:
+def _constants(params: ModelParams, steps_per_period: float | None) -> np.ndarray:
+    if steps_per_period is None or params.closed_form:
+        return params.kernel_constants
+    return params.integrator_constants(steps_per_period)
+
+
+def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force_amplitude: float,
+           tol: float, max_periods: int, steps_per_period: float | None = None) -> SteadyState:
+    """Steady state of one period of pieces: forces (N) for closed-form models, else drives u."""
     _check_friction(params)
+    constants = _constants(params, steps_per_period)
     period = float(durations.sum())
-    scales = _scales(params, amplitude)
+    scales = _scales(params, force_amplitude)
     orbit = np.empty(3)
     acc = np.empty(_kernel.N_ACC)
     velocity, residual, method, periods, multiplier = _kernel.steady_orbit(
-        params.kernel_constants, forces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
+        constants, pieces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
         tol, max_periods, orbit, acc)
     v, xi, w = orbit * scales
+    if not (np.all(np.isfinite(orbit)) and math.isfinite(velocity)):  # grew without bound: no orbit
+        v = xi = w = 0.0
+        velocity = math.nan
+    if params.closed_form:
+        current = 0.0  # follows the voltage; not part of the state
+        slip = _kernel.select_mode(constants, float(v), float(xi), float(w), float(pieces[0]))
+    else:
+        current = float(_kernel.periodic_current(constants, pieces, durations))
+        slip = _kernel.select_mode_integrator(constants, float(pieces[0]), current, 0.0, float(v), float(xi), float(w))
     return SteadyState(
         velocity=float(velocity),
-        velocity_dimensionless=float(_dimensionless(params, velocity, amplitude)),
+        velocity_dimensionless=float(_dimensionless(params, velocity, force_amplitude)),
         converged=method in (_kernel.METHOD_NEWTON, _kernel.METHOD_ITERATION),
         method=METHOD_NAMES[int(method)],
         periods=int(periods),
         residual=float(residual),
         multiplier=float(multiplier),
-        orbit=CapsuleState(x=0.0, x_dot=float(v), xi=float(xi), xi_dot=float(w),
-                           slip=int(_kernel.select_mode(params.kernel_constants, float(v), float(xi), float(w),
-                                                        float(forces[0])))),
+        orbit=CapsuleState(x=0.0, x_dot=float(v), xi=float(xi), xi_dot=float(w), slip=int(slip),
+                           current=current),
         period=period,
         distance=float(acc[_kernel.ACC_DISTANCE]),
         on_time=float(acc[_kernel.ACC_ON_TIME]),
         stuck_time=float(acc[_kernel.ACC_STUCK_TIME]),
         friction_work=float(acc[_kernel.ACC_FRICTION_WORK]),
         solenoid_work=float(acc[_kernel.ACC_SOLENOID_WORK]),
+        max_core_excursion=math.nan if params.closed_form else float(acc[_kernel.ACC_MAX_XI]),
     )
 
 
 def steady_state(params: ModelParams, period: float, duty: float, force: float | None = None, *,
-                 tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS) -> SteadyState:
-    """Steady state under PWM, eq. (4): force F0 (or `force`, N) during duty*period of each period (s).
+                 amplitude: float | None = None, tol: float = DEFAULT_TOL,
+                 max_periods: int = DEFAULT_MAX_PERIODS,
+                 steps_per_period: float | None = None) -> SteadyState:
+    """Steady state under PWM, eq. (4)/(14): on-voltage `amplitude` (V) during duty*period of each period (s).
 
-    Starts from rest; tol and the result are described in SteadyState and the
-    module docstring; max_periods bounds the periods simulated in the search
-    (the Jacobian for `multiplier` and the verifying period come on top).
-    Raises ValueError naming an invalid argument.
+    amplitude defaults to the nominal voltage (force F0); closed-form models
+    may be given the force while on instead (`force`, N). Starts from rest;
+    tol and the result are described in SteadyState and the module
+    docstring; max_periods bounds the periods simulated in the search (the
+    Jacobian for `multiplier` and the verifying period come on top);
+    steps_per_period: the integrator's accuracy (models with coil lag or a
+    force gradient; default 60). Raises ValueError naming an invalid argument.
     """
-    period = _check_period(period)
+    period = _check_period(period, params)
     duty = _check_duty(duty)
-    amplitude = _amplitude(params, force)
+    drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
     on = duty * period
-    return _solve(params, np.array([amplitude, 0.0]), np.array([on, period - on]), amplitude, tol, max_periods)
+    return _solve(params, np.array([drive, 0.0]), np.array([on, period - on]), force_amplitude, tol,
+                  max_periods, steps_per_period)
 
 
 def steady_state_piecewise(params: ModelParams, forces: Sequence[float], durations: Sequence[float], *,
                            tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS) -> SteadyState:
-    """Steady state under any periodic piecewise-constant force; one period given as pieces.
+    """Steady state under any periodic piecewise-constant force (closed-form models); one period as pieces.
 
     forces (N) and durations (s, >= 0, positive sum) of the pieces of one
     period; the period boundary is the start of the first piece. The force
     amplitude for the tolerance and the dimensionless velocity is max |force|.
     """
+    if not params.closed_form:
+        raise ValueError('steady_state_piecewise drives the model by forces; this model\'s force depends on '
+                         'the coil current and the core position: use steady_state with amplitude (V)')
     force_array, duration_array = _as_pieces(forces, durations)
     if force_array.size == 0 or not duration_array.sum() > 0.0:
         raise ValueError('durations must have a positive sum (the period, s)')
@@ -279,7 +357,13 @@ def _warm_order(periods: np.ndarray, duties: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, amplitude: float,
-                warm: np.ndarray, tol: float, max_periods: int) -> tuple[np.ndarray, ...]:
+                warm: np.ndarray, tol: float, max_periods: int, seeds: np.ndarray | None = None,
+                retry_from_rest: bool = True) -> tuple[np.ndarray, ...]:
+    """Steady states of a chunk; seeds (n x 3, scaled orbits, NaN rows: none) start points from there.
+
+    A seeded point warm-starts from itself: the kernel reads orbit[i] (the
+    seed, marked converged) before it writes point i's own orbit there.
+    """
     n = periods.size
     velocity = np.empty(n)
     residual = np.empty(n)
@@ -288,38 +372,61 @@ def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, 
     multiplier = np.empty(n)
     acc = np.empty((n, _kernel.N_ACC))
     orbit = np.empty((n, 3))
+    if seeds is not None:
+        seeded = np.all(np.isfinite(seeds), axis=1)
+        orbit[seeded] = seeds[seeded]
+        method[seeded] = _kernel.METHOD_NEWTON
+        warm = np.where(seeded, np.arange(n), warm)
     _kernel.steady_grid(constants, periods, duties, amplitude, warm, COLD_START_PERIODS, tol, max_periods,
-                        velocity, residual, method, n_periods, multiplier, acc, orbit)
-    return velocity, residual, method, n_periods, multiplier, acc
+                        retry_from_rest, velocity, residual, method, n_periods, multiplier, acc, orbit)
+    return velocity, residual, method, n_periods, multiplier, acc, orbit
 
 
 def steady_state_grid(params: ModelParams, periods, duties, force: float | None = None, *,
-                      tol: float = DEFAULT_TOL, max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
-                      progress: Callable[[int], None] | None = None) -> GridResult:
+                      amplitude: float | None = None, tol: float = DEFAULT_TOL,
+                      max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
+                      progress: Callable[[int], None] | None = None,
+                      steps_per_period: float | None = None,
+                      start_orbits: np.ndarray | None = None, retry_from_rest: bool = True) -> GridResult:
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
-    Points are solved in order of period then duty, each starting from a
-    neighbour's orbit (from rest when there is none or that fails). jobs > 1
-    splits the points over that many processes. progress(n_done) is called
-    as batches of points finish.
+    The drive (amplitude V, or force N for closed-form models) and
+    steps_per_period as for steady_state. Points are solved in order of
+    period then duty, each starting from a neighbour's orbit (from rest when
+    there is none or that fails), or from start_orbits (n x 3: x_dot m/s, xi
+    m, xi_dot m/s per point, e.g. GridResult.orbit of a nearby model; NaN
+    rows: none) when given. A point whose warm start fails is solved again
+    from rest unless retry_from_rest is false (its cost doubles; where the
+    motion does not settle near a neighbour's orbit, e.g. around a
+    resonance, it rarely settles from rest). jobs > 1 splits the points over
+    that many processes. progress(n_done) is called as batches of points finish.
     """
     period_array = np.ascontiguousarray(periods, dtype=np.float64)
     duty_array = np.ascontiguousarray(duties, dtype=np.float64)
     if period_array.ndim != 1 or period_array.shape != duty_array.shape:
         raise ValueError('periods and duties must be 1-D arrays of the same length')
-    if not np.all(np.isfinite(period_array) & (period_array > 0.0)):
-        raise ValueError('periods must be finite and > 0 s')
+    if not np.all(np.isfinite(period_array) & (period_array > 0.0) & (period_array <= max_period(params))):
+        raise ValueError(f'periods must lie in {_period_range_text(params)}')
     if not np.all((duty_array > 0.0) & (duty_array < 1.0)):
         raise ValueError('duties must lie in the open interval (0, 1)')
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise ValueError(f'jobs must be an integer >= 1, got {jobs!r}')
-    amplitude = _amplitude(params, force)
+    drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
     _check_friction(params)
+    constants = _constants(params, steps_per_period)
     order, warm = _warm_order(period_array, duty_array)
     n = order.size
     p_sorted = period_array[order]
     d_sorted = duty_array[order]
+    scales = _scales(params, force_amplitude)
+    seeds = None
+    if start_orbits is not None:
+        start = np.asarray(start_orbits, dtype=np.float64)
+        if start.shape != (n, 3):
+            raise ValueError(f'start_orbits must have shape ({n}, 3) (x_dot, xi, xi_dot per point), '
+                             f'got {start.shape}')
+        seeds = start[order] / scales
     n_chunks = max(1, min(n, 8 * jobs if jobs > 1 else max(1, n // 1000)))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
     chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
@@ -327,7 +434,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     def chunk_args(a: int, b: int):
         local_warm = warm[a:b] - a
         local_warm[local_warm < 0] = -1
-        return (params.kernel_constants, p_sorted[a:b], d_sorted[a:b], amplitude, local_warm, tol, max_periods)
+        return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods,
+                None if seeds is None else seeds[a:b], bool(retry_from_rest))
 
     results: dict[int, tuple[np.ndarray, ...]] = {}
     done = 0
@@ -351,8 +459,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
                 if progress is not None:
                     progress(done)
     parts = [results[a] for a, _ in chunks]
-    velocity, residual, method, n_periods, multiplier, acc = (np.concatenate([part[i] for part in parts])
-                                                              for i in range(6))
+    velocity, residual, method, n_periods, multiplier, acc, orbit = (
+        np.concatenate([part[i] for part in parts]) for i in range(7))
     inverse = np.empty(n, dtype=np.int64)
     inverse[order] = np.arange(n)
 
@@ -367,7 +475,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         period=period_array.copy(),
         duty=duty_array.copy(),
         velocity=velocity,
-        velocity_dimensionless=_dimensionless(params, velocity, amplitude),
+        velocity_dimensionless=_dimensionless(params, velocity, force_amplitude),
         converged=(method == _kernel.METHOD_NEWTON) | (method == _kernel.METHOD_ITERATION),
         method=method_names[method],
         periods=back(n_periods),
@@ -378,4 +486,6 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         stuck_time=acc[:, _kernel.ACC_STUCK_TIME].copy(),
         friction_work=acc[:, _kernel.ACC_FRICTION_WORK].copy(),
         solenoid_work=acc[:, _kernel.ACC_SOLENOID_WORK].copy(),
+        max_core_excursion=(np.full(n, np.nan) if params.closed_form else acc[:, _kernel.ACC_MAX_XI].copy()),
+        orbit=back(orbit) * scales,
     )
