@@ -253,9 +253,12 @@ def closed_loop_reach(suite, velocity, start, end):
     averages = (x[span:] - x[:-span]) / (edges[span:] - edges[:-span])
     ends = edges[span:]
     outside = np.flatnonzero(np.abs(averages / velocity - 1) > 0.03)
-    reached = ends[outside[-1] + 1] if outside.size else ends[0]
-    if outside.size and outside[-1] == len(ends) - 1:
+    if not outside.size:
+        reached = ends[0]
+    elif outside[-1] == len(ends) - 1:  # the last average is still outside: not reached
         reached = math.inf
+    else:
+        reached = ends[outside[-1] + 1]
     return reached - start, averages[-1]
 
 

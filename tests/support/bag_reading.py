@@ -28,11 +28,17 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def commanded_stretches(messages, topic: str = '/cmd_vel') -> list[tuple[float, float, float]]:
-    """(start s, end s, velocity m/s) of each run of equal /cmd_vel commands, by log time."""
+def commanded_stretches(messages, topic: str = '/capsubot/controller_status'
+                        ) -> list[tuple[float, float, float]]:
+    """(start s, end s, velocity m/s) of each run of equal commanded velocity in the
+    controller's status, by its header stamp (when the controller took the command;
+    a message's log time is when it reached the recorder, a DDS repair later under load)."""
+    import math
     stretches = []
-    for log_time, twist in messages.get(topic, []):
-        t, v = log_time * 1e-9, float(twist.linear.x)
+    for _, status in messages.get(topic, []):
+        t, v = stamp_seconds(status.header.stamp), float(status.commanded_velocity)
+        if not math.isfinite(v):
+            continue
         if stretches and stretches[-1][2] == v:
             stretches[-1][1] = t
         else:

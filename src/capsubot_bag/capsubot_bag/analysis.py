@@ -722,6 +722,7 @@ def summary_text(report: dict) -> str:
 # -- velocity commands against achieved velocity (capsubot demo) --------------------------
 
 CMD_VEL_TOPIC = '/cmd_vel'
+CONTROLLER_STATUS_TOPIC = '/capsubot/controller_status'
 
 
 @dataclasses.dataclass
@@ -742,18 +743,29 @@ class TrackingReport:
                            'files': self.files})
 
 
-def velocity_commands(path, topic: str = CMD_VEL_TOPIC) -> list[tuple[float, float]]:
-    """(log time s, linear.x m/s) of the velocity commands, repeats of the same value merged.
+def velocity_commands(path, topic: str = CMD_VEL_TOPIC,
+                      status_topic: str = CONTROLLER_STATUS_TOPIC) -> list[tuple[float, float]]:
+    """(s, m/s) of each change of the velocity command, repeats of the same value merged.
 
-    Twist has no stamp: the recorder's log time is used (simulated time when it
-    recorded with use_sim_time, the clock of the tracking stamps).
+    From the controller's status when the bag has it: its header stamp says when
+    the controller took the command (the recorder's log time is when a message
+    reached the recorder, which under load can be a DDS repair later: seconds).
+    Without a controller, from /cmd_vel: Twist has no stamp, so its log time
+    (simulated time when it recorded with use_sim_time, the clock of the
+    tracking stamps).
     """
     commands: list[tuple[float, float]] = []
-    for _, log_time, message in decoded_messages(path, [topic]):
-        value = float(message.linear.x)
+    statuses = sorted((_stamp_s(m.header.stamp), float(m.commanded_velocity))
+                      for _, _, m in decoded_messages(path, [status_topic]))
+    if statuses:
+        changes = [(t, value) for t, value in statuses if math.isfinite(value)]
+    else:
+        changes = [(log_time * 1e-9, float(m.linear.x))
+                   for _, log_time, m in decoded_messages(path, [topic])]
+    for t, value in changes:
         if commands and commands[-1][1] == value:
             continue
-        commands.append((log_time * 1e-9, value))
+        commands.append((t, value))
     return commands
 
 

@@ -51,7 +51,7 @@ CLOCK_TOPIC = '/clock'
 COMMAND_TOPICS = ('/cmd_vel', '/capsubot/pwm')
 DRIVER_TOPICS = ('/capsubot/schedule', '/capsubot/supply_state', '/diagnostics')
 DRIVER_NODE = 'driver_node'
-DISCOVERY_S = 1.5
+DISCOVERY_S = 3.0
 """Seconds the player looks for a running driver_node before replaying commands."""
 LINGER_S = 0.3
 """Seconds the node stays up after the last message so reliable subscribers receive it."""

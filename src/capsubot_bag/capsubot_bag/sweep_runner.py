@@ -17,6 +17,7 @@ import time
 from typing import Callable, Sequence
 
 import rclpy
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_msgs.msg import PwmCommand
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -38,7 +39,7 @@ class SweepRunner(Node):
         super().__init__('sweep', **kwargs)
         if not keepalive_rate > 0.0:
             raise ValueError(f'keepalive rate {keepalive_rate} Hz must be > 0')
-        self.publisher = self.create_publisher(PwmCommand, topic, QoSProfile(depth=10))
+        self.publisher = self.create_publisher(PwmCommand, topic, QoSProfile(depth=RELIABLE_HISTORY_DEPTH))
         self.current: SweepPoint | None = None
         self.published = 0
         self.create_timer(1.0 / keepalive_rate, self._keep_alive)

@@ -20,7 +20,6 @@ import time
 from capsubot_bringup.profile import parse_profile
 
 DEFAULT_PROFILE = '+0.015:12,0:4,-0.015:12'
-READY_TIMEOUT = 180.0
 
 
 def _echo(stream, sink, ready: threading.Event) -> None:
@@ -58,9 +57,10 @@ def run(args: argparse.Namespace, out=sys.stdout) -> int:
     echo = threading.Thread(target=_echo, args=(up.stdout, out, ready), daemon=True)
     echo.start()
     try:
-        deadline = time.monotonic() + READY_TIMEOUT
+        # As long as `capsubot up` runs it is bringing the suite up: it reports its
+        # progress and stops by itself when a node neither computes nor prints.
         while not ready.wait(0.2):
-            if up.poll() is not None or time.monotonic() > deadline:
+            if up.poll() is not None:
                 out.write('demo: the suite did not come up\n')
                 return 1
         out.write(f'demo: driving {args.profile or DEFAULT_PROFILE} (m/s : simulated s)\n')

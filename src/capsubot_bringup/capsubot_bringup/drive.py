@@ -14,6 +14,8 @@ import termios
 import time
 import tty
 
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+
 from capsubot_bringup.profile import Stretch, profile_duration, velocity_at
 
 DELIVERY_TIMEOUT_S = 5.0
@@ -38,7 +40,7 @@ class CmdVelPublisher:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node('capsubot_drive',
                          parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
-        self.publisher = self.node.create_publisher(Twist, '/cmd_vel', 10)
+        self.publisher = self.node.create_publisher(Twist, '/cmd_vel', RELIABLE_HISTORY_DEPTH)
         self.sim_time = sim_time
 
     def now(self) -> float:

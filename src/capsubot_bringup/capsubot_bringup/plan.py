@@ -32,6 +32,19 @@ def sim_time_command_timeout(real_time_factor: float) -> float:
     return min(10.0, max(0.5, SIM_TIME_WATCHDOG_WALL * real_time_factor))
 
 
+# Likewise the controller's cmd_timeout (no /cmd_vel for this long stops the output): a
+# command-line publisher starved for a wall-clock moment must not stop a simulated run, so
+# it gets 2 s of wall time at the chosen factor (its default 1 s at least, 20 s at most).
+SIM_TIME_CMD_VEL_WALL = 2.0  # s
+
+
+def sim_time_cmd_timeout(real_time_factor: float) -> float:
+    """The controller's cmd_timeout (simulated s) in simulated time at this factor."""
+    if real_time_factor <= 0.0:  # as fast as possible
+        return 20.0
+    return min(20.0, max(1.0, SIM_TIME_CMD_VEL_WALL * real_time_factor))
+
+
 @dataclass(frozen=True)
 class SuiteTopic:
     """A topic of the suite: name, type and the reliability and durability its publishers offer."""
@@ -165,6 +178,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
                               ready_subscriptions=tuple(t.name for t in topics)))
     model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
     controller = {**sim_time, **model}
+    if options.sim_time:
+        controller['cmd_timeout'] = sim_time_cmd_timeout(options.real_time_factor)
     if options.closed_loop is not None:
         controller['closed_loop'] = options.closed_loop
     if options.map_file:

@@ -34,6 +34,15 @@ def test_in_simulated_time_the_command_watchdog_gets_a_second_of_wall_time(facto
     assert 'command_timeout' not in real_time.parameters
 
 
+@pytest.mark.parametrize('factor, timeout', [(0.0, 20.0), (0.25, 1.0), (2.0, 4.0), (50.0, 20.0)])
+def test_in_simulated_time_the_controller_waits_two_wall_seconds_for_cmd_vel(factor, timeout):
+    [controller] = [s for s in plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
+                    if s.name == 'controller_node']
+    assert controller.parameters['cmd_timeout'] == timeout
+    [real_time] = [s for s in plan(UpOptions(), CONFIG) if s.name == 'controller_node']
+    assert 'cmd_timeout' not in real_time.parameters
+
+
 def test_scpi_plan_has_no_simulator_and_passes_the_resource():
     specs = plan(UpOptions(backend='scpi', resource='TCPIP::127.0.0.1::5025::SOCKET'), CONFIG)
     assert names(specs) == ['controller_node', 'driver_node']

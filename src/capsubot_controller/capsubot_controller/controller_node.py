@@ -42,6 +42,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import ignore_stop_signals
 from rclpy.time import Time
@@ -150,7 +151,7 @@ class ControllerNode(Node):
         self.running_schedule: tuple[float, float] | None = None  # (start s, period s)
         self.dither = closed_loop.PeriodDither()
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+        reliable = QoSProfile(depth=RELIABLE_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)

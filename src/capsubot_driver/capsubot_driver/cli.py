@@ -9,6 +9,8 @@ import argparse
 import math
 import sys
 
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+
 
 def add_subcommands(subparsers) -> None:
     """Add `pwm` and `supply` to the `capsubot` parser."""
@@ -86,7 +88,7 @@ def run_pwm(args) -> int:
     # Python's own SIGINT (KeyboardInterrupt) keeps the context alive for the final stop.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('capsubot_pwm')
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    qos = QoSProfile(depth=RELIABLE_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
