@@ -11,6 +11,8 @@ from support.driver_session import TIMEOUT, Session, start_driver
 from support.processes import INSTALL
 from support.ros2cli import ros2
 
+pytestmark = pytest.mark.ros2cli
+
 EXECUTABLES = [('capsubot_driver', 'driver_node'), ('capsubot_sim', 'sim_node'),
                ('capsubot_controller', 'controller_node'), ('capsubot_bag', 'recorder'),
                ('capsubot_bag', 'player')]

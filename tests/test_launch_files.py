@@ -31,7 +31,7 @@ from support.supply_emulator import SupplyEmulator
 from capsubot_msgs.msg import CapsuleState
 from rclpy.qos import qos_profile_sensor_data
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli]
 LAUNCH_TEST = ROOT / 'tests' / 'launch' / 'deactivate_sticks_launch_test.py'
 ACTIVE_TIMEOUT = 90.0
 NODES = ('recorder', 'sim_node', 'driver_node', 'controller_node')

@@ -41,14 +41,34 @@ def _install() -> None:
     STAMP.parent.mkdir(parents=True, exist_ok=True)
     with open(STAMP.with_suffix('.lock'), 'w') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        key = _source_key()
-        if STAMP.exists() and STAMP.read_text() == key and (PREFIX / 'setup.bash').exists():
+        if installed():
             return
+        key = _source_key()
         result = subprocess.run(['bash', str(SHARED / 'install.sh'), str(VENV), str(PREFIX)],
                                 capture_output=True, text=True, timeout=900)
         if result.returncode != 0:
             raise RuntimeError(f'{SHARED / "install.sh"} failed:\n{result.stdout}\n{result.stderr}')
         STAMP.write_text(key)
+
+
+def installed() -> bool:
+    """True when the tools are installed in the venv for the current sources."""
+    return STAMP.exists() and STAMP.read_text() == _source_key() and (PREFIX / 'setup.bash').exists()
+
+
+def install_in_background() -> subprocess.Popen | None:
+    """Start installing the tools in a process of their own (None when nothing to do).
+
+    The suite's first tests (the packages' unit tests, one process) leave a core
+    free: the install overlaps them instead of adding its minutes to the first
+    test that needs `ros2`, which waits on the same lock.
+    """
+    if not ((SHARED / 'install.sh').exists() and VENV.exists()) or installed():
+        return None
+    code = (f'import sys; sys.path.insert(0, {str(ROOT / "tests")!r}); '
+            'from support.ros2cli import _install; _install()')
+    return subprocess.Popen([str(VENV / 'bin' / 'python'), '-c', code], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
 
 
 def ros2_environment() -> dict[str, str]:
