@@ -126,6 +126,14 @@ def run_pwm(args) -> int:
             return True
         return False
 
+    def delivered(timeout_s: float) -> bool:
+        """Wait until every matched subscriber acknowledged the last command; say so if not."""
+        if publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
+            return True
+        print(f'capsubot pwm: the last command was not acknowledged by every subscriber of '
+              f'/capsubot/pwm within {timeout_s:g} s (a recorder may lack it)', file=sys.stderr)
+        return False
+
     try:
         deadline = time.monotonic() + args.wait
         while publisher.get_subscription_count() == 0:
@@ -138,7 +146,7 @@ def run_pwm(args) -> int:
         if rejected(first):
             if args.amplitude > 0.0:
                 publish(0.0)
-            publisher.wait_for_all_acked(Duration(seconds=2.0))
+            delivered(2.0)
             return 1
         if args.duration > 0.0:
             end = time.monotonic() + args.duration
@@ -157,13 +165,14 @@ def run_pwm(args) -> int:
                 print(f'capsubot pwm: driver_node rejected commands during the run: {refused}',
                       file=sys.stderr)
                 return 1
-        publisher.wait_for_all_acked(Duration(seconds=2.0))
+        if not delivered(2.0):
+            return 1
         print(f'accepted by driver_node: period={args.period:g} s duty={args.duty:g} '
               f'amplitude={args.amplitude:g} V'
               + (f' for {args.duration:g} s, then a stop' if args.duration > 0.0 else ''))
         return 0
     except KeyboardInterrupt:
-        publisher.wait_for_all_acked(Duration(seconds=1.0))
+        delivered(1.0)
         return 130
     finally:
         node.destroy_node()
