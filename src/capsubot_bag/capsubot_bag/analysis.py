@@ -815,8 +815,10 @@ def command_stretches(commands: Sequence[tuple[float, float]],
                        None)
             if off is not None:
                 end, ended_by = off[0], f'output off ({off[1]})'
-        if end >= last_sample:
-            end, ended_by = last_sample, ended_by if end == last_sample else 'end of recording'
+        if end == math.inf:  # nothing ended it
+            end, ended_by = last_sample, 'end of recording'
+        elif end > last_sample:  # ended after the last sample: measured up to that sample
+            end = last_sample
         if end > start:
             stretches.append(CommandStretch(start, end, commanded, ended_by))
     return stretches

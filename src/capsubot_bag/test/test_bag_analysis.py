@@ -263,6 +263,13 @@ def test_a_command_the_output_never_followed_keeps_its_whole_stretch():
         (0.0, 5.0, 'next command'), (5.0, 6.0, 'end of recording')]
 
 
+def test_the_final_stop_ended_by_a_deactivation_after_the_last_sample_says_so():
+    # The simulator's last tracking sample can precede the driver's final off schedule.
+    schedules = [(1.0, True, 'command'), (5.0, False, 'stop'), (9.5, False, 'deactivate')]
+    assert _stretches([(0.9, 0.01), (5.0, 0.0)], schedules, 9.0) == [
+        (0.9, 5.0, 'output off (stop)'), (5.0, 9.0, 'output off (deactivate)')]
+
+
 def test_tables_show_epoch_times_to_the_millisecond():
     table = analysis.markdown_table([{'start_s': 1797427654.9549, 'velocity_m_s': 0.0079901234}])
     assert '| 1797427654.955 | 0.00799012 |' in table
