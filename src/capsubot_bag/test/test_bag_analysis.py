@@ -267,7 +267,7 @@ def test_the_final_stop_ended_by_a_deactivation_after_the_last_sample_says_so():
     # The simulator's last tracking sample can precede the driver's final off schedule.
     schedules = [(1.0, True, 'command'), (5.0, False, 'stop'), (9.5, False, 'deactivate')]
     assert _stretches([(0.9, 0.01), (5.0, 0.0)], schedules, 9.0) == [
-        (0.9, 5.0, 'output off (stop)'), (5.0, 9.0, 'output off (deactivate)')]
+        (0.9, 5.0, 'next command'), (5.0, 9.0, 'output off (deactivate)')]
 
 
 def test_tables_show_epoch_times_to_the_millisecond():
