@@ -9,7 +9,7 @@ CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'src' / 'capsubot_bringup
 
 
 def test_config_file_matches_the_declared_parameters_and_defaults():
-    values = yaml.safe_load(CONFIG.read_text())['driver_node']['ros__parameters']
+    values = yaml.safe_load(CONFIG.read_text())['/**/driver_node']['ros__parameters']
     assert set(values) == set(PARAMETERS)
     for name, (default, *_rest) in PARAMETERS.items():
         assert values[name] == default and type(values[name]) is type(default), name

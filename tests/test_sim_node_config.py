@@ -14,7 +14,7 @@ CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'src' / 'capsubot_bringup
 
 
 def config_values() -> dict:
-    return yaml.safe_load(CONFIG.read_text())['sim_node']['ros__parameters']
+    return yaml.safe_load(CONFIG.read_text())['/**/sim_node']['ros__parameters']
 
 
 def test_the_file_lists_every_parameter_with_its_default_and_type():

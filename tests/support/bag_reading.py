@@ -42,11 +42,11 @@ def commanded_stretches(messages, topic: str = '/cmd_vel') -> list[tuple[float, 
     return [tuple(s) for s in stretches]
 
 
-def housing_velocity(messages, start: float, end: float) -> float:
+def housing_velocity(messages, start: float, end: float,
+                     topic: str = '/capsubot/tracking') -> float:
     """Average housing velocity (m/s) from tracking between two times (s): x_t / t."""
     import numpy as np
-    points = [(stamp_seconds(m.header.stamp), m.housing)
-              for _, m in messages['/capsubot/tracking']]
+    points = [(stamp_seconds(m.header.stamp), m.housing) for _, m in messages[topic]]
     t = np.array([p[0] for p in points])
     x = np.array([p[1] for p in points])
     inside = (t >= start) & (t <= end)

@@ -23,19 +23,21 @@ def main(argv=None) -> int:
     parser.add_argument('--first', type=int, default=0)
     parser.add_argument('--wait-for', nargs='+', default=['controller_node'])
     parser.add_argument('--timeout', type=float, default=60.0)
+    parser.add_argument('--namespace', default='/', help='publish NS/cmd_vel (a relative name)')
     args = parser.parse_args(argv)
 
     import rclpy
     from geometry_msgs.msg import Twist
     from rclpy.duration import Duration
     rclpy.init()
-    node = rclpy.create_node('cmd_vel_sequence')
-    publisher = node.create_publisher(Twist, '/cmd_vel', 10)
+    node = rclpy.create_node('cmd_vel_sequence', namespace=args.namespace)
+    publisher = node.create_publisher(Twist, 'cmd_vel', 10)
+    topic = publisher.topic_name
     deadline = time.monotonic() + args.timeout
     while not set(args.wait_for) <= {info.node_name
-                                     for info in node.get_subscriptions_info_by_topic('/cmd_vel')}:
+                                     for info in node.get_subscriptions_info_by_topic(topic)}:
         if time.monotonic() > deadline:
-            print(json.dumps({'error': f'{args.wait_for} did not subscribe to /cmd_vel'}), flush=True)
+            print(json.dumps({'error': f'{args.wait_for} did not subscribe to {topic}'}), flush=True)
             return 1
         time.sleep(0.02)
     while publisher.get_subscription_count() == 0:  # the controller's reader matched here too

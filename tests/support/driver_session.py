@@ -20,31 +20,37 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 
+from capsubot_common import names
+
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-SCHEDULE, STATE, PWM = '/capsubot/schedule', '/capsubot/supply_state', '/capsubot/pwm'
+SCHEDULE, STATE, PWM = (names.qualify(n) for n in (names.SCHEDULE, names.SUPPLY_STATE, names.PWM))
 TIMEOUT = 20.0
 LEAD_NS = 4_000_000  # schedule_lead_time the tests run the driver with
 SIMULATOR = 'capsubot_sim: simulator'
 
 
 class Session:
-    """A test client subscribed to the driver's outputs, with a PWM publisher."""
+    """A test client subscribed to the driver's outputs, with a PWM publisher (of the driver
+    in `namespace`)."""
 
-    def __init__(self, name: str = 'driver_test_client'):
+    def __init__(self, name: str = 'driver_test_client', namespace: str = names.ROOT):
         self.client = ros_client.TestClient(name)
-        self.client.collect(VoltageSchedule, SCHEDULE, LATCHED)
-        self.client.collect(SupplyState, STATE, LATCHED)
-        self.client.collect(DiagnosticArray, '/diagnostics', 10)
-        self.pwm = self.client.publisher(PwmCommand, PWM, 10)
+        self.namespace = namespace
+        self.schedule_topic, self.state_topic, self.driver = (
+            names.qualify(n, namespace) for n in (names.SCHEDULE, names.SUPPLY_STATE, names.DRIVER_NODE))
+        self.client.collect(VoltageSchedule, self.schedule_topic, LATCHED)
+        self.client.collect(SupplyState, self.state_topic, LATCHED)
+        self.client.collect(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.pwm = self.client.publisher(PwmCommand, names.qualify(names.PWM, namespace), 10)
         self._feeding: threading.Event | None = None
 
     def schedules(self) -> list:
-        return self.client.messages(SCHEDULE)
+        return self.client.messages(self.schedule_topic)
 
     def states(self) -> list:
-        return self.client.messages(STATE)
+        return self.client.messages(self.state_topic)
 
     def wait_schedule(self, predicate, what: str, timeout: float = TIMEOUT):
         return wait_for(lambda: next((s for s in reversed(self.schedules()) if predicate(s)), None),
@@ -88,16 +94,16 @@ class Session:
             self.client.node.destroy_client(client)
 
     def transition(self, transition_id: int) -> bool:
-        return self.call(ChangeState, '/driver_node/change_state',
+        return self.call(ChangeState, self.driver + '/change_state',
                          ChangeState.Request(transition=Transition(id=transition_id))).success
 
     def lifecycle_state(self) -> str:
-        return self.call(GetState, '/driver_node/get_state', GetState.Request()).current_state.label
+        return self.call(GetState, self.driver + '/get_state', GetState.Request()).current_state.label
 
     def set_double(self, name: str, value: float):
         parameter = Parameter(name=name, value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))
-        return self.call(SetParameters, '/driver_node/set_parameters',
+        return self.call(SetParameters, self.driver + '/set_parameters',
                          SetParameters.Request(parameters=[parameter])).results[0]
 
     def wait_driving(self, predicate, what: str, timeout: float = 90.0):
@@ -118,7 +124,7 @@ class Session:
     def forget(self) -> None:
         """Drop what was collected so far (each test of a shared driver starts afresh)."""
         with self.client.lock:
-            for topic in (SCHEDULE, STATE):
+            for topic in (self.schedule_topic, self.state_topic):
                 self.client.received[topic].clear()
 
     def ensure_active(self) -> None:
@@ -132,10 +138,13 @@ class Session:
         self.client.close()
 
 
-def start_driver(log_dir, **parameters) -> NodeProcess:
+def start_driver(log_dir, namespace: str | None = None, **parameters) -> NodeProcess:
     settings = {'command_timeout': 0.5, 'schedule_lead_time': LEAD_NS / 1e9}
     settings.update(parameters)
-    return NodeProcess.node('capsubot_driver', 'driver_node', log_dir, parameters=settings).start()
+    return NodeProcess.node('capsubot_driver', 'driver_node', log_dir, parameters=settings,
+                            namespace=namespace,
+                            log_name=f'driver_node{namespace.replace("/", "_")}' if namespace
+                            else None).start()
 
 
 def start_ns(schedule) -> int:
@@ -167,8 +176,9 @@ def wait_running(emulator: SupplyEmulator, volts: list, dwells: list, what: str,
     return wait_for(running, timeout, what=what)
 
 
-def simulator_diagnostics(**values) -> DiagnosticArray:
-    """What sim_node publishes about the schedules it got (only the keys the driver reads)."""
-    status = DiagnosticStatus(name=SIMULATOR, values=[KeyValue(key=k, value=str(v))
-                                                      for k, v in values.items()])
+def simulator_diagnostics(namespace: str = names.ROOT, **values) -> DiagnosticArray:
+    """What the sim_node of `namespace` publishes about the schedules it got (only the keys
+    the driver reads; hardware_id: whose status it is)."""
+    status = DiagnosticStatus(name=SIMULATOR, hardware_id=names.qualify('sim_node', namespace),
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     return DiagnosticArray(status=[status])

@@ -27,11 +27,14 @@ def executable(package: str, name: str) -> pathlib.Path:
 
 def ros_args(parameters: Mapping[str, object] | None = None,
              params_file: str | os.PathLike | None = None,
-             node_name: str | None = None) -> list[str]:
-    """`--ros-args` list for parameters (name -> value), a YAML file and a node name."""
+             node_name: str | None = None, namespace: str | None = None) -> list[str]:
+    """`--ros-args` list for parameters (name -> value), a YAML file, a node name and a
+    namespace."""
     args: list[str] = ['--ros-args']
     if node_name:
         args += ['-r', f'__node:={node_name}']
+    if namespace and namespace != '/':
+        args += ['-r', f'__ns:={namespace}']
     if params_file:
         args += ['--params-file', str(params_file)]
     for key, value in (parameters or {}).items():
@@ -64,10 +67,10 @@ class NodeProcess:
              parameters: Mapping[str, object] | None = None,
              params_file: str | os.PathLike | None = None,
              extra_args: Iterable[str] = (), env: Mapping[str, str] | None = None,
-             log_name: str | None = None) -> 'NodeProcess':
-        """A node executable with `--ros-args` parameters."""
+             log_name: str | None = None, namespace: str | None = None) -> 'NodeProcess':
+        """A node executable with `--ros-args` parameters (in `namespace`, if given)."""
         command = [str(executable(package, name)), *extra_args,
-                   *ros_args(parameters, params_file)]
+                   *ros_args(parameters, params_file, namespace=namespace)]
         log = pathlib.Path(log_dir) / f'{log_name or name}.log'
         return cls(command, log, env)
 

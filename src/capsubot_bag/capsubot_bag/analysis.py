@@ -37,10 +37,12 @@ from typing import Iterable, Sequence
 import numpy as np
 from scipy import optimize, stats
 
+from capsubot_common import names
+
 from . import rosbag2
 
-TRACKING_TOPIC = '/capsubot/tracking'
-SCHEDULE_TOPIC = '/capsubot/schedule'
+TRACKING_TOPIC = names.qualify(names.TRACKING)  # the root namespace's; --namespace: qualify()
+SCHEDULE_TOPIC = names.qualify(names.SCHEDULE)
 CONFIDENCE = 0.95
 MIN_SWEEP_POINTS = 3
 # Whole PWM periods a stretch must span to count as a measured point (measured_points).
@@ -658,11 +660,12 @@ def default_output_dir(bag) -> pathlib.Path:
 
 def analyze_bag(bag, out_dir=None, settle: float = 0.0, tracking_topic: str = TRACKING_TOPIC,
                 schedule_topic: str = SCHEDULE_TOPIC, plots: bool = True, model: bool = True,
-                params=None) -> dict:
+                params=None, namespace: str = names.ROOT) -> dict:
     """Analyse a bag: stretches (table), sweeps (curves, fits, symmetry); writes
     stretches.csv/.md, table3.md, report.json and PNGs to out_dir; returns the report.
 
-    params: the model of the curves (capsubot_sim.model.ModelParams; Table 1 by default)."""
+    params: the model of the curves (capsubot_sim.model.ModelParams; Table 1 by default).
+    namespace: the robot's (its state and tracking gaps, its recorder's drop report)."""
     recording = load_recording(bag, tracking_topic, schedule_topic)
     stretches = split_stretches(recording, settle)
     rows = [s.row() for s in stretches]
@@ -690,7 +693,8 @@ def analyze_bag(bag, out_dir=None, settle: float = 0.0, tracking_topic: str = TR
         'bag': str(bag), 'tracking_topic': tracking_topic, 'schedule_topic': schedule_topic,
         'settle_s': settle, 'samples': int(len(recording.time)),
         'commands': len(recording.commands), 'stretches': rows, 'sweeps': sweep_results,
-        'files': files, 'recording': recording_health(bag),
+        'files': files, 'recording': recording_health(
+            bag, [names.qualify(t, namespace) for t in (names.STATE, names.TRACKING)], namespace),
     })
     (out / 'report.json').write_text(json.dumps(report, indent=2), encoding='utf-8')
     return report
@@ -721,7 +725,7 @@ def summary_text(report: dict) -> str:
 
 # -- velocity commands against achieved velocity (capsubot demo) --------------------------
 
-CMD_VEL_TOPIC = '/cmd_vel'
+CMD_VEL_TOPIC = names.qualify(names.CMD_VEL)
 
 
 @dataclasses.dataclass
@@ -899,7 +903,7 @@ def plot_tracking(time_s: np.ndarray, housing: np.ndarray, rows: Sequence[dict],
 
 # -- completeness of a recording: stamp gaps of periodic topics, the recorder's drops ---------
 
-PERIODIC_TOPICS = ('/capsubot/state', '/capsubot/tracking')
+PERIODIC_TOPICS = (names.qualify(names.STATE), names.qualify(names.TRACKING))
 """Topics published at a fixed rate with header stamps (the simulator's 1 kHz state and the
 240 Hz tracking): a gap in their stamps is a message missing from the recording."""
 GAP_FACTOR = 1.5
@@ -1013,11 +1017,12 @@ def stamp_gaps(path, topics: Sequence[str] = PERIODIC_TOPICS,
     return found
 
 
-def recorder_drops(path) -> dict | None:
+def recorder_drops(path, namespace: str | None = None) -> dict | None:
     """The recorder's drop report: from metadata.yaml custom_data (a bag closed whole), else from
     the last recorder status on /diagnostics in the bag (a bag of a killed recorder: up to its
     last second); None if neither is there. Keys: source, topics (per topic received, written,
-    dropped, dropped_by_reason), totals."""
+    dropped, dropped_by_reason), totals. With `namespace`, only a recorder of that namespace
+    counts (/diagnostics is global: a bag holds every suite's recorder status)."""
     from .recording import RECORDING_REPORT_KEY
     metadata = rosbag2.read_metadata(path) if pathlib.Path(path).is_dir() else None
     custom = (metadata or {}).get('custom_data') or {}
@@ -1031,7 +1036,8 @@ def recorder_drops(path) -> dict | None:
     if '/diagnostics' in {t.name for t in rosbag2.read_topics(path)}:
         for _, _, message in decoded_messages(path, ['/diagnostics']):
             for status in message.status:
-                if status.name == RECORDER_DIAGNOSTIC:
+                if status.name == RECORDER_DIAGNOSTIC and (
+                        namespace is None or names.namespace_of(status.hardware_id) == namespace):
                     last = {kv.key: kv.value for kv in status.values}
     if last is None:
         return None
@@ -1049,9 +1055,10 @@ def recorder_drops(path) -> dict | None:
             'topics': topics, 'totals': totals}
 
 
-def recording_health(path, topics: Sequence[str] = PERIODIC_TOPICS) -> dict:
+def recording_health(path, topics: Sequence[str] = PERIODIC_TOPICS,
+                     namespace: str | None = None) -> dict:
     """What a recording misses: the recorder's drop report and the stamp gaps of periodic topics."""
-    return _json_safe({'drops': recorder_drops(path),
+    return _json_safe({'drops': recorder_drops(path, namespace),
                        'stamp_gaps': [g.as_dict() for g in stamp_gaps(path, topics)]})
 
 

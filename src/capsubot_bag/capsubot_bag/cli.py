@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from capsubot_common import names
 from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
 
 
@@ -69,8 +70,11 @@ def add_subcommands(subparsers) -> None:
     analyze.add_argument('--out', default=None, metavar='DIR', help='output directory (default <bag>_analysis)')
     analyze.add_argument('--settle', type=float, default=0.0, metavar='S',
                          help='seconds after each command change left out of the measurement')
-    analyze.add_argument('--tracking-topic', default='/capsubot/tracking')
-    analyze.add_argument('--schedule-topic', default='/capsubot/schedule')
+    analyze.add_argument('--tracking-topic', default='capsubot/tracking',
+                         help='tracking topic; a relative name is in --namespace (default capsubot/tracking)')
+    analyze.add_argument('--schedule-topic', default='capsubot/schedule',
+                         help='schedule topic; a relative name is in --namespace (default capsubot/schedule)')
+    names.add_namespace_option(analyze, "analyse that robot's topics in the bag")
     analyze.add_argument('--no-plots', action='store_true', help='do not write PNG plots')
     analyze.add_argument('--no-model', action='store_true', help='do not compute the model curve')
     add_model_argument(analyze, 'the model curves (e.g. an identified model)')
@@ -101,7 +105,9 @@ def add_subcommands(subparsers) -> None:
     sweep.add_argument('--dwell', type=float, required=True, metavar='S', help='time each point is held')
     sweep.add_argument('--keepalive-rate', type=float, default=10.0, metavar='HZ',
                        help='re-publish rate of the command (default 10 Hz)')
-    sweep.add_argument('--topic', default='/capsubot/pwm')
+    sweep.add_argument('--topic', default='capsubot/pwm',
+                       help='command topic; a relative name is in --namespace (default capsubot/pwm)')
+    names.add_namespace_option(sweep, 'drive the robot of the suite under NS')
     sweep.add_argument('--sim-time', action='store_true', help='dwell in simulated seconds (/clock)')
     sweep.set_defaults(func=_sweep)
 
@@ -165,9 +171,10 @@ def _analyze(args: argparse.Namespace) -> int:
         for warning in rosbag2.check_bag(args.bag).warnings:
             print(f'capsubot analyze: warning: {warning}', file=sys.stderr)
         report = analysis.analyze_bag(
-            args.bag, args.out, settle=args.settle, tracking_topic=args.tracking_topic,
-            schedule_topic=args.schedule_topic, plots=not args.no_plots, model=not args.no_model,
-            params=params)
+            args.bag, args.out, settle=args.settle,
+            tracking_topic=names.qualify(args.tracking_topic, args.namespace),
+            schedule_topic=names.qualify(args.schedule_topic, args.namespace), plots=not args.no_plots, model=not args.no_model,
+            params=params, namespace=args.namespace)
     except (rosbag2.BagError, ValueError, OSError) as error:
         print(f'capsubot analyze: {error}', file=sys.stderr)
         return 1
@@ -207,4 +214,5 @@ def _sweep(args: argparse.Namespace) -> int:
     clock = 'simulated ' if args.sim_time else ''
     print(f'{len(points)} points, {sweep.total_time(points):.6g} {clock}s in all', flush=True)
     return run_sweep(points, topic=args.topic, keepalive_rate=args.keepalive_rate,
-                     sim_time=args.sim_time, report=lambda line: print(line, flush=True))
+                     sim_time=args.sim_time, report=lambda line: print(line, flush=True),
+                     namespace=args.namespace)

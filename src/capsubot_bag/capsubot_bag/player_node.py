@@ -40,6 +40,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -47,10 +48,11 @@ from std_srvs.srv import Trigger
 from . import playback, recording, rosbag2
 from .ros_interop import StopSignals, message_class, parameter_value, qos_from_dict, spin_until_stopped
 
-CLOCK_TOPIC = '/clock'
-COMMAND_TOPICS = ('/cmd_vel', '/capsubot/pwm')
-DRIVER_TOPICS = ('/capsubot/schedule', '/capsubot/supply_state', '/diagnostics')
-DRIVER_NODE = 'driver_node'
+CLOCK_TOPIC = names.CLOCK
+# Relative: a recording made in a namespace (/a/cmd_vel) is protected as one made in the root.
+COMMAND_TOPICS = (names.CMD_VEL, names.PWM)
+DRIVER_TOPICS = (names.SCHEDULE, names.SUPPLY_STATE)
+DRIVER_NODE = names.DRIVER_NODE
 DISCOVERY_S = 1.5
 """Seconds the player looks for a running driver_node before replaying commands."""
 LINGER_S = 0.3
@@ -75,8 +77,8 @@ PARAMETERS = {
 
 def protected(topic: str) -> bool:
     """A topic that drives the robot or belongs to the driver (see the module docstring)."""
-    return (topic in COMMAND_TOPICS or topic in DRIVER_TOPICS
-            or topic.startswith(f'/{DRIVER_NODE}/'))
+    return (any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS + DRIVER_TOPICS)
+            or topic == names.DIAGNOSTICS or f'/{DRIVER_NODE}/' in topic + '/')
 _RANGES = {
     'rate': FloatingPointRange(from_value=1e-3, to_value=1e3),
     'start_offset': FloatingPointRange(from_value=0.0, to_value=1e9),

@@ -58,6 +58,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 
 from . import recording, rosbag2, schemas
@@ -144,13 +145,13 @@ class Recorder(Node):
         value = {name: parameter_value(self, name, default)
                  for name, (default, _) in PARAMETERS.items()}
         topics = [t for t in (value['topics'] or []) if t.strip()]
-        declared = recording.parse_declared_topics(value['declared_topics'] or [])
+        declared = recording.parse_declared_topics(value['declared_topics'] or [], self.get_namespace())
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         if use_sim_time and recording.CLOCK_TOPIC not in {d.name for d in declared}:
             declared.append(recording.CLOCK_DECLARATION)
         self.selection = recording.TopicSelection(
             topics, value['regex'], value['exclude'],
-            always=[recording.CLOCK_TOPIC] if use_sim_time else [])
+            always=[recording.CLOCK_TOPIC] if use_sim_time else [], namespace=self.get_namespace())
         output = value['output'] or default_bag_name()
         bag = rosbag2.BagWriter(output, chunk_size=value['storage_chunk_size'],
                                 max_bag_size=value['max_bag_size'],
@@ -173,7 +174,7 @@ class Recorder(Node):
         self._incompatible: set[tuple] = set()
         self._logged_drops: dict[str, int] = {}
         self._closed = False
-        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diagnostics = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.get_logger().info(
             f'recording to {bag.path} ({"all topics" if self.selection.records_all else "selected topics"}'
             f'{", log time = simulated time (held until the first /clock)" if use_sim_time else ""}'

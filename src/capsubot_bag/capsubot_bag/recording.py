@@ -19,6 +19,8 @@ import threading
 import time
 from typing import Callable, Iterable, Mapping, Sequence
 
+from capsubot_common import names
+
 from . import rosbag2
 
 SUBSCRIPTION_DEPTH = 10_000
@@ -30,7 +32,7 @@ PLAYBACK_DEFAULT_DEPTH = 10
 """Depth of a replay publisher when the recording does not know the publishers' depth."""
 DEFAULT_FLUSH_INTERVAL = 0.1
 """Seconds between puts on disk (chunk closed, written, fsynced) when chunks do not fill."""
-CLOCK_TOPIC = '/clock'
+CLOCK_TOPIC = names.CLOCK
 RELIABILITIES = ('reliable', 'best_effort')
 DURABILITIES = ('volatile', 'transient_local')
 
@@ -58,8 +60,9 @@ class DeclaredTopic:
 CLOCK_DECLARATION = DeclaredTopic(CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
 
 
-def parse_declared_topics(items: Iterable[str]) -> list[DeclaredTopic]:
-    """DeclaredTopics from 'NAME TYPE RELIABILITY DURABILITY' items; ValueError naming the bad one."""
+def parse_declared_topics(items: Iterable[str], namespace: str = names.ROOT) -> list[DeclaredTopic]:
+    """DeclaredTopics from 'NAME TYPE RELIABILITY DURABILITY' items (a relative NAME is in
+    `namespace`, the recorder's); ValueError naming the bad one."""
     declared: list[DeclaredTopic] = []
     for item in items:
         fields = item.split()
@@ -73,7 +76,7 @@ def parse_declared_topics(items: Iterable[str]) -> list[DeclaredTopic]:
             raise ValueError(f'declared_topics item {item!r}: reliability must be one of {RELIABILITIES}')
         if durability not in DURABILITIES:
             raise ValueError(f'declared_topics item {item!r}: durability must be one of {DURABILITIES}')
-        declared.append(DeclaredTopic(normalize_topic(name), type_name, reliability, durability))
+        declared.append(DeclaredTopic(normalize_topic(name, namespace), type_name, reliability, durability))
     names = [d.name for d in declared]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
@@ -92,12 +95,13 @@ def incompatibility(offered: Mapping, requested: Mapping) -> str:
     return ' and '.join(problems)
 
 
-def normalize_topic(name: str) -> str:
-    """Absolute topic name ('/x' for 'x')."""
+def normalize_topic(name: str, namespace: str = names.ROOT) -> str:
+    """Absolute topic name: a relative one resolved in `namespace` ('/x' for 'x' in the root,
+    '/a/x' in /a), as ROS resolves a node's relative names."""
     name = name.strip()
     if not name:
         raise ValueError('topic name is empty')
-    return name if name.startswith('/') else '/' + name
+    return names.qualify(name, namespace)
 
 
 def is_hidden(name: str) -> bool:
@@ -121,8 +125,8 @@ class TopicSelection:
     Hidden topics are left out unless named."""
 
     def __init__(self, topics: Sequence[str] = (), regex: str = '', exclude: str = '',
-                 always: Iterable[str] = ()):
-        self.topics = frozenset(normalize_topic(t) for t in topics)
+                 always: Iterable[str] = (), namespace: str = names.ROOT):
+        self.topics = frozenset(normalize_topic(t, namespace) for t in topics)
         self.regex = _compile(regex, 'regex')
         self.exclude = _compile(exclude, 'exclude')
         self.always = frozenset(normalize_topic(t) for t in always)

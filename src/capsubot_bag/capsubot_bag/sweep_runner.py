@@ -24,9 +24,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common import names
+
 from .sweep import SweepPoint
 
-PWM_TOPIC = '/capsubot/pwm'
+PWM_TOPIC = names.PWM  # relative: the sweep node's namespace (--namespace)
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every subscriber to acknowledge the final stop before exiting."""
 
@@ -71,15 +73,16 @@ class SweepRunner(Node):
 
 def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive_rate: float = 10.0,
               sim_time: bool = False, wait_for_subscriber_s: float = 10.0,
-              report: Callable[[str], None] = print) -> int:
+              report: Callable[[str], None] = print, namespace: str = names.ROOT) -> int:
     """Run the plan; exit code 0 when done, 1 without a subscriber, 130 when interrupted."""
     from rclpy.executors import SingleThreadedExecutor
 
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = SweepRunner(topic, keepalive_rate,
+    node = SweepRunner(topic, keepalive_rate, namespace=namespace,
                        parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
+    topic = node.publisher.topic_name  # fully qualified, for the reports
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     code = 0

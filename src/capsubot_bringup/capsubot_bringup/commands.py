@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from capsubot_common.names import add_namespace_option
+
 
 def add_subcommands(subparsers) -> None:
     """Register `capsubot up`, `capsubot drive`, `capsubot demo` and `capsubot prepare`."""
@@ -32,6 +34,12 @@ def add_subcommands(subparsers) -> None:
     up.add_argument('--closed-loop', action='store_true', default=None,
                     help='correct the map with the velocity measured from tracking '
                          '(default: the parameter files\' closed_loop)')
+    up.add_argument('--follow-clock', action='store_true',
+                    help='with --sim-time: follow the /clock of a suite already running on this '
+                         'domain (another robot, another namespace) instead of publishing a second '
+                         'one; --real-time-factor then says how fast that clock runs (for timings)')
+    add_namespace_option(up, 'every node under NS (-r __ns:=NS), its recorder records NS\'s '
+                             'topics and the global ones')
     up.set_defaults(func=_run_up)
 
     drive = subparsers.add_parser(
@@ -51,6 +59,7 @@ def add_subcommands(subparsers) -> None:
     drive.add_argument('--wait-for', action='append', default=[], metavar='NODE',
                        help='--profile: start once this node subscribes to /cmd_vel (repeatable; '
                             'default: once anything does), e.g. --wait-for recorder')
+    add_namespace_option(drive, 'the robot to drive: publish NS/cmd_vel')
     drive.set_defaults(func=_run_drive)
 
     demo = subparsers.add_parser(
@@ -97,7 +106,8 @@ def _run_up(args: argparse.Namespace) -> int:
         options = UpOptions(backend=args.backend, resource=args.resource,
                             params_file=args.params, record=args.record, sim_time=args.sim_time,
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
-                            closed_loop=args.closed_loop, model_file=args.model_file)
+                            closed_loop=args.closed_loop, model_file=args.model_file,
+                            namespace=args.namespace, follow_clock=args.follow_clock)
     except ValueError as error:
         raise SystemExit(f'capsubot up: error: {error}') from None
     return up.run(options)
@@ -109,12 +119,13 @@ def _run_drive(args: argparse.Namespace) -> int:
     _positive(args.rate, '--rate')
     if args.keys:
         _positive(args.step, '--step')
-        return drive.drive_keys(args.step, args.rate, args.sim_time)
+        return drive.drive_keys(args.step, args.rate, args.sim_time, namespace=args.namespace)
     try:
         stretches = parse_profile(args.profile)
     except ValueError as error:
         raise SystemExit(f'capsubot drive: error: --profile: {error}') from None
-    return drive.drive_profile(stretches, args.sim_time, args.rate, wait_for=args.wait_for)
+    return drive.drive_profile(stretches, args.sim_time, args.rate, wait_for=args.wait_for,
+                               namespace=args.namespace, follow_clock=args.follow_clock)
 
 
 def _run_demo(args: argparse.Namespace) -> int:

@@ -4,7 +4,8 @@ Publishes geometry_msgs/Twist (linear.x in m/s) at a steady rate, so the
 controller's command timeout never fires while driving; at the end (or on
 Ctrl-C) it sends zero velocity and exits only once every matched subscriber
 (controller, recorder) has acknowledged it, or says that one did not. With --sim-time the profile's durations are
-simulated seconds (the node follows /clock).
+simulated seconds (the node follows /clock). With --namespace NS it drives the
+robot of the suite under NS (NS/cmd_vel).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import time
 import tty
 
 from capsubot_bringup.profile import Stretch, profile_duration, velocity_at
+from capsubot_common import names
 
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
@@ -23,9 +25,9 @@ KEY_HELP = ('keys: w/up faster forward, s/down faster backward, space or 0 stop,
 
 
 class CmdVelPublisher:
-    """A small rclpy node publishing /cmd_vel on the ROS clock."""
+    """A small rclpy node publishing cmd_vel (in `namespace`) on the ROS clock."""
 
-    def __init__(self, sim_time: bool):
+    def __init__(self, sim_time: bool, namespace: str = names.ROOT):
         import rclpy
         from geometry_msgs.msg import Twist
         from rclpy.node import Node
@@ -36,9 +38,10 @@ class CmdVelPublisher:
         # Python's own SIGINT handling (KeyboardInterrupt) keeps the context
         # alive, so the final 0 m/s still goes out after Ctrl-C.
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node('capsubot_drive',
+        self.node = Node('capsubot_drive', namespace=namespace,
                          parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
-        self.publisher = self.node.create_publisher(Twist, '/cmd_vel', 10)
+        self.topic = names.qualify(names.CMD_VEL, namespace)
+        self.publisher = self.node.create_publisher(Twist, names.CMD_VEL, 10)
         self.sim_time = sim_time
 
     def now(self) -> float:
@@ -58,11 +61,11 @@ class CmdVelPublisher:
         return True
 
     def wait_for_subscribers(self, nodes: list[str], timeout: float) -> list[str]:
-        """Wait until /cmd_vel has a subscriber (and one from each of `nodes`); return the missing."""
+        """Wait until cmd_vel has a subscriber (and one from each of `nodes`); return the missing."""
         deadline = time.monotonic() + timeout
         while True:
             present = {info.node_name for info in
-                       self.node.get_subscriptions_info_by_topic('/cmd_vel')}
+                       self.node.get_subscriptions_info_by_topic(self.topic)}
             missing = [n for n in nodes if n not in present] if nodes else (
                 [] if present else ['any subscriber'])
             if not missing or time.monotonic() > deadline:
@@ -89,14 +92,15 @@ class CmdVelPublisher:
 
 
 def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys.stdout,
-                  wait_for: list[str] | None = None, wait_timeout: float = 30.0) -> int:
+                  wait_for: list[str] | None = None, wait_timeout: float = 30.0,
+                  namespace: str = names.ROOT) -> int:
     """Publish the profile's velocities at `rate` Hz; return an exit code.
 
     The profile starts once /cmd_vel has a subscriber, or one from each node
     in `wait_for` (e.g. the controller and the recorder, so a recording holds
     the whole profile).
     """
-    driver = CmdVelPublisher(sim_time)
+    driver = CmdVelPublisher(sim_time, namespace)
     try:
         if not driver.wait_for_clock(timeout=wait_timeout):
             out.write(f'drive: no /clock after {wait_timeout:.0f} s; is the simulator running '
@@ -104,7 +108,7 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             return 1
         missing = driver.wait_for_subscribers(list(wait_for or []), timeout=wait_timeout)
         if missing:
-            out.write(f'drive: /cmd_vel has no subscription from {", ".join(missing)} after '
+            out.write(f'drive: {driver.topic} has no subscription from {", ".join(missing)} after '
                       f'{wait_timeout:.0f} s\n')
             return 1
         start = driver.now()
@@ -127,14 +131,14 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
         code = 130
     finally:
         delivered = driver.stop_and_close()
-    return _exit_code(code, delivered, out)
+    return _exit_code(code, delivered, out, driver.topic)
 
 
-def _exit_code(code: int, delivered: bool, out) -> int:
+def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
     """`code`, or 1 (said) when the final 0 m/s was not acknowledged by every subscriber."""
     if delivered:
         return code
-    out.write(f'drive: the final 0 m/s was not acknowledged by every /cmd_vel subscriber '
+    out.write(f'drive: the final 0 m/s was not acknowledged by every {topic} subscriber '
               f'within {DELIVERY_TIMEOUT_S:g} s\n')
     return code or 1
 
@@ -147,12 +151,13 @@ def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
         driver.spin_for(min(seconds, 0.01))
 
 
-def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout) -> int:
+def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
+               namespace: str = names.ROOT) -> int:
     """Interactive driving: keys change the velocity by `step` m/s."""
     if not sys.stdin.isatty():
         out.write('drive --keys needs a terminal; use --profile in scripts\n')
         return 2
-    driver = CmdVelPublisher(sim_time)
+    driver = CmdVelPublisher(sim_time, namespace)
     velocity = 0.0
     settings = termios.tcgetattr(sys.stdin)
     out.write(KEY_HELP + '\n')
@@ -181,4 +186,4 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout) -> int:
         termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)
         out.write('\n')
         delivered = driver.stop_and_close()
-    return _exit_code(code, delivered, out)
+    return _exit_code(code, delivered, out, driver.topic)

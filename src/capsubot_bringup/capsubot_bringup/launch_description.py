@@ -15,6 +15,11 @@ full ROS 2 Jazzy, or with the command-line tools installed into the venv).
   (`CheckArguments`, the first action).
 - The driver is configured once at start and activated once configure has
   succeeded (`configuring` -> `inactive`); a later deactivate sticks.
+- `namespace:=/rail1` (or a PushRosNamespace around the include, or both:
+  a relative `namespace:=` goes under the pushed one, as launch_ros does)
+  puts the whole suite of one robot under that namespace; the plan is made
+  for the namespace the nodes get (the recorder's selection, the declared
+  topics).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ import tempfile
 import yaml
 
 from capsubot_bringup.plan import (NodeSpec, UpOptions, check_params_file, config_directory, plan)
+from capsubot_common import names
 from capsubot_common.node_args import section_matches
 
 COMMON_ARGUMENTS = {
@@ -34,6 +40,8 @@ COMMON_ARGUMENTS = {
     'model': ('', 'model file of the robot (controller, and simulator with the sim backend)'),
     'closed_loop': ('', 'true/false: closed-loop velocity control from tracking (empty: the '
                         'parameter files decide)'),
+    'namespace': ('', 'ROS namespace of the suite, e.g. /rail1 (empty: the root, or the one a '
+                      'PushRosNamespace around this file gives; a relative one goes under it)'),
 }
 SIM_ARGUMENTS = {
     **COMMON_ARGUMENTS,
@@ -49,8 +57,20 @@ SUPPLY_ARGUMENTS = {
 ARGUMENTS = {'sim': SIM_ARGUMENTS, 'scpi': SUPPLY_ARGUMENTS}
 
 
-def options_from_arguments(backend: str, values: dict[str, str]) -> UpOptions:
-    """UpOptions from the launch-argument strings of `backend`'s launch file.
+def effective_namespace(pushed: str | None, argument: str) -> str:
+    """The namespace launch_ros gives a Node(namespace=argument) under a pushed ros_namespace:
+    an absolute argument as it is, a relative one under the pushed namespace."""
+    argument = argument.strip()
+    if argument.startswith('/'):
+        return argument
+    parts = [part.strip('/') for part in (pushed or '', argument) if part.strip('/')]
+    return '/' + '/'.join(parts)
+
+
+def options_from_arguments(backend: str, values: dict[str, str], pushed_namespace: str | None = None
+                           ) -> UpOptions:
+    """UpOptions from the launch-argument strings of `backend`'s launch file (and the
+    namespace a PushRosNamespace gave, if any).
 
     Inconsistent arguments raise the same ValueError as `capsubot up`.
     """
@@ -69,7 +89,8 @@ def options_from_arguments(backend: str, values: dict[str, str]) -> UpOptions:
     return UpOptions(backend=backend, resource=values.get('resource', ''),
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
-                     map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'])
+                     map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'],
+                     namespace=effective_namespace(pushed_namespace, values.get('namespace', '')))
 
 
 def _arguments(context, backend: str) -> dict[str, str]:
@@ -78,7 +99,9 @@ def _arguments(context, backend: str) -> dict[str, str]:
 
 
 def _planned(context, backend: str) -> list[NodeSpec]:
-    return plan(options_from_arguments(backend, _arguments(context, backend)), config_directory())
+    pushed = context.launch_configurations.get('ros_namespace')
+    return plan(options_from_arguments(backend, _arguments(context, backend), pushed),
+                config_directory())
 
 
 def _launch_classes():
@@ -113,7 +136,8 @@ def _launch_classes():
             handle = tempfile.NamedTemporaryFile('w', prefix=f'capsubot_{self.node}_',
                                                  suffix='.yaml', delete=False)
             with handle:
-                yaml.safe_dump({self.node: {'ros__parameters': dict(spec.parameters)}}, handle)
+                # '/**': the file is this node's alone, in whatever namespace it runs.
+                yaml.safe_dump({'/**': {'ros__parameters': dict(spec.parameters)}}, handle)
             return handle.name
 
     class UserParameterFile(Substitution):
@@ -132,8 +156,10 @@ def _launch_classes():
             path = LaunchConfiguration('params').perform(context)
             if not path:
                 return self.defaults
-            sections = check_params_file(path)
-            if any(section_matches(s, '/' + self.node) for s in sections):
+            namespace = effective_namespace(context.launch_configurations.get('ros_namespace'),
+                                            LaunchConfiguration('namespace').perform(context))
+            sections = check_params_file(path, names.check_namespace(namespace, 'namespace'))
+            if any(section_matches(s, names.qualify(self.node, namespace)) for s in sections):
                 return str(pathlib.Path(path).resolve())
             return self.defaults
 
@@ -159,7 +185,7 @@ def node_actions(backend: str) -> list:
     for spec in everything:
         defaults = spec.params_files[0]
         common = dict(package=spec.package, executable=spec.executable, name=spec.name,
-                      namespace='', output='screen',
+                      namespace=LaunchConfiguration('namespace'), output='screen',
                       parameters=[defaults, UserParameterFile(spec.name, defaults),
                                   PlannedOverrides(backend, spec.name)])
         if spec.name == 'recorder':

@@ -6,14 +6,22 @@ The user's parameter file must exist and every section of it must be for a
 node of the suite (a `driver:` section would otherwise be silently ignored);
 it is handed only to the nodes it has a section for, since every node
 refuses a file without one.
+
+With a namespace (`capsubot up --namespace /rail1`, a launch file's
+`namespace:=` or PushRosNamespace) every node starts with `-r __ns:=/rail1`:
+the nodes' relative names (capsubot_common.names) go under it, the global
+ones (/clock, /diagnostics, /rosout, /parameter_events) stay, and the
+recorder records the namespace's topics and the global ones only.
 """
 from __future__ import annotations
 
 import json
 import math
 import pathlib
+import re
 from dataclasses import dataclass, field
 
+from capsubot_common import names
 from capsubot_common.node_args import file_sections, section_matches
 
 BACKENDS = ('sim', 'scpi')
@@ -45,27 +53,34 @@ class SuiteTopic:
         """The recorder's `declared_topics` item."""
         return f'{self.name} {self.type} {self.reliability} {self.durability}'
 
+    def qualified(self, namespace: str) -> 'SuiteTopic':
+        """This topic with its fully qualified name for nodes in `namespace`."""
+        return SuiteTopic(names.qualify(self.name, namespace), self.type, self.reliability,
+                          self.durability)
 
-# Every topic the suite's nodes (and a user's /cmd_vel or a tracker) publish, with the QoS
+
+# Every topic the suite's nodes (and a user's cmd_vel or a tracker) publish, with the QoS
 # their publishers offer (docs/ARCHITECTURE.md). The recorder subscribes to them at start.
+# Relative names are the nodes' (they follow the namespace); absolute ones are global.
 COMMON_TOPICS = (
-    SuiteTopic('/cmd_vel', 'geometry_msgs/msg/Twist', 'reliable', 'volatile'),
-    SuiteTopic('/capsubot/pwm', 'capsubot_msgs/msg/PwmCommand', 'reliable', 'volatile'),
-    SuiteTopic('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule', 'reliable', 'transient_local'),
-    SuiteTopic('/capsubot/supply_state', 'capsubot_msgs/msg/SupplyState', 'reliable', 'transient_local'),
-    SuiteTopic('/capsubot/controller_status', 'capsubot_msgs/msg/ControllerStatus', 'reliable', 'volatile'),
-    SuiteTopic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'reliable', 'volatile'),
-    SuiteTopic('/driver_node/transition_event', 'lifecycle_msgs/msg/TransitionEvent', 'reliable', 'volatile'),
-    SuiteTopic('/rosout', 'rcl_interfaces/msg/Log', 'reliable', 'transient_local'),
-    SuiteTopic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent', 'reliable', 'volatile'),
+    SuiteTopic(names.CMD_VEL, 'geometry_msgs/msg/Twist', 'reliable', 'volatile'),
+    SuiteTopic(names.PWM, 'capsubot_msgs/msg/PwmCommand', 'reliable', 'volatile'),
+    SuiteTopic(names.SCHEDULE, 'capsubot_msgs/msg/VoltageSchedule', 'reliable', 'transient_local'),
+    SuiteTopic(names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', 'reliable', 'transient_local'),
+    SuiteTopic(names.CONTROLLER_STATUS, 'capsubot_msgs/msg/ControllerStatus', 'reliable', 'volatile'),
+    SuiteTopic(names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'reliable', 'volatile'),
+    SuiteTopic(names.DRIVER_NODE + '/transition_event', 'lifecycle_msgs/msg/TransitionEvent',
+               'reliable', 'volatile'),
+    SuiteTopic(names.ROSOUT, 'rcl_interfaces/msg/Log', 'reliable', 'transient_local'),
+    SuiteTopic(names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', 'reliable', 'volatile'),
 )
 # The simulator publishes state and tracking reliably (so the recorder gets what the transport
 # loses under load re-sent); a tracker beside a real supply may publish best effort, which a
 # best-effort subscription serves whatever it offers.
-SIM_TOPICS = (SuiteTopic('/capsubot/state', 'capsubot_msgs/msg/CapsuleState', 'reliable', 'volatile'),
-              SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'reliable', 'volatile'))
-TRACKER_TOPICS = (SuiteTopic('/capsubot/tracking', 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),)
-CLOCK_TOPIC = SuiteTopic('/clock', 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
+SIM_TOPICS = (SuiteTopic(names.STATE, 'capsubot_msgs/msg/CapsuleState', 'reliable', 'volatile'),
+              SuiteTopic(names.TRACKING, 'capsubot_msgs/msg/Tracking', 'reliable', 'volatile'))
+TRACKER_TOPICS = (SuiteTopic(names.TRACKING, 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),)
+CLOCK_TOPIC = SuiteTopic(names.CLOCK, 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
 
 
 @dataclass(frozen=True)
@@ -81,8 +96,16 @@ class UpOptions:
     map_file: str = ''
     closed_loop: bool | None = None
     model_file: str = ''
+    namespace: str = names.ROOT
+    # Simulated time from the clock of a suite already running on the domain (its simulator
+    # publishes /clock); ours follows it. real_time_factor is then the owner's (for timings).
+    follow_clock: bool = False
 
     def __post_init__(self):
+        object.__setattr__(self, 'namespace', names.check_namespace(self.namespace, 'namespace'))
+        if self.follow_clock and not (self.sim_time and self.backend == 'sim'):
+            raise ValueError('follow_clock: following another simulator\'s /clock needs simulated '
+                             'time (--sim-time) and the sim backend')
         if self.backend not in BACKENDS:
             raise ValueError(f'backend must be one of {BACKENDS}, got {self.backend!r}')
         if self.backend == 'scpi' and not self.resource:
@@ -113,6 +136,11 @@ class NodeSpec:
     # not merely when it appears on the graph (the controller may still be
     # building its map then; the recorder must be subscribed to every topic).
     ready_subscriptions: tuple[str, ...] = ()
+    namespace: str = names.ROOT
+
+    @property
+    def fully_qualified_name(self) -> str:
+        return names.qualify(self.name, self.namespace)
 
 
 def config_directory() -> pathlib.Path:
@@ -122,13 +150,23 @@ def config_directory() -> pathlib.Path:
 
 
 def suite_topics(options: UpOptions) -> tuple[SuiteTopic, ...]:
-    """The topics of the suite these options start: the common ones, the simulator's state and
-    tracking with the sim backend (a tracker's otherwise), /clock in simulated time."""
+    """The topics of the suite these options start, fully qualified in its namespace: the
+    common ones, the simulator's state and tracking with the sim backend (a tracker's
+    otherwise), /clock in simulated time."""
     topics = COMMON_TOPICS
     topics += SIM_TOPICS if options.backend == 'sim' else TRACKER_TOPICS
     if options.sim_time:
         topics += (CLOCK_TOPIC,)
-    return topics
+    return tuple(topic.qualified(options.namespace) for topic in topics)
+
+
+def recorder_selection(namespace: str) -> dict:
+    """The recorder's topic selection for a suite in `namespace`: everything in the root
+    namespace (as always); in another one, only its own topics and the global ones, so two
+    robots on one domain each get a bag of their own robot."""
+    if namespace == names.ROOT:
+        return {}
+    return {'topics': list(names.GLOBAL_TOPICS), 'regex': '^' + re.escape(namespace) + '/'}
 
 
 def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
@@ -147,11 +185,13 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     closed_loop, map_file, model_file (controller, and simulator with the
     sim backend) and resource only where the options give them.
     """
-    user_sections = check_params_file(options.params_file) if options.params_file else []
+    user_sections = (check_params_file(options.params_file, options.namespace)
+                     if options.params_file else [])
+    namespace = options.namespace
 
     def files(node_file: str, name: str) -> tuple[str, ...]:
         chosen = [str(config_dir / node_file)]
-        if any(section_matches(section, '/' + name) for section in user_sections):
+        if any(section_matches(section, names.qualify(name, namespace)) for section in user_sections):
             chosen.append(str(pathlib.Path(options.params_file).resolve()))
         return tuple(chosen)
 
@@ -161,8 +201,10 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         topics = suite_topics(options)
         specs.append(NodeSpec('recorder', 'capsubot_bag', 'recorder', files('recorder.yaml', 'recorder'),
                               {**sim_time, 'output': str(pathlib.Path(options.record).resolve()),
-                               'declared_topics': [t.declaration() for t in topics]},
-                              ready_subscriptions=tuple(t.name for t in topics)))
+                               'declared_topics': [t.declaration() for t in topics],
+                               **recorder_selection(namespace)},
+                              ready_subscriptions=tuple(t.name for t in topics),
+                              namespace=namespace))
     model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
     controller = {**sim_time, **model}
     if options.closed_loop is not None:
@@ -171,12 +213,16 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         controller['map_file'] = str(pathlib.Path(options.map_file).resolve())
     specs.append(NodeSpec('controller_node', 'capsubot_controller', 'controller_node',
                           files('controller.yaml', 'controller_node'), controller,
-                          ready_subscriptions=('/cmd_vel',)))
+                          ready_subscriptions=(names.qualify(names.CMD_VEL, namespace),),
+                          namespace=namespace))
     if options.backend == 'sim':
+        # One clock per domain: a follower's simulator advances to the owner's /clock.
+        clock = ({'publish_clock': False, 'use_sim_time': True} if options.follow_clock else
+                 {'publish_clock': options.sim_time, 'real_time_factor': float(options.real_time_factor)})
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
-                              {'publish_clock': options.sim_time,
-                               'real_time_factor': float(options.real_time_factor), **model},
-                              ready_subscriptions=('/capsubot/schedule',)))
+                              {**clock, **model},
+                              ready_subscriptions=(names.qualify(names.SCHEDULE, namespace),),
+                              namespace=namespace))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:
         # A schedule must reach the simulator before its start time; in
@@ -187,13 +233,13 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     if options.resource:
         driver['resource'] = options.resource
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),
-                          driver, lifecycle=True))
+                          driver, lifecycle=True, namespace=namespace))
     return specs
 
 
-def check_params_file(path: str) -> list[str]:
+def check_params_file(path: str, namespace: str = names.ROOT) -> list[str]:
     """The sections of the user's parameter file; ValueError if it is missing, malformed,
-    or has a section for no node of the suite."""
+    or has a section for no node of the suite (in `namespace`)."""
     file = pathlib.Path(path)
     if not file.is_file():
         raise ValueError(f'params: parameter file {path} does not exist')
@@ -202,9 +248,11 @@ def check_params_file(path: str) -> list[str]:
         raise ValueError(f'params: {path} has no node sections (write "driver_node:", '
                          '"sim_node:", ... each with "ros__parameters:")')
     for section in sections:
-        if not any(section_matches(section, '/' + name) for name in NODE_NAMES):
+        if not any(section_matches(section, names.qualify(name, namespace)) for name in NODE_NAMES):
+            where = '' if namespace == names.ROOT else (
+                f' in namespace {namespace}: write "/**/<node>:" or "{namespace}/<node>:" for it')
             raise ValueError(f'params: section "{section}" of {path} is for no node of the suite '
-                             f'({", ".join(NODE_NAMES)})')
+                             f'({", ".join(NODE_NAMES)}){where}')
     return sections
 
 
@@ -216,7 +264,7 @@ def resolved_parameters(spec: NodeSpec) -> dict:
     for path in spec.params_files:
         content = yaml.safe_load(pathlib.Path(path).read_text()) or {}
         for section, body in content.items():
-            if section_matches(str(section), '/' + spec.name) and isinstance(body, dict):
+            if section_matches(str(section), spec.fully_qualified_name) and isinstance(body, dict):
                 values.update(body.get('ros__parameters', {}) or {})
     values.update(spec.parameters)
     return values
@@ -225,6 +273,8 @@ def resolved_parameters(spec: NodeSpec) -> dict:
 def ros_arguments(spec: NodeSpec) -> list[str]:
     """The `--ros-args` command-line tail that applies a NodeSpec."""
     args = ['--ros-args', '-r', f'__node:={spec.name}']
+    if spec.namespace != names.ROOT:
+        args += ['-r', f'__ns:={spec.namespace}']
     for path in spec.params_files:
         args += ['--params-file', path]
     for key, value in spec.parameters.items():

@@ -27,6 +27,7 @@ from capsubot_bringup.keep_up import KeepUpMonitor
 from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, resolved_parameters,
                                    ros_arguments)
 from capsubot_bringup.supervisor import Supervisor, write_safely
+from capsubot_common import names
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -79,9 +80,10 @@ class StartProgress:
 
 
 class SuiteSession:
-    """The `capsubot up` process's own ROS node: graph checks, lifecycle, supply state."""
+    """The `capsubot up` process's own ROS node, in the suite's namespace: graph checks,
+    lifecycle, supply state."""
 
-    def __init__(self):
+    def __init__(self, namespace: str = names.ROOT):
         import rclpy
         from rclpy.node import Node
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -90,11 +92,12 @@ class SuiteSession:
         from capsubot_msgs.msg import SupplyState
         self._rclpy = rclpy
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node('capsubot_up')
+        self.namespace = namespace
+        self.node = Node('capsubot_up', namespace=namespace)
         self.latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.supply_states: list = []
-        self.node.create_subscription(SupplyState, '/capsubot/supply_state',
+        self.node.create_subscription(SupplyState, names.SUPPLY_STATE,
                                       self.supply_states.append, self.latched)
 
     def spin(self, timeout: float = 0.0) -> None:
@@ -119,10 +122,10 @@ class SuiteSession:
         """On the graph, and subscribed to each input topic the spec names (the recorder:
         every topic of the suite, so it misses nothing from the first message on)."""
         self.spin()
-        if spec.name not in self.node.get_node_names():
+        if (spec.name, spec.namespace) not in self.node.get_node_names_and_namespaces():
             return False
-        return all(any(info.node_name == spec.name for info in
-                       self.node.get_subscriptions_info_by_topic(topic))
+        return all(any((info.node_name, info.node_namespace) == (spec.name, spec.namespace)
+                       for info in self.node.get_subscriptions_info_by_topic(topic))
                    for topic in spec.ready_subscriptions)
 
     def _call(self, srv_type, name: str, request, timeout: float):
@@ -140,7 +143,7 @@ class SuiteSession:
         """Ask the driver's lifecycle service for a transition; True on success."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
-        result = self._call(ChangeState, '/driver_node/change_state',
+        result = self._call(ChangeState, names.DRIVER_NODE + '/change_state',  # in our namespace
                             ChangeState.Request(transition=Transition(id=transition_id, label=label)),
                             timeout)
         return bool(result and result.success)
@@ -148,7 +151,7 @@ class SuiteSession:
     def driver_lifecycle_state(self, timeout: float = 5.0) -> str:
         """'active', 'inactive', ... or '' when the driver does not answer."""
         from lifecycle_msgs.srv import GetState
-        result = self._call(GetState, '/driver_node/get_state', GetState.Request(), timeout)
+        result = self._call(GetState, names.DRIVER_NODE + '/get_state', GetState.Request(), timeout)
         return result.current_state.label if result else ''
 
     def publish_output_off(self) -> bool:
@@ -158,7 +161,7 @@ class SuiteSession:
         """
         from capsubot_msgs.msg import VoltageSchedule
         from rclpy.duration import Duration
-        publisher = self.node.create_publisher(VoltageSchedule, '/capsubot/schedule', self.latched)
+        publisher = self.node.create_publisher(VoltageSchedule, names.SCHEDULE, self.latched)
         message = VoltageSchedule(output_enabled=False, step=0.001, reason='driver died')
         message.header.stamp = self.node.get_clock().now().to_msg()
         message.sequence = 2 ** 63
@@ -172,27 +175,28 @@ class SuiteSession:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         def on_diagnostics(array) -> None:
-            for status in array.status:
-                if status.name == SIMULATOR_DIAGNOSTIC:
+            for status in array.status:  # /diagnostics is global: our simulator's only
+                if (status.name == SIMULATOR_DIAGNOSTIC
+                        and names.namespace_of(status.hardware_id) == self.namespace):
                     monitor.simulator_diagnostics({kv.key: kv.value for kv in status.values})
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diagnostics, 10)
         self.node.create_subscription(
-            VoltageSchedule, '/capsubot/schedule',
+            VoltageSchedule, names.SCHEDULE,
             lambda msg: monitor.schedule(msg.output_enabled, msg.reason), latched)
         self.node.create_subscription(
-            ControllerStatus, '/capsubot/controller_status',
+            ControllerStatus, names.CONTROLLER_STATUS,
             lambda msg: monitor.controller_status(
                 msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.message), 10)
-        self._keep_up_pub = self.node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._keep_up_pub = self.node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
 
     def publish_keep_up(self, monitor: KeepUpMonitor) -> None:
         """The monitor's verdict on /diagnostics (OK, or WARN with each problem)."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         status = DiagnosticStatus(
-            name=KEEP_UP_DIAGNOSTIC, hardware_id='capsubot_up',
+            name=KEEP_UP_DIAGNOSTIC, hardware_id=self.node.get_fully_qualified_name(),
             level=DiagnosticStatus.OK if monitor.keeping_up else DiagnosticStatus.WARN,
             message=monitor.summary(),
             values=[KeyValue(key=p.key, value=f'{p.count} time(s), worst {p.worst:.3g}: {p.text}')
@@ -235,7 +239,7 @@ def run(options: UpOptions, out=sys.stdout) -> int:
         write_safely(out, f'[up] {text}\n')
 
     supervisor = Supervisor(out)
-    session = SuiteSession()
+    session = SuiteSession(options.namespace)
     monitor = KeepUpMonitor(options.sim_time, options.real_time_factor)
     watching = False
     dead = None
@@ -320,8 +324,8 @@ def _watch(supervisor: Supervisor, session: SuiteSession, monitor: KeepUpMonitor
         if latched != reported[0]:
             reported[0] = latched
             if latched:
-                say(f'driver_node {latched}; output off until re-armed: '
-                    'ros2 lifecycle set /driver_node activate')
+                say(f'driver_node {latched}; output off until re-armed: ros2 lifecycle set '
+                    f'{names.qualify(names.DRIVER_NODE, session.namespace)} activate')
         now = time.monotonic()
         for problem in monitor.take_new():
             if now - last_said.get(problem.key, -math.inf) >= KEEP_UP_LOG_INTERVAL:

@@ -1,6 +1,6 @@
 # Parameters of controller_node (capsubot_controller), SI units.
 # Load with: controller_node --ros-args --params-file controller.yaml
-controller_node:
+/**/controller_node:  # in any namespace (a plain "controller_node:" is the root namespace's only)
   ros__parameters:
     # Velocity map file written by `capsubot map build --out FILE` (from a model,
     # or from measurements with --from-points/--from-bag). Empty: the default

@@ -3,7 +3,7 @@
 # periods around the 60..100 ms of Figs. 5-6 (natural period ~91 ms).
 # Load with: driver_node --ros-args --params-file driver.yaml
 # Doubles must be written with a decimal point (20.0, not 20).
-driver_node:
+/**/driver_node:  # in any namespace (a plain "driver_node:" is the root namespace's only)
   ros__parameters:
     # 'sim': the simulator executes /capsubot/schedule; 'scpi': a real supply.
     backend: sim

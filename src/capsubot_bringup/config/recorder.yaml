@@ -5,7 +5,7 @@
 # selection parameters below record every topic. To record a chosen set, add
 # e.g. topics: ["/cmd_vel"] (an empty list cannot be written in a ROS
 # parameter file, so it is left out).
-recorder:
+/**/recorder:  # in any namespace (a plain "recorder:" is the root namespace's only)
   ros__parameters:
     # Bag directory to create; empty: rosbag2_YYYY_MM_DD-HH_MM_SS here.
     output: ""

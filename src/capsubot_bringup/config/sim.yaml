@@ -5,7 +5,7 @@
 # parameters are typed: 10 is an integer, 10.0 a double). Ranges are enforced;
 # "runtime" parameters may be changed while the node runs (ros2 param set),
 # the others are read-only after start.
-sim_node:
+/**/sim_node:  # in any namespace (a plain "sim_node:" is the root namespace's only)
   ros__parameters:
     # --- model ---
     # A model file (YAML with a model: mapping, SI units, as `capsubot identify

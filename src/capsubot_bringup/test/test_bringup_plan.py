@@ -170,3 +170,77 @@ def test_a_model_file_goes_to_the_controller_and_the_simulator(tmp_path):
                                                          model_file=str(model)), CONFIG)}
     assert 'sim_node' not in supply and supply['controller_node'].parameters['model_file'] == str(model.resolve())
     assert all('model_file' not in spec.parameters for spec in plan(UpOptions(), CONFIG))
+
+
+def test_in_a_namespace_every_node_starts_under_it_and_the_recorder_keeps_to_its_robot():
+    import re
+
+    from capsubot_bag.recording import TopicSelection, parse_declared_topics
+    specs = plan(UpOptions(sim_time=True, record='bag', namespace='/rail1'), CONFIG)
+    for spec in specs:
+        args = ros_arguments(spec)
+        assert args[3:5] == ['-r', '__ns:=/rail1'] and spec.namespace == '/rail1'
+        assert spec.fully_qualified_name == f'/rail1/{spec.name}'
+    recorder, controller, sim, _ = specs
+    assert controller.ready_subscriptions == ('/rail1/cmd_vel',)
+    assert sim.ready_subscriptions == ('/rail1/capsubot/schedule',)
+    declared = {d.name for d in parse_declared_topics(recorder.parameters['declared_topics'])}
+    assert {'/rail1/cmd_vel', '/rail1/capsubot/pwm', '/rail1/capsubot/state', '/rail1/capsubot/tracking',
+            '/rail1/driver_node/transition_event', '/clock', '/diagnostics', '/rosout',
+            '/parameter_events'} <= declared
+    assert not [n for n in declared if n.startswith('/capsubot') or n == '/cmd_vel']
+    selection = TopicSelection(recorder.parameters['topics'], recorder.parameters['regex'])
+    assert re.escape('/rail1') in recorder.parameters['regex']
+    for topic in ('/rail1/cmd_vel', '/rail1/capsubot/state', '/clock', '/diagnostics', '/rosout'):
+        assert selection.matches(topic), topic
+    for topic in ('/rail2/cmd_vel', '/cmd_vel', '/rail10/capsubot/state', '/capsubot/state'):
+        assert not selection.matches(topic), topic
+    root = plan(UpOptions(record='bag'), CONFIG)
+    assert all('__ns:=' not in ' '.join(ros_arguments(s)) for s in root)
+    assert 'regex' not in root[0].parameters and 'topics' not in root[0].parameters, 'records all'
+
+
+@pytest.mark.parametrize('namespace', ['rail1', '/rail1/', '/1rail', '/a b', '/a//b'])
+def test_an_invalid_namespace_is_refused_naming_the_option(namespace):
+    with pytest.raises(ValueError, match='namespace'):
+        UpOptions(namespace=namespace)
+
+
+def test_a_user_section_for_the_root_node_is_refused_in_a_namespace(tmp_path):
+    user = tmp_path / 'mine.yaml'
+    user.write_text('driver_node:\n  ros__parameters:\n    max_voltage: 5.0\n')
+    with pytest.raises(ValueError, match=r'/\*\*/<node>'):
+        plan(UpOptions(params_file=str(user), namespace='/a'), CONFIG)
+    user.write_text('/**/driver_node:\n  ros__parameters:\n    max_voltage: 5.0\n')
+    specs = {s.name: s for s in plan(UpOptions(params_file=str(user), namespace='/a'), CONFIG)}
+    assert str(user) in specs['driver_node'].params_files
+    assert str(user) not in specs['sim_node'].params_files
+
+
+def test_the_installed_parameter_files_apply_in_any_namespace():
+    from capsubot_bringup.plan import config_directory
+    from capsubot_common.node_args import file_sections, section_matches
+    for spec in plan(UpOptions(record='bag'), config_directory()):
+        [section] = file_sections(spec.params_files[0])
+        assert section_matches(section, f'/{spec.name}') and section_matches(section, f'/a/b/{spec.name}')
+
+
+@pytest.mark.parametrize('pushed, argument, expected', [
+    (None, '', '/'), (None, '/a', '/a'), (None, 'a', '/a'), ('/lab', '', '/lab'),
+    ('/lab', 'rail1', '/lab/rail1'), ('lab', '/rail1', '/rail1')])
+def test_the_launch_namespace_is_the_one_launch_ros_gives_the_nodes(pushed, argument, expected):
+    from capsubot_bringup.launch_description import ARGUMENTS, effective_namespace, options_from_arguments
+    assert effective_namespace(pushed, argument) == expected
+    arguments = {name: default or '' for name, (default, _) in ARGUMENTS['sim'].items()}
+    arguments['namespace'] = argument
+    assert options_from_arguments('sim', arguments, pushed).namespace == expected
+
+
+def test_a_suite_that_follows_the_clock_publishes_none():
+    specs = {s.name: s for s in plan(UpOptions(sim_time=True, follow_clock=True, real_time_factor=4.0,
+                                               namespace='/b', record='bag'), CONFIG)}
+    assert specs['sim_node'].parameters == {'publish_clock': False, 'use_sim_time': True}
+    assert specs['driver_node'].parameters['command_timeout'] == 4.0, "the owner's factor"
+    assert specs['recorder'].parameters['use_sim_time'] is True
+    with pytest.raises(ValueError, match='follow_clock'):
+        UpOptions(follow_clock=True)

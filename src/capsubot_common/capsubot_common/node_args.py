@@ -108,8 +108,9 @@ def check_parameter_files(node_fqn: str, files: Iterable[str]) -> None:
             name = node_fqn.rsplit('/', 1)[-1]
             raise ParameterFileError(
                 f'parameter file {path} has no section for node {node_fqn} (its sections: '
-                f'{", ".join(sections) or "none"}); start the file with "{name}:" (or "/**:" '
-                'for every node) followed by "ros__parameters:"')
+                f'{", ".join(sections) or "none"}); start the file with "{name}:" (the root '
+                f'namespace), "/**/{name}:" (any namespace) or "/**:" (every node) followed by '
+                '"ros__parameters:"')
 
 
 def unknown_names(given: Iterable[str], declared: Iterable[str]) -> list[str]:

@@ -42,6 +42,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import ignore_stop_signals
 from rclpy.time import Time
@@ -154,13 +155,13 @@ class ControllerNode(Node):
                               durability=DurabilityPolicy.VOLATILE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pwm_publisher = self.create_publisher(PwmCommand, '/capsubot/pwm', reliable)
+        self.pwm_publisher = self.create_publisher(PwmCommand, names.PWM, reliable)
         self.status_publisher = self.create_publisher(ControllerStatus,
-                                                      '/capsubot/controller_status', reliable)
-        self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, reliable)
-        self.create_subscription(Tracking, '/capsubot/tracking', self._on_tracking,
+                                                      names.CONTROLLER_STATUS, reliable)
+        self.create_subscription(Twist, names.CMD_VEL, self._on_cmd_vel, reliable)
+        self.create_subscription(Tracking, names.TRACKING, self._on_tracking,
                                  TRACKING_QOS)
-        self.create_subscription(VoltageSchedule, '/capsubot/schedule', self._on_schedule, latched)
+        self.create_subscription(VoltageSchedule, names.SCHEDULE, self._on_schedule, latched)
         self.create_service(Trigger, '~/reload_map', self._on_reload_map)
         self.timer = self.create_timer(1.0 / self.get_parameter('publish_rate').value, self._tick)
         self.add_on_set_parameters_callback(self._on_set_parameters)

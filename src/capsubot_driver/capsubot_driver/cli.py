@@ -9,6 +9,8 @@ import argparse
 import math
 import sys
 
+from capsubot_common import names
+
 
 def add_subcommands(subparsers) -> None:
     """Add `pwm` and `supply` to the `capsubot` parser."""
@@ -28,6 +30,7 @@ def add_subcommands(subparsers) -> None:
     pwm.add_argument('--rate', type=float, default=10.0, help='Hz while --duration runs (default 10)')
     pwm.add_argument('--wait', type=float, default=5.0,
                      help='s to wait for a subscriber (the driver) before giving up (default 5)')
+    names.add_namespace_option(pwm, 'publish NS/capsubot/pwm, hear NS/capsubot/supply_state')
     pwm.set_defaults(func=run_pwm)
 
     supply = subparsers.add_parser('supply', help='programmable supply tools (SCPI over VISA)')
@@ -85,14 +88,14 @@ def run_pwm(args) -> int:
 
     # Python's own SIGINT (KeyboardInterrupt) keeps the context alive for the final stop.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('capsubot_pwm')
+    node = rclpy.create_node('capsubot_pwm', namespace=getattr(args, 'namespace', names.ROOT))
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = node.create_publisher(PwmCommand, '/capsubot/pwm', qos)
+    publisher = node.create_publisher(PwmCommand, names.PWM, qos)
     states: list = []
-    node.create_subscription(SupplyState, '/capsubot/supply_state', states.append, latched)
+    node.create_subscription(SupplyState, names.SUPPLY_STATE, states.append, latched)
     sent: set = set()
 
     def publish(amplitude: float):

@@ -45,6 +45,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from builtin_interfaces.msg import Time
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import ignore_stop_signals
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
@@ -179,11 +180,11 @@ class DriverNode(LifecycleNode):
         self._state_changed = False
         self._next_state_publish = 0.0
         self._state_period = 1.0 / self.get_parameter('readback_rate').value
-        self._schedule_pub = self.create_publisher(VoltageSchedule, '/capsubot/schedule', LATCHED)
-        self._state_pub = self.create_publisher(SupplyState, '/capsubot/supply_state', LATCHED)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(PwmCommand, '/capsubot/pwm', self._on_pwm, COMMANDS)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self._schedule_pub = self.create_publisher(VoltageSchedule, names.SCHEDULE, LATCHED)
+        self._state_pub = self.create_publisher(SupplyState, names.SUPPLY_STATE, LATCHED)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.create_subscription(PwmCommand, names.PWM, self._on_pwm, COMMANDS)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer)
         self.create_timer(STATUS_POLL_PERIOD, self._on_status_timer, clock=steady)
@@ -227,7 +228,7 @@ class DriverNode(LifecycleNode):
     def _build_backend(self) -> OutputBackend:
         backend = self._param('backend')
         if backend == 'sim':
-            return SimBackend()
+            return SimBackend(names.qualify(names.SCHEDULE, self.get_namespace()))
         if backend != 'scpi':
             raise ValueError(f"backend must be 'sim' or 'scpi', got {backend!r}")
         if self._param('use_sim_time'):
@@ -519,7 +520,9 @@ class DriverNode(LifecycleNode):
         if not isinstance(self._backend, SimBackend):
             return
         for status in array.status:
-            if status.name == SIMULATOR_DIAGNOSTIC_NAME:
+            # /diagnostics is global: only the simulator of this driver's namespace counts.
+            if (status.name == SIMULATOR_DIAGNOSTIC_NAME
+                    and names.namespace_of(status.hardware_id) == self.get_namespace()):
                 self._backend.observe_simulator({v.key: v.value for v in status.values})
 
     def _on_status_timer(self) -> None:
@@ -616,7 +619,8 @@ class DriverNode(LifecycleNode):
         msg.header.stamp = _stamp(now)
         msg.backend = self._param('backend')
         msg.resource = (status.resource if status else
-                        self._param('resource') if msg.backend == 'scpi' else '/capsubot/schedule')
+                        self._param('resource') if msg.backend == 'scpi'
+                        else names.qualify(names.SCHEDULE, self.get_namespace()))
         msg.state = self._reported_state(status)
         msg.measured_voltage = math.nan
         msg.measured_current = math.nan

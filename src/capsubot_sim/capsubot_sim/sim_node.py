@@ -16,6 +16,12 @@ chunks of chunk_duration with callbacks served between chunks); schedule
 start times are then simulated time. Services ~/pause (SetBool), ~/step
 (StepSimulation, while paused) and ~/reset (Trigger).
 
+Several robots in simulated time share one clock: one sim_node (the clock
+owner) has publish_clock true; the others have publish_clock false and
+use_sim_time true and *follow* /clock: each starts at the first /clock it
+receives and advances its own robot up to the latest /clock, never beyond
+(real_time_factor, pause, step and end_time are the owner's).
+
 Threads: the executor spins in its own thread and its callbacks post their
 work to the simulation thread (run()), which owns the simulator, so work is
 done between chunks and never costs a poll of the executor. In real time
@@ -43,6 +49,7 @@ from builtin_interfaces.msg import Time
 from capsubot_msgs.msg import CapsuleState as CapsuleStateMsg
 from capsubot_msgs.msg import Tracking, VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import ignore_stop_signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -63,9 +70,9 @@ from capsubot_sim.simulator import (NS_PER_S, AdvanceResult, Pacer, ScheduleRequ
                                     Submission, SupplySettings, TrackingSettings, seconds_to_ns)
 
 NODE_NAME = 'sim_node'
-STATE_TOPIC = '/capsubot/state'
-TRACKING_TOPIC = '/capsubot/tracking'
-SCHEDULE_TOPIC = '/capsubot/schedule'
+STATE_TOPIC = names.STATE  # relative: they follow the node's namespace
+TRACKING_TOPIC = names.TRACKING
+SCHEDULE_TOPIC = names.SCHEDULE
 DIAGNOSTICS_PERIOD_S = 1.0
 # Real time: each sample is computed up to REAL_TIME_LEAD_NS before its
 # instant and then published at the instant, sleeping but for the last
@@ -243,15 +250,18 @@ class SimNode(Node):
                        for name in MODEL_FIELDS})
         self._values = values
         self.publish_clock = bool(values['publish_clock'])
+        # use_sim_time without a clock of our own: another sim_node's /clock is the time.
+        self.follow_clock = bool(self.get_parameter('use_sim_time').value) and not self.publish_clock
+        simulated = self.publish_clock or self.follow_clock
         self._simulator = Simulator(
             _model_params(values), _initial_state(values), supply=_supply(values),
             tracking=_tracking(values), state_rate=values['state_rate'],
             tracking_rate=values['tracking_rate'], seed=values['seed'],
-            start_ns=0 if self.publish_clock else time.time_ns())
-        problem = _wall_clock_conflict(values) if not self.publish_clock else ''
+            start_ns=0 if simulated else time.time_ns())
+        problem = _wall_clock_conflict(values, self.follow_clock) if not self.publish_clock else ''
         if problem:
             raise ValueError(problem)
-        self._pacer = Pacer(real_time=not self.publish_clock,
+        self._pacer = Pacer(real_time=not simulated, follow=self.follow_clock,
                             real_time_factor=values['real_time_factor'] if self.publish_clock else 1.0,
                             chunk_ns=seconds_to_ns(values['chunk_duration']),
                             end_ns=self._end_ns(values['end_time']),
@@ -272,13 +282,16 @@ class SimNode(Node):
 
         self._state_pub = self.create_publisher(CapsuleStateMsg, STATE_TOPIC, SAMPLE_QOS)
         self._tracking_pub = self.create_publisher(Tracking, TRACKING_TOPIC, SAMPLE_QOS)
-        self._clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) if self.publish_clock else None
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, names.CLOCK, CLOCK_QOS) if self.publish_clock else None
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
         # Callbacks run in the executor's thread and hand their work to the
         # simulation thread (run()), which owns the simulator.
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.create_subscription(VoltageSchedule, SCHEDULE_TOPIC,
                                  lambda msg: self._post(self._on_schedule, msg), SCHEDULE_QOS)
+        if self.follow_clock:
+            self.create_subscription(ClockMsg, names.CLOCK,
+                                     lambda msg: self._post(self._on_clock, msg), CLOCK_QOS)
         self.create_service(Trigger, '~/reset', self._served(self._on_reset))
         self.create_service(SetBool, '~/pause', self._served(self._on_pause))
         self.create_service(StepSimulation, '~/step', self._served(self._on_step))
@@ -286,7 +299,8 @@ class SimNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         mode = (f'simulated time, real_time_factor {self._pacer.real_time_factor:g}'
-                if self.publish_clock else 'real time (wall clock)')
+                if self.publish_clock else 'simulated time following /clock (another sim_node '
+                'owns it)' if self.follow_clock else 'real time (wall clock)')
         self.get_logger().info(
             f'simulating {mode}; state {self._simulator.state_rate:g} Hz, tracking '
             f'{self._simulator.tracking_rate:g} Hz; {"paused" if self._pacer.paused else "running"}')
@@ -319,7 +333,7 @@ class SimNode(Node):
 
     # --- main loop -------------------------------------------------------
     def _wall_ns(self) -> int:
-        return time.monotonic_ns() if self.publish_clock else time.time_ns()
+        return time.time_ns() if self._pacer.real_time else time.monotonic_ns()
 
     def run(self) -> None:
         """The simulation thread: advance, publish and do the posted work until shutdown.
@@ -404,7 +418,7 @@ class SimNode(Node):
 
     def _advance_to(self, target_ns: int) -> None:
         result = self._simulator.advance(target_ns)
-        if self._clock_pub is None:  # real time: computed ahead, published at the instant
+        if self._pacer.real_time:  # computed ahead, published at the instant
             hold_ns = target_ns - time.time_ns()
             if hold_ns > BUSY_WAIT_NS:
                 time.sleep((hold_ns - BUSY_WAIT_NS) / NS_PER_S)
@@ -413,7 +427,7 @@ class SimNode(Node):
         self._publish(result)
         if self._clock_pub is not None:
             self._publish_clock()
-        elif len(result.states):  # real time: how late the states went out (ns)
+        elif self._pacer.real_time and len(result.states):  # how late the states went out (ns)
             self._lateness.append(time.time_ns() - result.states.time_ns)
 
     def _publish_clock(self) -> None:
@@ -430,6 +444,17 @@ class SimNode(Node):
                     publish(message)
 
     # --- inputs ----------------------------------------------------------
+    def _on_clock(self, msg: ClockMsg) -> None:
+        """Follow the clock owner: start where its clock is, then advance up to it."""
+        clock_ns = msg.clock.sec * NS_PER_S + msg.clock.nanosec
+        if self._pacer.followed_ns is None:
+            try:
+                self._simulator.join_clock(clock_ns)
+            except ValueError:  # a schedule came first: run on from where the simulation is
+                pass
+            self.get_logger().info(f'following /clock from {clock_ns / NS_PER_S:.6f} s')
+        self._pacer.follow_to(clock_ns)
+
     def _on_schedule(self, msg: VoltageSchedule) -> None:
         request = ScheduleRequest(start_ns=msg.start_time.sec * NS_PER_S + msg.start_time.nanosec,
                                   step=msg.step, voltages=np.asarray(msg.voltages, dtype=float),
@@ -504,7 +529,9 @@ class SimNode(Node):
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if not self.publish_clock:
             response.success = False
-            response.message = 'pause needs simulated time (publish_clock true)'
+            response.message = ("this simulator follows another's /clock: pause the clock owner"
+                                if self.follow_clock else
+                                'pause needs simulated time (publish_clock true)')
         elif request.data:
             self._pacer.pause()
             response.success = True
@@ -558,7 +585,8 @@ class SimNode(Node):
         lateness = np.concatenate(self._lateness) if self._lateness else np.zeros(0)
         self._lateness = []
         values = {
-            'mode': 'simulated' if self.publish_clock else 'real_time',
+            'mode': ('simulated' if self.publish_clock else 'following_clock' if self.follow_clock
+                     else 'real_time'),
             'sim_time': f'{sim_now / NS_PER_S:.9f}',
             'paused': str(self._pacer.paused),
             'end_reached': str(self._pacer.at_end(sim_now)),
@@ -580,7 +608,7 @@ class SimNode(Node):
             'x_dot': f'{state.x_dot:.9g}',
         }
         status = DiagnosticStatus(level=level, name=DIAGNOSTIC_NAME, message=message,
-                                  hardware_id='capsubot_sim',
+                                  hardware_id=self.get_fully_qualified_name(),  # whose, on the global topic
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = _time_msg(sim_now)
@@ -591,12 +619,17 @@ class SimNode(Node):
 SIMULATED_TIME_ONLY = {'real_time_factor', 'end_time', 'start_paused'}
 
 
-def _wall_clock_conflict(values: dict) -> str:
-    """Why these parameters cannot run on the wall clock (publish_clock false), or ''."""
+def _wall_clock_conflict(values: dict, following: bool = False) -> str:
+    """Why these parameters cannot run without a clock of our own (publish_clock false: the
+    wall clock, or `following` another's /clock), or ''."""
     ignored = [name for name, idle in (('real_time_factor', 1.0), ('end_time', 0.0),
                                        ('start_paused', False)) if values[name] != idle]
     if not ignored:
         return ''
+    if following:
+        return (f'{", ".join(ignored)} belong to the clock owner (the sim_node with publish_clock '
+                'true); a simulator following /clock (use_sim_time true, publish_clock false) has '
+                'none of its own')
     return (f'{", ".join(ignored)} apply only with publish_clock true (simulated time); on the '
             'wall clock leave real_time_factor 1.0, end_time 0.0 and start_paused false')
 

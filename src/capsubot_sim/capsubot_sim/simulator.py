@@ -259,6 +259,7 @@ class Simulator:
         self._state_grid = SampleGrid(state_rate, self._time_ns)
         self._tracking_grid = SampleGrid(tracking_rate, self._time_ns)
         self._rng = np.random.default_rng(seed)
+        self._advanced = False  # advance() ran (join_clock is no longer possible)
 
     # --- read-only views -------------------------------------------------
     @property
@@ -398,6 +399,16 @@ class Simulator:
         """Put the robot back at its initial state; time, schedules and noise run on."""
         self._state = self.initial_state
 
+    def join_clock(self, t_ns: int) -> None:
+        """Move the start of a simulation that has not run yet to `t_ns` (a simulator that
+        follows another's clock starts where that clock is, not at 0). ValueError once it
+        has advanced or has a schedule."""
+        if self._active is not None or self._pending or self._advanced:
+            raise ValueError('join_clock: the simulation has already run or has a schedule')
+        self._time_ns = int(t_ns)
+        self._state_grid = SampleGrid(self._state_grid.rate, self._time_ns)
+        self._tracking_grid = SampleGrid(self._tracking_grid.rate, self._time_ns)
+
     # --- time ------------------------------------------------------------
     def boundary_after(self, periods: int = 1) -> int:
         """The `periods`-th period boundary after time_ns (ns).
@@ -441,6 +452,7 @@ class Simulator:
             raise ValueError(f'cannot advance to {to_ns} ns: simulated time is already {from_ns} ns')
         if to_ns == from_ns:
             return self._empty_result()
+        self._advanced = True
         edges, volts, activated = self._segments(from_ns, to_ns)
         state_times = self._state_grid.take_until(to_ns)
         tracking_times = self._tracking_grid.take_until(to_ns)
@@ -556,15 +568,24 @@ class Pacer:
     between chunks. end_ns (None = never) pauses the run there.
     max_lag_s: when the simulation falls behind the requested factor by
     more than this much wall time it stops trying to catch up.
+    follow: simulated time is another simulator's clock (follow_to() with
+        each /clock received): it advances up to the latest one, never
+        further, in chunks; the clock owner alone has a real-time factor,
+        pause and end.
     """
 
     def __init__(self, *, real_time: bool, real_time_factor: float = 1.0,
                  chunk_ns: int = 5_000_000, end_ns: int | None = None,
-                 paused: bool = False, max_lag_s: float = 0.1, lead_ns: int = 500_000):
+                 paused: bool = False, max_lag_s: float = 0.1, lead_ns: int = 500_000,
+                 follow: bool = False):
         if chunk_ns < 1:
             raise ValueError(f'chunk must be >= 1 ns, got {chunk_ns}')
         if real_time and paused:
             raise ValueError('pause needs simulated time (publish_clock true)')
+        if follow and (real_time or paused or end_ns is not None):
+            raise ValueError('a follower of another clock has no real time, pause or end of its own')
+        self.follow = follow
+        self.followed_ns: int | None = None  # the latest clock received (follow)
         self.real_time = real_time
         self.chunk_ns = int(chunk_ns)
         self.end_ns = end_ns
@@ -586,7 +607,13 @@ class Pacer:
         self._factor = float(factor)
         self._anchor = None
 
+    def follow_to(self, clock_ns: int) -> None:
+        """The clock owner's time (ns) just received; time never goes back."""
+        self.followed_ns = clock_ns if self.followed_ns is None else max(self.followed_ns, clock_ns)
+
     def pause(self) -> None:
+        if self.follow:
+            raise ValueError("a follower's time is the clock owner's: pause the owner")
         if self.real_time:
             raise ValueError('pause needs simulated time (publish_clock true)')
         self.paused = True
@@ -609,6 +636,10 @@ class Pacer:
             if due_ns is not None and due_ns - self.lead_ns <= wall_ns < due_ns:
                 return max(sim_ns, due_ns)
             return max(sim_ns, min(wall_ns, self._next_chunk_end(sim_ns)))
+        if self.follow:
+            if self.followed_ns is None:
+                return sim_ns
+            return max(sim_ns, min(self.followed_ns, self._next_chunk_end(sim_ns)))
         if self.paused or (self.end_ns is not None and sim_ns >= self.end_ns):
             return sim_ns
         limit = self._next_chunk_end(sim_ns)
@@ -636,6 +667,8 @@ class Pacer:
         """
         if self.real_time:
             return max(0.0, (due_ns - self.lead_ns - wall_ns) / NS_PER_S)
+        if self.follow:  # the next /clock wakes the node's loop (it is posted to its inbox)
+            return 0.0 if self.followed_ns is not None and self.followed_ns > sim_ns else 0.1
         if self.paused or self.at_end(sim_ns):
             return 0.1
         if self._factor == 0.0 or self._anchor is None:

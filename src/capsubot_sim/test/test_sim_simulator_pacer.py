@@ -67,3 +67,29 @@ def test_real_time_follows_the_wall_clock_in_chunks_and_cannot_pause():
         pacer.pause()
     with pytest.raises(ValueError, match='publish_clock'):
         Pacer(real_time=True, paused=True)
+
+
+def test_a_follower_advances_up_to_the_latest_clock_it_received_never_beyond():
+    pacer = Pacer(real_time=False, follow=True, chunk_ns=5_000_000)
+    assert pacer.target(123, 0) == 0 and pacer.wait_s(123, 0, 1_000_000) == 0.1  # no clock yet
+    pacer.follow_to(12_000_000)
+    assert pacer.target(0, 0) == 5_000_000 and pacer.wait_s(0, 0, 1_000_000) == 0.0  # chunked
+    assert pacer.target(0, 10_000_000) == 12_000_000
+    assert pacer.target(0, 12_000_000) == 12_000_000 and pacer.wait_s(0, 12_000_000, 13_000_000) == 0.1
+    pacer.follow_to(3_000_000)  # an older /clock arriving late does not take time back
+    assert pacer.followed_ns == 12_000_000
+    with pytest.raises(ValueError, match='clock owner'):
+        pacer.pause()
+    with pytest.raises(ValueError, match='follower'):
+        Pacer(real_time=False, follow=True, end_ns=10)
+
+
+def test_a_follower_simulator_starts_where_the_owners_clock_is():
+    from capsubot_sim.simulator import Simulator
+    sim = Simulator(state_rate=1000.0, tracking_rate=100.0)
+    sim.join_clock(50_000_000_000)
+    result = sim.advance(50_010_000_000)
+    assert sim.time_ns == 50_010_000_000
+    assert list(result.states.time_ns) == [50_000_000_000 + k * 1_000_000 for k in range(0, 11)]  # as a simulator made at that time
+    with pytest.raises(ValueError, match='already run'):
+        sim.join_clock(0)
