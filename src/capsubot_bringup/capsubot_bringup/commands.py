@@ -125,7 +125,7 @@ def _run_drive(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise SystemExit(f'capsubot drive: error: --profile: {error}') from None
     return drive.drive_profile(stretches, args.sim_time, args.rate, wait_for=args.wait_for,
-                               namespace=args.namespace, follow_clock=args.follow_clock)
+                               namespace=args.namespace)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
