@@ -259,3 +259,25 @@ def test_incompatible_publishers_are_recognised():
     assert recording.incompatibility(RELIABLE, reliable) == ''
     assert recording.incompatibility(RELIABLE, latched) == 'volatile'
     assert recording.incompatibility(BEST_EFFORT, recording.subscription_qos([BEST_EFFORT])) == ''
+
+
+def test_relative_names_are_the_recorders_namespace():
+    assert recording.normalize_topic('cmd_vel') == '/cmd_vel'
+    assert recording.normalize_topic('cmd_vel', '/a') == '/a/cmd_vel'
+    assert recording.normalize_topic('/clock', '/a') == '/clock'
+    [declared] = recording.parse_declared_topics(
+        ['capsubot/state capsubot_msgs/msg/CapsuleState reliable volatile'], '/rail1')
+    assert declared.name == '/rail1/capsubot/state'
+    selection = recording.TopicSelection(['cmd_vel', '/diagnostics'], namespace='/a')
+    assert selection.matches('/a/cmd_vel') and selection.matches('/diagnostics')
+    assert not selection.matches('/cmd_vel') and not selection.matches('/b/cmd_vel')
+
+
+def test_the_player_protects_command_and_driver_topics_in_any_namespace():
+    from capsubot_bag.player_node import protected
+    for topic in ('/cmd_vel', '/a/cmd_vel', '/capsubot/pwm', '/rail1/capsubot/pwm',
+                  '/a/capsubot/schedule', '/capsubot/supply_state', '/diagnostics',
+                  '/driver_node/transition_event', '/a/driver_node/transition_event'):
+        assert protected(topic), topic
+    for topic in ('/a/capsubot/state', '/capsubot/tracking', '/my_cmd_vel', '/clock', '/rosout'):
+        assert not protected(topic), topic
