@@ -28,6 +28,9 @@ What it enforces, as the instrument does (error numbers of IEEE 488.2/SCPI):
   that agree (equal or 1), else -221; INIT while initiated -213; *TRG with
   nothing initiated -211; changing list data or VOLT:MODE while the list is
   initiated or running -221 (emulator rule: the driver must ABOR first);
+  `*TRG` triggers every channel initiated with TRIG:TRAN:SOUR BUS,
+  `TRIG:TRAN (@n)` the listed channels only (whatever their source; -211 for
+  a listed channel not initiated);
   ABOR:TRAN returns the output to the fixed VOLT level; the list runs in real
   time and completes after LIST:COUN repetitions (LIST:TERM:LAST OFF);
 - protections that latch the output off (OUTP? unchanged) until
@@ -40,8 +43,14 @@ What it enforces, as the instrument does (error numbers of IEEE 488.2/SCPI):
 
 Test hooks (vendor commands; on the instrument port they do not count as I/O):
 - `EMUL:STATE? (@n)` one line of JSON: the channel state, the setting-command
-  log, every error ever queued, and `output_events` (wall time, on/off, cause)
-  of every change of the channel's effective output;
+  log (`log`: all channels), the channel's own log (`channel_log`: [wall time,
+  command] of every setting command that names the channel or no channel),
+  `triggered_by_command` (triggers of the channel by a command naming it),
+  every error ever queued, and `output_events` (wall time, on/off, cause) of
+  every change of the channel's effective output;
+- several instrument-port connections at once (as the N6700's socket
+  sessions): each line of one connection executes whole, and any
+  connection's I/O feeds the one (global) I/O watchdog;
 - `EMUL:DELAY <s>` delays the replies to all other queries;
 - `EMUL:DISCONNECT` closes every instrument-port connection (peer gone);
 - `EMUL:FAULT <mode>[,<seconds>[,<reply delay s>]]` injects a fault on the
@@ -150,6 +159,7 @@ class Channel:
         self.trigger_monotonic_ns = 0
         self.triggered_at: float | None = None
         self.trigger_count = 0
+        self.triggered_by_command = 0  # by TRIG:TRAN naming this channel
         self.completed_count = 0
 
     def list_period_ns(self) -> int:
@@ -224,6 +234,8 @@ class Instrument:
         self.errors: collections.deque = collections.deque()
         self.error_history: collections.deque = collections.deque(maxlen=200)
         self.setting_log: collections.deque = collections.deque(maxlen=200)
+        self.channel_logs: dict[int, collections.deque] = {
+            c.number: collections.deque(maxlen=2000) for c in self.channels}
         self.setting_commands = 0
         self.reply_delay = 0.0
         self.fault_mode = 'NONE'
@@ -346,6 +358,10 @@ class Instrument:
                 if log and not is_query and not header.upper().startswith('EMUL'):
                     self.setting_commands += 1
                     self.setting_log.append(segment.lstrip(':'))
+                    entry = [time.time(), segment.lstrip(':')]
+                    for number in (channels if channels is not None else self.channel_logs):
+                        if number in self.channel_logs:
+                            self.channel_logs[number].append(entry)
                 return result
         raise ScpiError(-113, header)
 
@@ -478,6 +494,20 @@ class Instrument:
                 channel.trigger_monotonic_ns = now
                 channel.triggered_at = time.time()
                 channel.trigger_count += 1
+
+        @command('TRIGger:TRANsient[:IMMediate]')
+        def _(channels, args, now, client):
+            self._no_args(args)
+            selected = self._channels(channels)
+            idle = [c.number for c in selected if c.transient != 'initiated']
+            if idle:
+                raise ScpiError(-211, f'channel(s) {idle} not initiated')
+            for channel in selected:
+                channel.transient = 'running'
+                channel.trigger_monotonic_ns = now
+                channel.triggered_at = time.time()
+                channel.trigger_count += 1
+                channel.triggered_by_command += 1
 
         @command('SYSTem:ERRor[:NEXT]', query=True)
         def _(channels, args, now, client):
@@ -758,6 +788,8 @@ class Instrument:
                 'running': channel.transient == 'running',
                 'list_position': channel.list_position(now),
                 'triggered_at': channel.triggered_at, 'trigger_count': channel.trigger_count,
+                'triggered_by_command': channel.triggered_by_command,
+                'channel_log': list(self.channel_logs[channel.number]),
                 'completed_count': channel.completed_count,
                 'wdog_enabled': self.wdog_enabled, 'wdog_delay': self.wdog_delay,
                 'wdog_tripped_at': self.wdog_tripped_at,

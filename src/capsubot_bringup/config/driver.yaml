@@ -13,6 +13,10 @@
     # Instrument profile (Keysight N6700 family LIST mode) and its output channel.
     profile: keysight_n6700
     channel: 1
+    # true when other drivers drive other channels of the same instrument (one
+    # channel and one VISA session each): the list runs out within
+    # instrument_watchdog_delay unless this driver re-arms it (README "Several robots").
+    shared_instrument: false
     # Time step of the schedule grid (s): the supply's 1 ms discretisation.
     step: 0.001
     # Limits checked before anything reaches the output. A command beyond

@@ -46,6 +46,20 @@ LATENESS_TOLERANCE_NS = 200_000
 # for the instrument's watchdog delay plus this, so the supply turns its
 # output off by itself before any reconnection attempt can feed the watchdog.
 WATCHDOG_QUIET_MARGIN_S = 0.5
+MAX_LIST_COUNT = 4096  # LIST:COUN of the N6700
+
+
+def shared_list_count(pwm: PwmSchedule, deadman_s: float) -> int:
+    """LIST:COUN of a list on an instrument shared by several drivers: the list runs out
+    (output back to 0 V) within `deadman_s` of its trigger, and has at least two periods so
+    that the re-arm on a boundary always has a period to spare."""
+    return max(2, min(MAX_LIST_COUNT, int(round(deadman_s * 1e9)) // pwm.period_ns))
+
+
+def rearm_boundary_ns(start_ns: int, pwm: PwmSchedule, count: int) -> int:
+    """The period boundary at which a finite list triggered at `start_ns` is triggered again
+    (half-way: the other half is the slack for a driver that is late)."""
+    return start_ns + max(1, count // 2) * pwm.period_ns
 
 
 @dataclass(frozen=True)
@@ -222,6 +236,7 @@ class ScpiBackend(OutputBackend):
         self._output_on = False      # what the driver last commanded
         self._possibly_on = False    # conservative: a load or the list may have the output on
         self._phase_offset_ns = 0
+        self._rearm_at_ns: int | None = None  # shared instrument: next re-arm boundary
         self._backoff = reconnect_initial
         self._backoff_used = reconnect_initial
         self._next_attempt_mono = 0
@@ -449,12 +464,27 @@ class ScpiBackend(OutputBackend):
                      f'{limits[0] + self.setup.ovp_margin:g} V')
             return
         now = self.clock_ns()
+        rearm = self._rearm_check_ns()
+        if desired is not None and rearm is not None and now >= rearm:
+            # The same PWM again from the re-arm boundary on (see the profiles' docstring):
+            # loaded in the last off-time and triggered on the boundary, as a change is.
+            with self._cond:
+                if self._desired is desired:
+                    self._desired = replace(desired, start_ns=self._rearm_at_ns)
+            return
         if now >= self._next_readback_ns:
             self._read_back()
             now = self.clock_ns()
+        wake = self._next_readback_ns if rearm is None else min(self._next_readback_ns, rearm)
         with self._cond:
             if self._desired is desired and not self._closing and self._limits_pending is None:
-                self._cond.wait(max(0, self._next_readback_ns - now) / 1e9)
+                self._cond.wait(max(0, wake - now) / 1e9)
+
+    def _rearm_check_ns(self) -> int | None:
+        """When to set up the next re-arm of a finite list (a period before its boundary)."""
+        if self._running is None or self._rearm_at_ns is None:
+            return None
+        return self._rearm_at_ns - self._running.period_ns
 
     def _read_back(self) -> None:
         readback = self.profile.read_back()
@@ -521,8 +551,11 @@ class ScpiBackend(OutputBackend):
         if not self._wait_until(prepare_at, event):
             return
         self._possibly_on = True
-        self.profile.load(pwm, output_on=self._output_on)
+        count = (shared_list_count(pwm, self.setup.watchdog_delay)
+                 if self.setup.shared_instrument else None)
+        self.profile.load(pwm, output_on=self._output_on, count=count)
         self._running = None
+        self._rearm_at_ns = None
         self._output_on = True
         self._update(output_enabled=True, running=False)
         if not self._wait_until(trigger_at, event):
@@ -532,6 +565,8 @@ class ScpiBackend(OutputBackend):
         self._phase_offset_ns = lateness if lateness > LATENESS_TOLERANCE_NS else 0
         self._running = pwm
         self._applied = event
+        if count is not None:
+            self._rearm_at_ns = rearm_boundary_ns(event.start_ns, pwm, count)
         late = self.status().late_schedules + (1 if lateness > LATENESS_TOLERANCE_NS else 0)
         self._update(running=True, applied_sequence=event.sequence, trigger_lateness=lateness / 1e9,
                      late_schedules=late, consecutive_errors=0, fault='')
@@ -547,7 +582,8 @@ class ScpiBackend(OutputBackend):
             else:
                 self.profile.stop()
             self._off_confirmed = True
-            self.profile.disarm_watchdog()
+            if not self.setup.shared_instrument:  # global: the other drivers' channels need it
+                self.profile.disarm_watchdog()
         except (ConnectionFault, InstrumentError) as error:
             if self._off_confirmed:
                 self.log(f'output off, but the I/O watchdog could not be disarmed: {error}')

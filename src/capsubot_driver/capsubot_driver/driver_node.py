@@ -80,6 +80,11 @@ PARAMETERS = {
     'profile': ('keysight_n6700', 'instrument profile, one of: ' + ', '.join(profile_names()),
                 None, True),
     'channel': (1, 'output channel of the supply (SCPI channel list (@n))', (1, 4), True),
+    'shared_instrument': (False, 'other drivers drive other channels of the same instrument (one '
+                          'VISA session each): lists run a finite LIST:COUN re-armed by this '
+                          'driver, so its channel returns to 0 V within instrument_watchdog_delay '
+                          'if it dies (the I/O watchdog is global: the other drivers feed it), '
+                          'and the watchdog is never disarmed on close', None, True),
     'step': (0.001, 's, time step of the supply schedule grid (paper sect. 6.1: 1 ms)',
              (1e-6, 1.0), True),
     'max_voltage': (20.0, 'V, highest amplitude accepted; checked against the instrument '
@@ -252,7 +257,8 @@ class DriverNode(LifecycleNode):
         setup = SupplySetup(channel=self._param('channel'), max_voltage=self._param('max_voltage'),
                             max_current=self._param('max_current'),
                             watchdog_delay=self._param('instrument_watchdog_delay'),
-                            ovp_margin=self._param('ovp_margin'))
+                            ovp_margin=self._param('ovp_margin'),
+                            shared_instrument=self._param('shared_instrument'))
         logger = self.get_logger()
         return ScpiBackend(transport, profile, setup, readback_period=1.0 / self._param('readback_rate'),
                            reconnect_initial=self._param('reconnect_initial_backoff'),

@@ -74,8 +74,8 @@ class FakeProfile:
     def disarm_watchdog(self):
         self._record('disarm_watchdog')
 
-    def load(self, pwm, output_on):
-        self._record('load', pwm)
+    def load(self, pwm, output_on, count=None):
+        self._record('load', (pwm, count))
         self.output = True
         if self.load_error:
             raise InstrumentError(self.load_error)
@@ -105,9 +105,10 @@ def wait_until(predicate, timeout=5.0):
     raise AssertionError('condition not reached')
 
 
-def make_backend(watchdog_delay=1.0):
+def make_backend(watchdog_delay=1.0, shared_instrument=False):
     profile, transport = FakeProfile(), FakeTransport()
-    backend = ScpiBackend(transport, profile, SupplySetup(1, 20.0, 2.0, watchdog_delay),
+    setup = SupplySetup(1, 20.0, 2.0, watchdog_delay, shared_instrument=shared_instrument)
+    backend = ScpiBackend(transport, profile, setup,
                           readback_period=0.05, reconnect_initial=0.05, reconnect_max=0.1)
     backend.start()
     wait_until(lambda: backend.status().connected)
@@ -137,6 +138,40 @@ def test_a_change_is_loaded_in_the_old_off_time_and_triggered_on_the_boundary():
     finally:
         assert backend.close(2.0)
     assert profile.actions()[-2:] == ['stop', 'disarm_watchdog']  # off, then the watchdog is idle
+
+
+def test_on_a_shared_instrument_a_finite_list_is_re_armed_on_its_boundaries_while_the_driver_lives():
+    backend, profile, _ = make_backend(watchdog_delay=1.0, shared_instrument=True)
+    core = DriverCore(0.001, Limits(20.0, 0.01, 1.0), lead_time=0.005, command_timeout=10.0)
+    try:
+        event = core.command(0.1, 0.3, 10.0, time.time_ns())
+        backend.apply(event)
+        wait_until(lambda: profile.actions().count('trigger') >= 3, timeout=5.0)
+        loads = [(t, detail) for t, action, detail in profile.log if action == 'load']
+        triggers = [t for t, action, _ in profile.log if action == 'trigger']
+        assert all(pwm == event.pwm and count == 10 for _, (pwm, count) in loads)  # 10 x 0.1 s
+        # Re-armed half-way (5 periods), on the period grid of the first start, in an off-time.
+        for index in (1, 2):
+            boundary = event.start_ns + 5 * index * event.pwm.period_ns
+            assert boundary <= triggers[index] < boundary + 50_000_000
+            assert boundary - event.pwm.off_time * 1e9 <= loads[index][0] < boundary
+        assert backend.status().applied_sequence == event.sequence and backend.status().running
+    finally:
+        assert backend.close(2.0)
+    assert 'disarm_watchdog' not in profile.actions(), 'global: the other drivers rely on it'
+    assert profile.actions()[-1] == 'stop'
+
+
+def test_shared_list_counts_bound_the_time_a_dead_drivers_list_runs():
+    from capsubot_driver.backends import rearm_boundary_ns, shared_list_count
+    from capsubot_driver.schedule import quantise
+    assert shared_list_count(quantise(0.1, 0.3, 5.0), 1.0) == 10
+    assert shared_list_count(quantise(0.06, 0.5, 5.0), 1.0) == 16  # 0.96 s <= 1 s
+    assert shared_list_count(quantise(0.8, 0.5, 5.0), 1.0) == 2  # two periods at least
+    assert shared_list_count(quantise(0.001 * 2, 0.5, 5.0, step=0.001), 3600.0) == 4096
+    pwm = quantise(0.1, 0.3, 5.0)
+    assert rearm_boundary_ns(7, pwm, 10) == 7 + 5 * pwm.period_ns
+    assert rearm_boundary_ns(7, pwm, 2) == 7 + pwm.period_ns
 
 
 def test_a_stop_supersedes_a_pending_change_before_its_trigger():

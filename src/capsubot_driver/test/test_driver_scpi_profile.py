@@ -157,7 +157,21 @@ def test_trigger_checks_the_error_queue_in_the_same_message():
     io = FakeIO(errors=['-211,"Trigger ignored"'])
     with pytest.raises(InstrumentError, match='-211'):
         KeysightN6700(io, channel=1).trigger()
-    assert io.sent[0] == '*TRG;:SYST:ERR?'
+    assert io.sent[0] == 'TRIG:TRAN (@1);:SYST:ERR?'
+
+
+def test_the_trigger_starts_only_its_own_channel_and_a_shared_list_runs_out():
+    io = FakeIO()
+    profile = KeysightN6700(io, channel=2)
+    profile.trigger()
+    assert io.sent[0] == 'TRIG:TRAN (@2);:SYST:ERR?', 'never *TRG: it starts every channel'
+    profile.load(quantise(0.1, 0.3, 5.0), output_on=True, count=10)
+    assert 'LIST:COUN 10,(@2)' in io.commands() and 'INIT:TRAN (@2)' in io.commands()
+    io = FakeIO()
+    KeysightN6700(io, channel=2).load(quantise(0.1, 0.3, 5.0), output_on=True)
+    assert 'LIST:COUN INF,(@2)' in io.commands()
+    with pytest.raises(InstrumentError, match='list count'):
+        KeysightN6700(FakeIO(), channel=2).load(quantise(0.1, 0.3, 5.0), output_on=True, count=5000)
 
 
 def test_profiles_are_looked_up_by_name():

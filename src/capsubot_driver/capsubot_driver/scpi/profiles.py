@@ -18,6 +18,20 @@ delay, so while it lives the watchdog never trips; the worst-case time to
 stop after the driver (or its host or network) dies is the delay,
 `instrument_watchdog_delay` (default 1 s).
 
+Several drivers on one instrument (`shared_instrument`, one channel each,
+one VISA session each: the N6700 serves several socket sessions and
+executes each message whole, so two drivers never interleave inside a
+message): the list of each channel is triggered with `TRIG:TRAN (@n)`,
+never the bare `*TRG` that starts every initiated channel; the I/O watchdog
+is global to the mainframe and any session's I/O feeds it, so while one
+driver lives it never trips for the other's channel. Each channel's
+dead-man is then the list itself: LIST:COUN is finite (the list runs out
+after about `instrument_watchdog_delay` and the output returns to the 0 V
+fixed level) and the driver re-arms it on a period boundary while it lives;
+its command watchdog still stops a lost commander. A driver on a shared
+instrument never disarms the watchdog on close (another channel may still
+rely on it for the case that all drivers die).
+
 `emergency_off()` is what the driver sends on a fresh connection after a
 link fault, and `capsubot up` when the driver died: the off commands as
 writes (they reach an instrument that executes but no longer answers), then
@@ -75,6 +89,7 @@ class SupplySetup:
     max_current: float
     watchdog_delay: float
     ovp_margin: float = 0.5
+    shared_instrument: bool = False  # other drivers use other channels of this instrument
 
     @property
     def ovp_level(self) -> float:
@@ -131,13 +146,15 @@ class SupplyProfile(ABC):
         """Disarm the I/O watchdog (after a confirmed off, on a clean close)."""
 
     @abstractmethod
-    def load(self, pwm: PwmSchedule, output_on: bool) -> None:
+    def load(self, pwm: PwmSchedule, output_on: bool, count: int | None = None) -> None:
         """Stop any running list and leave `pwm` armed at 0 V, waiting for `trigger()`;
-        the output goes on only once the instrument accepted the list."""
+        the output goes on only once the instrument accepted the list. `count`: periods
+        before the list runs out and the output returns to 0 V (None: forever)."""
 
     @abstractmethod
     def trigger(self) -> None:
-        """Start the armed list now (and check the error queue right after)."""
+        """Start this channel's armed list now, no other channel's (and check the error
+        queue right after)."""
 
     @abstractmethod
     def stop(self) -> None:
@@ -190,7 +207,8 @@ class KeysightN6700(SupplyProfile):
     """Keysight N6700 family (N6700/N6705/N6702 mainframes) LIST mode, one channel.
 
     A PWM is a two-step list {U0, 0 V} with dwells {on-time, off-time},
-    LIST:COUN INF, bus-triggered (TRIG:TRAN:SOUR BUS, INIT:TRAN, *TRG). The
+    LIST:COUN INF (finite on a shared instrument), bus-triggered per channel
+    (TRIG:TRAN:SOUR BUS, INIT:TRAN (@n), TRIG:TRAN (@n)). The
     fixed voltage is set to 0 V first, since ABOR:TRAN returns the output to
     the fixed setting. Channel-specific commands carry the channel list (@n).
     """
@@ -198,6 +216,7 @@ class KeysightN6700(SupplyProfile):
     name = 'keysight_n6700'
     max_list_steps = 512
     max_dwell_ns = 262_144_000_000
+    max_list_count = 4096
 
     @property
     def chan(self) -> str:
@@ -277,23 +296,28 @@ class KeysightN6700(SupplyProfile):
     def disarm_watchdog(self) -> None:
         self.configure('disarming the I/O watchdog', ['OUTP:PROT:WDOG OFF'])
 
-    def load(self, pwm: PwmSchedule, output_on: bool) -> None:
+    def load(self, pwm: PwmSchedule, output_on: bool, count: int | None = None) -> None:
         problem = self.check_pwm(pwm)
         if problem:
             raise InstrumentError(problem)
+        if count is not None and not 1 <= count <= self.max_list_count:
+            raise InstrumentError(f'list count {count} outside 1..{self.max_list_count}')
         runs = run_lengths(pwm.voltages())
         volts = ','.join(f'{v:.9g}' for v, _ in runs)
         dwells = ','.join(f'{count * pwm.step_ns / 1e9:.6f}' for _, count in runs)
         self.configure('loading the list', [
             f'ABOR:TRAN {self.chan}', f'VOLT 0,{self.chan}', f'LIST:VOLT {volts},{self.chan}',
-            f'LIST:DWEL {dwells},{self.chan}', f'LIST:COUN INF,{self.chan}',
+            f'LIST:DWEL {dwells},{self.chan}',
+            f'LIST:COUN {"INF" if count is None else count},{self.chan}',
             f'VOLT:MODE LIST,{self.chan}'])
         # Only a list the instrument accepted turns the output on (at the 0 V fixed level).
         arm = [] if output_on else [f'OUTP ON,{self.chan}']
         self.configure('arming the list', [*arm, f'INIT:TRAN {self.chan}'])
 
     def trigger(self) -> None:
-        self.configure('triggering the list', ['*TRG'])
+        # TRIG:TRAN (@n), not *TRG: *TRG starts the initiated list of every channel, which on
+        # an instrument shared by several drivers would start another driver's list early.
+        self.configure('triggering the list', [f'TRIG:TRAN {self.chan}'])
 
     def stop(self) -> None:
         self.configure('turning the output off', self._output_off_commands())
