@@ -68,8 +68,8 @@ def test_two_drivers_share_one_instrument_channel_by_channel(rig):
     deadline = time.monotonic() + 10
     while True:
         first = emulator.state(1)
-        assert first['list_volt'] == LISTS[1][0] and first['output_voltage'] >= 0
-        assert first['live'], first
+        assert first['list_volt'] == LISTS[1][0] and first['live'], first
+        assert first['transient'] in ('running', 'initiated'), first  # initiated: its re-arm
         second = emulator.state(2)
         if second['running'] and second['list_volt'] == CHANGED_LIST[0]:
             break
@@ -89,11 +89,16 @@ def test_two_drivers_share_one_instrument_channel_by_channel(rig):
     print(f'channel 1 at 0 V {time.time() - killed_at:.2f} s after the kill '
           f'(last command {end_of_list:+.2f} s)')
     assert time.time() - killed_at <= DEADMAN_S + 0.5
+    triggers = emulator.state(2)['trigger_count']
     for _ in range(10):  # 2 s: channel 2 keeps running its own list; no watchdog trip
         second = emulator.state(2)
-        assert second['running'] and second['live'] and second['list_volt'] == CHANGED_LIST[0], second
+        # 'initiated' for a moment in an off-time: its driver re-arms the finite list.
+        assert second['transient'] in ('running', 'initiated') and second['live'], second
+        assert second['list_volt'] == CHANGED_LIST[0], second
         assert emulator.state(1)['output_voltage'] == 0.0
         time.sleep(0.2)
+    assert second['trigger_count'] > triggers, 'channel 2 is re-armed by its living driver'
+    _own_commands_only(second, 2)
     assert second['wdog_tripped_at'] is None, 'the live driver keeps the global watchdog fed'
     assert drivers[2].returncode is None
 
