@@ -55,6 +55,20 @@ def test_connect_forces_the_output_off_before_programming_limits_and_watchdog():
     assert sent[-1] == 'SYST:ERR?'
 
 
+def test_on_a_shared_instrument_connect_keeps_to_the_watchdog_delay_another_driver_armed():
+    import dataclasses
+    shared = dataclasses.replace(SETUP, shared_instrument=True)
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '0'})
+    KeysightN6700(io, channel=2).connect_safe(shared)  # first driver: arms it
+    assert 'OUTP:PROT:WDOG ON' in io.commands()
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '1', 'OUTP:PROT:WDOG:DEL?': '1'})
+    KeysightN6700(io, channel=2).connect_safe(shared)  # same delay: fine
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '1', 'OUTP:PROT:WDOG:DEL?': '5'})
+    with pytest.raises(InstrumentError, match='armed with 5 s by another driver'):
+        KeysightN6700(io, channel=2).connect_safe(shared)
+    assert 'CURR 1.5,(@2)' not in io.commands(), 'nothing programmed'
+
+
 def test_connect_refuses_limits_beyond_the_rating():
     io = FakeIO(replies={'VOLT? MAX,(@2)': '8.16'})
     with pytest.raises(InstrumentError, match='max_voltage 20 V above the rating of channel 2: 8.16 V'):

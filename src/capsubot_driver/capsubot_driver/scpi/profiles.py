@@ -264,6 +264,8 @@ class KeysightN6700(SupplyProfile):
         if setup.max_current > rated_current:
             raise InstrumentError(f'max_current {setup.max_current:g} A above the rating of '
                                   f'channel {self.channel}: {rated_current:g} A')
+        if setup.shared_instrument:
+            self._check_shared_watchdog(setup.watchdog_delay)
         ovp_range = self.query_float(f'VOLT:PROT? MAX,{self.chan}')
         if setup.ovp_level > ovp_range:
             raise InstrumentError(f'over-voltage protection max_voltage + ovp_margin = '
@@ -279,6 +281,23 @@ class KeysightN6700(SupplyProfile):
         commands += [f'OUTP:PROT:CLE {self.chan}']
         self.configure('configuring limits and protection', commands)
         return identity
+
+    def _check_shared_watchdog(self, delay: float) -> None:
+        """On a shared instrument the I/O watchdog is one for all channels: another driver may
+        have armed it already, and then only with the same delay (the last one programmed
+        would otherwise hold for every channel)."""
+        armed = self.io.query('OUTP:PROT:WDOG?').strip() in ('1', '+1', 'ON')
+        if not armed:
+            return
+        current = self.query_float('OUTP:PROT:WDOG:DEL?')
+        if delay == 0:
+            raise InstrumentError('shared_instrument: another driver armed the I/O watchdog '
+                                  f'({current:g} s); this one would disarm it (delay 0)')
+        if current != int(delay):
+            raise InstrumentError(
+                f'shared_instrument: the I/O watchdog of this instrument (global, for every '
+                f'channel) is armed with {current:g} s by another driver; give every driver of '
+                f'the instrument the same instrument_watchdog_delay (this one: {delay:g} s)')
 
     def _limit_commands(self, max_voltage: float, max_current: float,
                         ovp_margin: float) -> list[str]:
