@@ -1,5 +1,6 @@
-"""Two robots on one ROS domain (issue 13): `capsubot up --namespace /a` owns the simulated
-clock, `capsubot up --namespace /b --follow-clock` follows it; each is driven at its own
+"""Two robots on one ROS domain (issue 13): `capsubot up --robots FILE --sim-time` starts
+`capsubot up --namespace /a --sim-time ...` (the clock owner) and, once it is ready,
+`capsubot up --namespace /b --sim-time --follow-clock ...`; each robot is driven at its own
 command and each bag (read with rosbags) holds only its own robot's topics and the global
 ones."""
 import signal
@@ -18,41 +19,27 @@ RTF = 1.0            # two suites share 2 cores: real time leaves every node roo
 GLOBAL = {'/clock', '/diagnostics', '/rosout', '/parameter_events'}
 
 
-def _up(tmp_path, namespace: str, *extra) -> NodeProcess:
-    bag = tmp_path / f'bag{namespace.replace("/", "_")}'
-    return NodeProcess(['capsubot', 'up', '--namespace', namespace, '--sim-time',
-                        '--real-time-factor', str(RTF), '--record', str(bag), *extra],
-                       tmp_path / f'up{namespace.replace("/", "_")}.log')
-
-
-def _ready(up: NodeProcess) -> None:
-    wait_for(lambda: 'suite ready' in up.output() or up.returncode is not None, 150,
-             what='capsubot up ready')
-    assert up.returncode is None, up.output()[-3000:]
-
-
 def test_two_suites_in_namespaces_each_follow_their_own_command_and_record_their_own_robot(tmp_path):
-    suites = {'/a': _up(tmp_path, '/a'), '/b': _up(tmp_path, '/b', '--follow-clock')}
+    robots = tmp_path / 'robots.yaml'
+    robots.write_text('robots:\n  - {namespace: /a, record: bag_a}\n  - {namespace: /b, record: bag_b}\n')
+    up = NodeProcess(['capsubot', 'up', '--robots', str(robots), '--sim-time',
+                      '--real-time-factor', str(RTF)], tmp_path / 'up.log')
     velocities = {'/a': SPEED, '/b': -SPEED}
-    try:
-        suites['/a'].start()
-        _ready(suites['/a'])
-        suites['/b'].start()
-        _ready(suites['/b'])
+    with up:
+        wait_for(lambda: '2 robots ready' in up.output() or up.returncode is not None, 240,
+                 what='capsubot up --robots ready')
+        assert up.returncode is None, up.output()[-3000:]
         drives = {ns: NodeProcess(['capsubot', 'drive', '--namespace', ns, '--sim-time',
                                    f'--profile={velocities[ns]:+}:{STRETCH}',
                                    '--wait-for', 'controller_node', '--wait-for', 'recorder'],
                                   tmp_path / f'drive{ns.replace("/", "_")}.log').start()
-                  for ns in suites}
+                  for ns in velocities}
         for ns, drive in drives.items():
             assert drive.wait(timeout=120) == 0, drive.output()
-        # The follower first: the clock owner's time must run while /b stops.
-        for ns in ('/b', '/a'):
-            assert suites[ns].stop(signal.SIGINT, timeout=60) == 0, suites[ns].output()[-3000:]
-    finally:
-        for up in suites.values():
-            up.stop(signal.SIGINT, timeout=30)
-    assert 'publishes /clock' not in suites['/b'].output()
+        assert up.stop(signal.SIGINT, timeout=120) == 0, up.output()[-3000:]
+    lines = up.output().splitlines()
+    assert [line for line in lines if line.startswith('[b] [sim_node]') and 'following /clock' in line]
+    assert not [line for line in lines if line.startswith('[a] [sim_node]') and 'following' in line]
 
     for ns, velocity in velocities.items():
         other = '/b' if ns == '/a' else '/a'

@@ -34,6 +34,15 @@ def add_subcommands(subparsers) -> None:
     up.add_argument('--closed-loop', action='store_true', default=None,
                     help='correct the map with the velocity measured from tracking '
                          '(default: the parameter files\' closed_loop)')
+    up.add_argument('--channel', type=int, default=None, metavar='N',
+                    help='scpi backend: the supply output channel (default: the parameter files\')')
+    up.add_argument('--shared-instrument', action='store_true',
+                    help='scpi backend: other suites drive other channels of the same supply '
+                         '(README "Several robots")')
+    up.add_argument('--robots', metavar='FILE', default=None,
+                    help='YAML list of robots (namespace, backend, resource, channel, model, ...): '
+                         'one suite each, started one after the other, the first owning the '
+                         'clock with --sim-time; the other suite options are refused with it')
     up.add_argument('--follow-clock', action='store_true',
                     help='with --sim-time: follow the /clock of a suite already running on this '
                          'domain (another robot, another namespace) instead of publishing a second '
@@ -102,12 +111,20 @@ def _positive(value: float, name: str) -> None:
 def _run_up(args: argparse.Namespace) -> int:
     from capsubot_bringup import up
     from capsubot_bringup.plan import UpOptions
+    if args.robots:
+        from capsubot_bringup import robots
+        try:
+            specs = robots.load_robots(args.robots, args)
+        except ValueError as error:
+            raise SystemExit(f'capsubot up: error: {error}') from None
+        return robots.run(specs)
     try:
         options = UpOptions(backend=args.backend, resource=args.resource,
                             params_file=args.params, record=args.record, sim_time=args.sim_time,
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
                             closed_loop=args.closed_loop, model_file=args.model_file,
-                            namespace=args.namespace, follow_clock=args.follow_clock)
+                            namespace=args.namespace, follow_clock=args.follow_clock,
+                            channel=args.channel, shared_instrument=args.shared_instrument)
     except ValueError as error:
         raise SystemExit(f'capsubot up: error: {error}') from None
     return up.run(options)

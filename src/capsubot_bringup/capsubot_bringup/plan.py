@@ -100,8 +100,15 @@ class UpOptions:
     # Simulated time from the clock of a suite already running on the domain (its simulator
     # publishes /clock); ours follows it. real_time_factor is then the owner's (for timings).
     follow_clock: bool = False
+    channel: int | None = None  # the supply's output channel (None: the parameter files')
+    shared_instrument: bool = False  # other drivers use other channels of the same supply
 
     def __post_init__(self):
+        if self.channel is not None and not 1 <= self.channel <= 4:
+            raise ValueError(f'channel must be 1..4 (the supply output), got {self.channel}')
+        if (self.channel is not None or self.shared_instrument) and self.backend != 'scpi':
+            raise ValueError('channel / shared_instrument: only the scpi backend drives a '
+                             'supply channel')
         object.__setattr__(self, 'namespace', names.check_namespace(self.namespace, 'namespace'))
         if self.follow_clock and not (self.sim_time and self.backend == 'sim'):
             raise ValueError('follow_clock: following another simulator\'s /clock needs simulated '
@@ -232,6 +239,10 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         driver['command_timeout'] = sim_time_command_timeout(options.real_time_factor)
     if options.resource:
         driver['resource'] = options.resource
+    if options.channel is not None:
+        driver['channel'] = options.channel
+    if options.shared_instrument:
+        driver['shared_instrument'] = True
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),
                           driver, lifecycle=True, namespace=namespace))
     return specs
