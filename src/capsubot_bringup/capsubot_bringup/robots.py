@@ -22,10 +22,11 @@ different channels of one supply and get `shared_instrument` (README
 "Several robots"). With --sim-time the first robot's simulator owns /clock
 and the others follow it.
 
-Every robot runs as a `capsubot up --namespace NS ...` child, started one
-after the other once the previous one is ready, its output prefixed with
-the namespace; Ctrl-C, SIGTERM or a suite that ends stops them all, the
-last started first (the clock owner last), each in its own safe order.
+Every robot runs as a `capsubot up --namespace NS ...` child, all started
+at once (a follower's simulator waits for the owner's first /clock), its
+output prefixed with the namespace; the robots count as ready when every
+suite is. Ctrl-C, SIGTERM or a suite that ends stops them all, the last
+in the file first (the clock owner last), each in its own safe order.
 """
 from __future__ import annotations
 
@@ -190,21 +191,21 @@ def run(robots: list[Robot], out=sys.stdout) -> int:
 
     failed = None
     try:
-        for robot in robots:
-            child = supervisor.start(robot.name, [*executable, *robot.arguments()])
-            deadline = time.monotonic() + READY_TIMEOUT
-            while not any(READY_LINE in line for line in child.lines):
-                failed = supervisor.first_unexpected_exit()
-                if failed or stop.is_set() or time.monotonic() > deadline:
-                    break
-                time.sleep(0.1)
-            if failed or stop.is_set():
-                break
-            if time.monotonic() > deadline:
-                say(f'{robot.options.namespace} not ready after {READY_TIMEOUT:.0f} s; stopping')
+        children = {robot.options.namespace: supervisor.start(robot.name,
+                                                              [*executable, *robot.arguments()])
+                    for robot in robots}
+        deadline = time.monotonic() + READY_TIMEOUT
+        waiting = dict(children)
+        while waiting and not (failed or stop.is_set()):
+            for namespace, child in list(waiting.items()):
+                if any(READY_LINE in line for line in child.lines):
+                    del waiting[namespace]
+                    say(f'{namespace} ready')
+            failed = supervisor.first_unexpected_exit()
+            if waiting and time.monotonic() > deadline:
+                say(f'{", ".join(waiting)} not ready after {READY_TIMEOUT:.0f} s; stopping')
                 failed = True
-                break
-            say(f'{robot.options.namespace} ready')
+            time.sleep(0.1)
         if not (failed or stop.is_set()):
             say(f'{len(robots)} robots ready (Ctrl-C stops them all)')
             failed = supervisor.watch(stop.is_set)
