@@ -5,7 +5,8 @@ in a process group of its own.
 - deactivate sticks: the driver is activated once after configure, never again;
 - Ctrl-C (SIGINT to the whole group, as a terminal sends it, then launch's own SIGINT;
   and SIGTERM after SIGINT) leaves the output off, the bag whole, every node exit 0
-  with no traceback;
+  with no traceback (the sim file in a namespace, `namespace:=/rail1`: the nodes, the
+  driver's activation and the recording follow it);
 - missing and bad arguments are refused before any node starts;
 - `ros2 launch -p` shows the nodes, and each file declares only its own arguments.
 
@@ -103,8 +104,8 @@ def check_clean_exit(launch: Launch, nodes) -> None:
 
 def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whole(tmp_path):
     bag = tmp_path / 'bag'
-    launch = Launch(tmp_path / 'launch.log', 'sim.launch.py', f'record:={bag}')
-    session = Session('launch_ctrl_c_client')
+    launch = Launch(tmp_path / 'launch.log', 'sim.launch.py', f'record:={bag}', 'namespace:=/rail1')
+    session = Session('launch_ctrl_c_client', namespace='/rail1')
     try:
         session.client.wait_for_subscribers(session.pwm, timeout=ACTIVE_TIMEOUT)
         session.wait_state(lambda s: s.state == 'active', 'driver active', timeout=ACTIVE_TIMEOUT)
@@ -112,8 +113,8 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
         wait_for(lambda: 'policy nearest' in launch.output(), ACTIVE_TIMEOUT, what='controller')
         # The simulator loads its compiled kernels at their first use (seconds, signals
         # wait meanwhile): Ctrl-C once it has simulated the solenoid pulling.
-        session.client.collect(CapsuleState, '/capsubot/state', qos_profile_sensor_data)
-        session.wait_driving(lambda: any(m.force for m in session.client.messages('/capsubot/state')),
+        session.client.collect(CapsuleState, '/rail1/capsubot/state', qos_profile_sensor_data)
+        session.wait_driving(lambda: any(m.force for m in session.client.messages('/rail1/capsubot/state')),
                              'the simulator stepping with the output on', ACTIVE_TIMEOUT)
         session.wait_driving(lambda: session.schedules()[-1].output_enabled, 'the output on')
         launch.signal_group(signal.SIGINT)  # Ctrl-C in the terminal: every process of the group
@@ -130,7 +131,9 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
     # stops at once here, so unlike with `capsubot up` the recorder may close before the
     # driver's final off schedule arrives.
     messages = read_bag(bag)
-    assert (bag / 'metadata.yaml').exists() and messages['/capsubot/schedule']
+    assert (bag / 'metadata.yaml').exists() and messages['/rail1/capsubot/schedule']
+    assert all(t.startswith('/rail1/') or t in ('/diagnostics', '/rosout', '/parameter_events')
+               for t in messages), sorted(messages)
 
 
 def test_sigint_then_sigterm_to_the_supply_launch_group_ends_every_node_output_off(tmp_path, emulator):
@@ -167,6 +170,7 @@ def test_sigint_then_sigterm_to_the_supply_launch_group_ends_every_node_output_o
     ('sim.launch.py', ['params:={typo}'], 'section "driver" of'),
     ('sim.launch.py', ['real_time_factor:=3'], 'real_time_factor: only simulated time'),
     ('sim.launch.py', ['closed_loop:=maybe'], 'closed_loop must be true or false'),
+    ('sim.launch.py', ['namespace:=/1rail'], 'not a valid ROS namespace'),
     ('supply.launch.py', ['resource:=TCPIP::x::5025::SOCKET', 'map:='], ''),
 ])
 def test_missing_and_bad_arguments_are_refused_before_any_node_starts(
