@@ -72,18 +72,20 @@ class SyntheticSweep:
             requested_duty=duty, amplitude=self.voltage if enabled else 0.0, period=self.period,
             duty=duty, on_steps=on, reason='command' if enabled else 'stop')
 
-    def write(self, path, start: float = 1000.0, stop_after: float = 1.0) -> None:
-        """Sweep from `start` (s), each duty for `dwell`, then a stop for `stop_after` s."""
+    def write(self, path, start: float = 1000.0, stop_after: float = 1.0, namespace: str = '') -> None:
+        """Sweep from `start` (s), each duty for `dwell`, then a stop for `stop_after` s (the
+        topics of the robot in `namespace`, e.g. '/a')."""
         t, x, sequence = start, 0.0, 0
+        tracking, schedule = f'{namespace}/capsubot/tracking', f'{namespace}/capsubot/schedule'
         with rosbag2.BagWriter(path, chunk_size=64 * 1024) as bag:
-            bag.add_topic(rosbag2.TopicMetadata('/capsubot/tracking', TRACKING,
+            bag.add_topic(rosbag2.TopicMetadata(tracking, TRACKING,
                                                 [rosbag2.qos_profile(reliability='best_effort')]))
-            bag.add_topic(rosbag2.TopicMetadata('/capsubot/schedule', SCHEDULE,
+            bag.add_topic(rosbag2.TopicMetadata(schedule, SCHEDULE,
                                                 [rosbag2.qos_profile(durability='transient_local', depth=1)]))
             segments = [(d, True, self.dwell) for d in self.duties] + [(0.5, False, stop_after)]
             for duty, enabled, length in segments:
                 sequence += 1
-                bag.write('/capsubot/schedule',
+                bag.write(schedule,
                           bytes(self.store.serialize_cdr(self.schedule(t, sequence, duty, enabled), SCHEDULE)),
                           int(t * 1e9))
                 v = self.velocity(duty) if enabled else 0.0
@@ -93,7 +95,7 @@ class SyntheticSweep:
                     position = x + v * dt + wobble + self.rng.normal(0.0, self.noise)
                     message = self.store.types[TRACKING](header=self._header(t + dt), housing=position,
                                                          core=position + 0.01)
-                    bag.write('/capsubot/tracking', bytes(self.store.serialize_cdr(message, TRACKING)),
+                    bag.write(tracking, bytes(self.store.serialize_cdr(message, TRACKING)),
                               int((t + dt) * 1e9))
                 x += v * length
                 t += length

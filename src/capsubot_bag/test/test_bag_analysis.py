@@ -117,6 +117,22 @@ def test_sweeps_are_found_over_duty_and_over_period():
     assert sweeps[('period', 0.3)].x.tolist() == [0.05, 0.07, 0.09]
 
 
+def test_analyze_namespace_reads_that_robots_topics(tmp_path, synthetic_sweep, capsys):
+    import json
+
+    from capsubot_bringup.cli import main
+    sweep = synthetic_sweep(dwell=1.0)
+    sweep.write(tmp_path / 'sweep', namespace='/a')
+    assert main(['analyze', str(tmp_path / 'sweep'), '--out', str(tmp_path / 'out'),
+                 '--no-plots', '--no-model', '--json']) == 1, 'no /capsubot/tracking in the bag'
+    assert 'capsubot/tracking' in capsys.readouterr().err
+    assert main(['analyze', str(tmp_path / 'sweep'), '--namespace', '/a', '--out', str(tmp_path / 'out'),
+                 '--no-plots', '--no-model', '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report['tracking_topic'] == '/a/capsubot/tracking'
+    assert [row['duty'] for row in report['stretches'] if row['driving']] == pytest.approx(sweep.duties)
+
+
 def test_sign_changes_are_interpolated():
     assert analysis.sign_changes([0.05, 0.07, 0.09], [-1.0, 1.0, 3.0]) == [pytest.approx(0.06)]
 
