@@ -125,6 +125,13 @@ class TestSimBackend:
         sim.feed(0.06, 0.4, 15.0)
         schedule = sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 15.0,
                                      'running')
+        # /diagnostics is global: another robot's simulator (namespace /b) is not ours.
+        before = len(sim.states())
+        diagnostics.publish(simulator_diagnostics(
+            '/b', last_rejection=f'schedule {schedule.sequence} rejected: above max_voltage',
+            pending='', active_sequence=''))
+        time.sleep(0.5)
+        assert not [s for s in sim.states()[before:] if 'rejected' in s.fault], sim.states()[-1]
         for attempt in range(3):
             diagnostics.publish(simulator_diagnostics(
                 last_rejection=f'schedule {schedule.sequence} rejected: above max_voltage',

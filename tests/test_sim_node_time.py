@@ -2,6 +2,7 @@
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from capsubot_msgs.msg import CapsuleState, Tracking
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -98,3 +99,36 @@ def test_real_time_mode_follows_the_wall_clock(ros_client, tmp_path):
     assert after.sum() > 100
     assert not on[~after].any()
     assert np.array_equal(on[after], ((t[after] - start_ns) // MS) % 60 < 42)
+
+
+def test_a_simulator_with_use_sim_time_follows_another_clock_and_publishes_none(ros_client, tmp_path):
+    """Several robots, one clock: the follower starts at the first /clock it gets and
+    advances up to the latest one, never beyond (its samples' stamps), with no /clock of its own."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    sim = start_sim(tmp_path, publish_clock=False, use_sim_time=True)
+    try:
+        link = SimLink(ros_client)
+        ros_client.collect(CapsuleState, '/capsubot/state',
+                           QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        clock = ros_client.publisher(Clock, '/clock', best_effort(1))
+        link.wait_diagnostics(lambda d: d['mode'] == 'following_clock', what='following')
+        start = 50 * NS  # the owner has run for 50 s already
+        for k in range(200):  # 1 s of the owner's clock in 5 ms steps
+            clock.publish(Clock(clock=Time(sec=(start + k * 5 * MS) // NS,
+                                           nanosec=(start + k * 5 * MS) % NS)))
+            time.sleep(0.005)
+        last = start + 199 * 5 * MS
+        wait_for(lambda: ros_client.messages('/capsubot/state')
+                 and stamp_ns(ros_client.messages('/capsubot/state')[-1]) == last, 10,
+                 what='caught up with the clock')
+        time.sleep(0.3)  # no /clock comes: it must not run on
+        states = ros_client.messages('/capsubot/state')
+        publishers = ros_client.node.get_publishers_info_by_topic('/clock')
+        paused = link.call(SetBool, 'pause', SetBool.Request(data=True))
+    finally:
+        assert sim.stop() == 0
+    t = np.array([stamp_ns(s) for s in states])
+    assert t[0] >= start and t[-1] == last, (t[0], t[-1])
+    assert np.all(np.diff(t) == MS), 'every 1 kHz sample from the first clock on, none beyond'
+    assert [p.node_name for p in publishers] == [ros_client.node.get_name()], 'no second /clock'
+    assert not paused.success and 'clock owner' in paused.message
