@@ -385,7 +385,11 @@ class ScpiBackend(OutputBackend):
                 self._next_attempt_mono = last_io + round(quiet * 1e9)
                 self._backoff = self.reconnect_initial
                 note = (f'unknown: no I/O for {quiet:.1f} s so that the supply\'s own watchdog '
-                        f'({delay:g} s) turns it off, then reconnecting')
+                        f'({delay:g} s) turns it off, then reconnecting' if not
+                        self.setup.shared_instrument else
+                        f'unknown: reconnecting in {quiet:.1f} s, when the channel\'s finite list '
+                        f'(at most {delay:g} s) has run out to 0 V (the shared instrument\'s '
+                        'watchdog is fed by the other drivers)')
                 self._update(output_known=False, output_note=note)
                 self.warn(f'output state {note}')
                 self._possibly_on = False  # after the quiet time the watchdog has latched it off
