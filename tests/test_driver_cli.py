@@ -58,13 +58,16 @@ def test_pwm_command_reaches_the_driver_and_a_rejection_is_reported(tmp_path):
 
 
 def test_pwm_beyond_a_limit_is_reported_with_the_driver_reason(tmp_path):
-    driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path,
+    # In a namespace: `capsubot pwm --namespace` reaches that robot's driver only.
+    driver = NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, namespace='/rail2',
                               parameters={'autostart': True, 'backend': 'sim'}).start()
     try:
-        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '25',
-                     '--duration', '0.5', '--wait', '20')
+        result = run('pwm', '--namespace', '/rail2', '--period', '0.06', '--duty', '0.7',
+                     '--amplitude', '25', '--duration', '0.5', '--wait', '20')
         assert result.returncode == 1
         assert 'rejected the command: amplitude 25 V above max_voltage 20 V' in result.stderr
         assert 'accepted' not in result.stdout
+        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '5', '--wait', '1')
+        assert result.returncode == 1 and 'no subscriber on /capsubot/pwm' in result.stderr
     finally:
         driver.stop()

@@ -120,7 +120,8 @@ def run_pwm(args) -> int:
         reason = verdict(stamp)
         if reason is None:
             print(f'capsubot pwm: driver_node did not report on the command within '
-                  f'{VERDICT_TIMEOUT:g} s (no /capsubot/supply_state from it)', file=sys.stderr)
+                  f'{VERDICT_TIMEOUT:g} s (no {names.qualify(names.SUPPLY_STATE, node.get_namespace())} '
+                  'from it)', file=sys.stderr)
             return True
         if reason:
             print(f'capsubot pwm: driver_node rejected the command: {reason}', file=sys.stderr)
@@ -131,7 +132,7 @@ def run_pwm(args) -> int:
         deadline = time.monotonic() + args.wait
         while publisher.get_subscription_count() == 0:
             if time.monotonic() > deadline:
-                print(f'capsubot pwm: no subscriber on /capsubot/pwm after {args.wait:g} s '
+                print(f'capsubot pwm: no subscriber on {publisher.topic_name} after {args.wait:g} s '
                       '(is driver_node running?)', file=sys.stderr)
                 return 1
             time.sleep(0.05)
