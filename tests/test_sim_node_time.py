@@ -113,6 +113,9 @@ def test_a_simulator_with_use_sim_time_follows_another_clock_and_publishes_none(
         clock = ros_client.publisher(Clock, '/clock', best_effort(1))
         link.wait_diagnostics(lambda d: d['mode'] == 'following_clock', what='following')
         start = 50 * NS  # the owner has run for 50 s already
+        # A schedule that comes before the first /clock waits for it (then starts on time).
+        link.send(schedule_msg(pwm(60, 42), start_ns=start + 500 * MS))
+        time.sleep(0.2)
         for k in range(200):  # 1 s of the owner's clock in 5 ms steps
             clock.publish(Clock(clock=Time(sec=(start + k * 5 * MS) // NS,
                                            nanosec=(start + k * 5 * MS) % NS)))
@@ -132,3 +135,7 @@ def test_a_simulator_with_use_sim_time_follows_another_clock_and_publishes_none(
     assert np.all(np.diff(t) == MS), 'every 1 kHz sample from the first clock on, none beyond'
     assert [p.node_name for p in publishers] == [ros_client.node.get_name()], 'no second /clock'
     assert not paused.success and 'clock owner' in paused.message
+    on = np.array([s.force > 0 for s in states])
+    after = t >= start + 500 * MS
+    assert not on[~after].any() and after.sum() > 400
+    assert np.array_equal(on[after], ((t[after] - start - 500 * MS) // MS) % 60 < 42)

@@ -289,6 +289,7 @@ class SimNode(Node):
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.create_subscription(VoltageSchedule, SCHEDULE_TOPIC,
                                  lambda msg: self._post(self._on_schedule, msg), SCHEDULE_QOS)
+        self._before_clock: list[VoltageSchedule] = []  # a follower's schedules before its first /clock
         if self.follow_clock:
             self.create_subscription(ClockMsg, names.CLOCK,
                                      lambda msg: self._post(self._on_clock, msg), CLOCK_QOS)
@@ -447,15 +448,19 @@ class SimNode(Node):
     def _on_clock(self, msg: ClockMsg) -> None:
         """Follow the clock owner: start where its clock is, then advance up to it."""
         clock_ns = msg.clock.sec * NS_PER_S + msg.clock.nanosec
-        if self._pacer.followed_ns is None:
-            try:
-                self._simulator.join_clock(clock_ns)
-            except ValueError:  # a schedule came first: run on from where the simulation is
-                pass
-            self.get_logger().info(f'following /clock from {clock_ns / NS_PER_S:.6f} s')
+        first = self._pacer.followed_ns is None
         self._pacer.follow_to(clock_ns)
+        if first:
+            self._simulator.join_clock(clock_ns)
+            self.get_logger().info(f'following /clock from {clock_ns / NS_PER_S:.6f} s')
+            early, self._before_clock = self._before_clock, []
+            for msg in early:  # held until the simulation stood at the owner's time
+                self._on_schedule(msg)
 
     def _on_schedule(self, msg: VoltageSchedule) -> None:
+        if self.follow_clock and self._pacer.followed_ns is None:
+            self._before_clock.append(msg)
+            return
         request = ScheduleRequest(start_ns=msg.start_time.sec * NS_PER_S + msg.start_time.nanosec,
                                   step=msg.step, voltages=np.asarray(msg.voltages, dtype=float),
                                   output_enabled=msg.output_enabled, sequence=msg.sequence)
