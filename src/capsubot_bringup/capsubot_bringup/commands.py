@@ -41,8 +41,8 @@ def add_subcommands(subparsers) -> None:
                          '(README "Several robots")')
     up.add_argument('--robots', metavar='FILE', default=None,
                     help='YAML list of robots (namespace, backend, resource, channel, model, ...): '
-                         'one suite each, started one after the other, the first owning the '
-                         'clock with --sim-time; the other suite options are refused with it')
+                         'one suite each, all started together, the first owning the clock '
+                         'with --sim-time; the other suite options are refused with it')
     up.add_argument('--follow-clock', action='store_true',
                     help='with --sim-time: follow the /clock of a suite already running on this '
                          'domain (another robot, another namespace) instead of publishing a second '
