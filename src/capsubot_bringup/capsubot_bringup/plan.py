@@ -250,7 +250,12 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
 
 def check_params_file(path: str, namespace: str = names.ROOT) -> list[str]:
     """The sections of the user's parameter file; ValueError if it is missing, malformed,
-    or has a section for no node of the suite (in `namespace`)."""
+    has a section for no node of the suite, or (in a namespace) none for this suite's nodes.
+
+    In the root namespace every section must apply to a node of the suite. In another one a
+    section may be for the same node of another robot (`/rail2/driver_node:` in a file shared
+    by the rails), but at least one must apply here: a file of plain `driver_node:` sections
+    (the root namespace's) would otherwise change nothing without a word."""
     file = pathlib.Path(path)
     if not file.is_file():
         raise ValueError(f'params: parameter file {path} does not exist')
@@ -258,12 +263,18 @@ def check_params_file(path: str, namespace: str = names.ROOT) -> list[str]:
     if not sections:
         raise ValueError(f'params: {path} has no node sections (write "driver_node:", '
                          '"sim_node:", ... each with "ros__parameters:")')
+    here = [section for section in sections
+            if any(section_matches(section, names.qualify(name, namespace)) for name in NODE_NAMES)]
     for section in sections:
-        if not any(section_matches(section, names.qualify(name, namespace)) for name in NODE_NAMES):
-            where = '' if namespace == names.ROOT else (
-                f' in namespace {namespace}: write "/**/<node>:" or "{namespace}/<node>:" for it')
+        last = str(section).strip().rstrip('/').rsplit('/', 1)[-1]
+        elsewhere = namespace != names.ROOT and (last in NODE_NAMES or last in ('*', '**'))
+        if section not in here and not elsewhere:
             raise ValueError(f'params: section "{section}" of {path} is for no node of the suite '
-                             f'({", ".join(NODE_NAMES)}){where}')
+                             f'({", ".join(NODE_NAMES)})')
+    if not here:
+        raise ValueError(f'params: no section of {path} ({", ".join(sections)}) is for a node in '
+                         f'namespace {namespace}: write "/**/<node>:" or "{namespace}/<node>:" '
+                         '(a plain "<node>:" section is the root namespace\'s)')
     return sections
 
 

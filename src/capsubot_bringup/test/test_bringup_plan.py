@@ -215,6 +215,17 @@ def test_a_user_section_for_the_root_node_is_refused_in_a_namespace(tmp_path):
     specs = {s.name: s for s in plan(UpOptions(params_file=str(user), namespace='/a'), CONFIG)}
     assert str(user) in specs['driver_node'].params_files
     assert str(user) not in specs['sim_node'].params_files
+    # One file for the rails: each suite takes its own sections, another rail's are no typo.
+    user.write_text('/a/driver_node:\n  ros__parameters:\n    channel: 1\n'
+                    '/b/driver_node:\n  ros__parameters:\n    channel: 2\n')
+    from capsubot_bringup.plan import config_directory
+    specs = {s.name: s for s in plan(UpOptions(params_file=str(user), namespace='/b'),
+                                     config_directory())}
+    assert str(user) in specs['driver_node'].params_files
+    assert resolved_parameters(specs['driver_node'])['channel'] == 2
+    user.write_text('/b/driver:\n  ros__parameters:\n    channel: 2\n')
+    with pytest.raises(ValueError, match='is for no node of the suite'):
+        plan(UpOptions(params_file=str(user), namespace='/b'), CONFIG)
 
 
 def test_the_installed_parameter_files_apply_in_any_namespace():
