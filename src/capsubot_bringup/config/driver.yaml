@@ -3,7 +3,7 @@
 # periods around the 60..100 ms of Figs. 5-6 (natural period ~91 ms).
 # Load with: driver_node --ros-args --params-file driver.yaml
 # Doubles must be written with a decimal point (20.0, not 20).
-driver_node:
+/**/driver_node:  # in any namespace (a plain "driver_node:" is the root namespace's only)
   ros__parameters:
     # 'sim': the simulator executes /capsubot/schedule; 'scpi': a real supply.
     backend: sim
@@ -13,6 +13,10 @@ driver_node:
     # Instrument profile (Keysight N6700 family LIST mode) and its output channel.
     profile: keysight_n6700
     channel: 1
+    # true when other drivers drive other channels of the same instrument (one
+    # channel and one VISA session each): the list runs out within
+    # instrument_watchdog_delay unless this driver re-arms it (README "Several robots").
+    shared_instrument: false
     # Time step of the schedule grid (s): the supply's 1 ms discretisation.
     step: 0.001
     # Limits checked before anything reaches the output. A command beyond

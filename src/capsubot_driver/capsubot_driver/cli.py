@@ -9,6 +9,7 @@ import argparse
 import math
 import sys
 
+from capsubot_common import names
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 
 
@@ -30,6 +31,7 @@ def add_subcommands(subparsers) -> None:
     pwm.add_argument('--rate', type=float, default=10.0, help='Hz while --duration runs (default 10)')
     pwm.add_argument('--wait', type=float, default=5.0,
                      help='s to wait for a subscriber (the driver) before giving up (default 5)')
+    names.add_namespace_option(pwm, 'publish NS/capsubot/pwm, hear NS/capsubot/supply_state')
     pwm.set_defaults(func=run_pwm)
 
     supply = subparsers.add_parser('supply', help='programmable supply tools (SCPI over VISA)')
@@ -87,14 +89,14 @@ def run_pwm(args) -> int:
 
     # Python's own SIGINT (KeyboardInterrupt) keeps the context alive for the final stop.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('capsubot_pwm')
+    node = rclpy.create_node('capsubot_pwm', namespace=getattr(args, 'namespace', names.ROOT))
     qos = QoSProfile(depth=RELIABLE_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = node.create_publisher(PwmCommand, '/capsubot/pwm', qos)
+    publisher = node.create_publisher(PwmCommand, names.PWM, qos)
     states: list = []
-    node.create_subscription(SupplyState, '/capsubot/supply_state', states.append, latched)
+    node.create_subscription(SupplyState, names.SUPPLY_STATE, states.append, latched)
     sent: set = set()
 
     def publish(amplitude: float):
@@ -119,7 +121,8 @@ def run_pwm(args) -> int:
         reason = verdict(stamp)
         if reason is None:
             print(f'capsubot pwm: driver_node did not report on the command within '
-                  f'{VERDICT_TIMEOUT:g} s (no /capsubot/supply_state from it)', file=sys.stderr)
+                  f'{VERDICT_TIMEOUT:g} s (no {names.qualify(names.SUPPLY_STATE, node.get_namespace())} '
+                  'from it)', file=sys.stderr)
             return True
         if reason:
             print(f'capsubot pwm: driver_node rejected the command: {reason}', file=sys.stderr)
@@ -138,7 +141,7 @@ def run_pwm(args) -> int:
         deadline = time.monotonic() + args.wait
         while publisher.get_subscription_count() == 0:
             if time.monotonic() > deadline:
-                print(f'capsubot pwm: no subscriber on /capsubot/pwm after {args.wait:g} s '
+                print(f'capsubot pwm: no subscriber on {publisher.topic_name} after {args.wait:g} s '
                       '(is driver_node running?)', file=sys.stderr)
                 return 1
             time.sleep(0.05)

@@ -45,6 +45,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from builtin_interfaces.msg import Time
+from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import ignore_stop_signals
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
@@ -79,6 +80,11 @@ PARAMETERS = {
     'profile': ('keysight_n6700', 'instrument profile, one of: ' + ', '.join(profile_names()),
                 None, True),
     'channel': (1, 'output channel of the supply (SCPI channel list (@n))', (1, 4), True),
+    'shared_instrument': (False, 'other drivers drive other channels of the same instrument (one '
+                          'VISA session each): lists run a finite LIST:COUN re-armed by this '
+                          'driver, so its channel returns to 0 V within instrument_watchdog_delay '
+                          'if it dies (the I/O watchdog is global: the other drivers feed it), '
+                          'and the watchdog is never disarmed on close', None, True),
     'step': (0.001, 's, time step of the supply schedule grid (paper sect. 6.1: 1 ms)',
              (1e-6, 1.0), True),
     'max_voltage': (20.0, 'V, highest amplitude accepted; checked against the instrument '
@@ -179,11 +185,11 @@ class DriverNode(LifecycleNode):
         self._state_changed = False
         self._next_state_publish = 0.0
         self._state_period = 1.0 / self.get_parameter('readback_rate').value
-        self._schedule_pub = self.create_publisher(VoltageSchedule, '/capsubot/schedule', LATCHED)
-        self._state_pub = self.create_publisher(SupplyState, '/capsubot/supply_state', LATCHED)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(PwmCommand, '/capsubot/pwm', self._on_pwm, COMMANDS)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self._schedule_pub = self.create_publisher(VoltageSchedule, names.SCHEDULE, LATCHED)
+        self._state_pub = self.create_publisher(SupplyState, names.SUPPLY_STATE, LATCHED)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self.create_subscription(PwmCommand, names.PWM, self._on_pwm, COMMANDS)
+        self.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer)
         self.create_timer(STATUS_POLL_PERIOD, self._on_status_timer, clock=steady)
@@ -227,7 +233,7 @@ class DriverNode(LifecycleNode):
     def _build_backend(self) -> OutputBackend:
         backend = self._param('backend')
         if backend == 'sim':
-            return SimBackend()
+            return SimBackend(names.qualify(names.SCHEDULE, self.get_namespace()))
         if backend != 'scpi':
             raise ValueError(f"backend must be 'sim' or 'scpi', got {backend!r}")
         if self._param('use_sim_time'):
@@ -251,7 +257,8 @@ class DriverNode(LifecycleNode):
         setup = SupplySetup(channel=self._param('channel'), max_voltage=self._param('max_voltage'),
                             max_current=self._param('max_current'),
                             watchdog_delay=self._param('instrument_watchdog_delay'),
-                            ovp_margin=self._param('ovp_margin'))
+                            ovp_margin=self._param('ovp_margin'),
+                            shared_instrument=self._param('shared_instrument'))
         logger = self.get_logger()
         return ScpiBackend(transport, profile, setup, readback_period=1.0 / self._param('readback_rate'),
                            reconnect_initial=self._param('reconnect_initial_backoff'),
@@ -519,7 +526,9 @@ class DriverNode(LifecycleNode):
         if not isinstance(self._backend, SimBackend):
             return
         for status in array.status:
-            if status.name == SIMULATOR_DIAGNOSTIC_NAME:
+            # /diagnostics is global: only the simulator of this driver's namespace counts.
+            if (status.name == SIMULATOR_DIAGNOSTIC_NAME
+                    and names.namespace_of(status.hardware_id) == self.get_namespace()):
                 self._backend.observe_simulator({v.key: v.value for v in status.values})
 
     def _on_status_timer(self) -> None:
@@ -616,7 +625,8 @@ class DriverNode(LifecycleNode):
         msg.header.stamp = _stamp(now)
         msg.backend = self._param('backend')
         msg.resource = (status.resource if status else
-                        self._param('resource') if msg.backend == 'scpi' else '/capsubot/schedule')
+                        self._param('resource') if msg.backend == 'scpi'
+                        else names.qualify(names.SCHEDULE, self.get_namespace()))
         msg.state = self._reported_state(status)
         msg.measured_voltage = math.nan
         msg.measured_current = math.nan

@@ -55,6 +55,20 @@ def test_connect_forces_the_output_off_before_programming_limits_and_watchdog():
     assert sent[-1] == 'SYST:ERR?'
 
 
+def test_on_a_shared_instrument_connect_keeps_to_the_watchdog_delay_another_driver_armed():
+    import dataclasses
+    shared = dataclasses.replace(SETUP, shared_instrument=True)
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '0'})
+    KeysightN6700(io, channel=2).connect_safe(shared)  # first driver: arms it
+    assert 'OUTP:PROT:WDOG ON' in io.commands()
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '1', 'OUTP:PROT:WDOG:DEL?': '1'})
+    KeysightN6700(io, channel=2).connect_safe(shared)  # same delay: fine
+    io = FakeIO(replies={'OUTP:PROT:WDOG?': '1', 'OUTP:PROT:WDOG:DEL?': '5'})
+    with pytest.raises(InstrumentError, match='armed with 5 s by another driver'):
+        KeysightN6700(io, channel=2).connect_safe(shared)
+    assert 'CURR 1.5,(@2)' not in io.commands(), 'nothing programmed'
+
+
 def test_connect_refuses_limits_beyond_the_rating():
     io = FakeIO(replies={'VOLT? MAX,(@2)': '8.16'})
     with pytest.raises(InstrumentError, match='max_voltage 20 V above the rating of channel 2: 8.16 V'):
@@ -157,7 +171,21 @@ def test_trigger_checks_the_error_queue_in_the_same_message():
     io = FakeIO(errors=['-211,"Trigger ignored"'])
     with pytest.raises(InstrumentError, match='-211'):
         KeysightN6700(io, channel=1).trigger()
-    assert io.sent[0] == '*TRG;:SYST:ERR?'
+    assert io.sent[0] == 'TRIG:TRAN (@1);:SYST:ERR?'
+
+
+def test_the_trigger_starts_only_its_own_channel_and_a_shared_list_runs_out():
+    io = FakeIO()
+    profile = KeysightN6700(io, channel=2)
+    profile.trigger()
+    assert io.sent[0] == 'TRIG:TRAN (@2);:SYST:ERR?', 'never *TRG: it starts every channel'
+    profile.load(quantise(0.1, 0.3, 5.0), output_on=True, count=10)
+    assert 'LIST:COUN 10,(@2)' in io.commands() and 'INIT:TRAN (@2)' in io.commands()
+    io = FakeIO()
+    KeysightN6700(io, channel=2).load(quantise(0.1, 0.3, 5.0), output_on=True)
+    assert 'LIST:COUN INF,(@2)' in io.commands()
+    with pytest.raises(InstrumentError, match='list count'):
+        KeysightN6700(FakeIO(), channel=2).load(quantise(0.1, 0.3, 5.0), output_on=True, count=5000)
 
 
 def test_profiles_are_looked_up_by_name():
