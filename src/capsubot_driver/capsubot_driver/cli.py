@@ -129,13 +129,13 @@ def run_pwm(args) -> int:
             return True
         return False
 
-    def delivered(timeout_s: float) -> bool:
-        """Wait until every matched subscriber acknowledged the last command; say so if not."""
-        if publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
-            return True
-        print(f'capsubot pwm: the last command was not acknowledged by every subscriber of '
-              f'/capsubot/pwm within {timeout_s:g} s (a recorder may lack it)', file=sys.stderr)
-        return False
+    def delivered(timeout_s: float) -> None:
+        """Wait until every matched subscriber acknowledged the last command; say so if not
+        (the driver's verdict, checked apart, says whether the driver has it)."""
+        if not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
+            print(f'capsubot pwm: warning: the last command was not acknowledged by every '
+                  f'subscriber of /capsubot/pwm within {timeout_s:g} s (a recorder may lack it)',
+                  file=sys.stderr)
 
     try:
         deadline = time.monotonic() + args.wait
@@ -168,8 +168,7 @@ def run_pwm(args) -> int:
                 print(f'capsubot pwm: driver_node rejected commands during the run: {refused}',
                       file=sys.stderr)
                 return 1
-        if not delivered(2.0):
-            return 1
+        delivered(2.0)
         print(f'accepted by driver_node: period={args.period:g} s duty={args.duty:g} '
               f'amplitude={args.amplitude:g} V'
               + (f' for {args.duration:g} s, then a stop' if args.duration > 0.0 else ''))
