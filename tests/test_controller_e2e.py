@@ -18,6 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from support.processes import NodeProcess, wait_for
 from support.ros_client import TestClient
 
+from capsubot_bringup.plan import SIM_TIME_SCHEDULE_LEAD
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import CapsuleState, ControllerStatus, VoltageSchedule
@@ -71,7 +72,7 @@ class Suite:
                 'state_rate': 200.0}),
             NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, parameters={
                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,
-                'command_timeout': 2.0}),
+                'command_timeout': 2.0, 'schedule_lead_time': SIM_TIME_SCHEDULE_LEAD}),
             NodeProcess.node('capsubot_controller', 'controller_node', tmp_path, parameters={
                 'use_sim_time': True, 'map_file': str(map_file), 'cmd_timeout': 0.0}),
         ]

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.ros2cli
 EXECUTABLES = [('capsubot_driver', 'driver_node'), ('capsubot_sim', 'sim_node'),
                ('capsubot_controller', 'controller_node'), ('capsubot_bag', 'recorder'),
                ('capsubot_bag', 'player')]
-DISCOVERY = ('--no-daemon', '--spin-time', '2')  # no daemon left behind; time to discover
+# No daemon left behind; time to discover the node (2 s missed it once on a busy machine).
+DISCOVERY = ('--no-daemon', '--spin-time', '5')
 
 
 @pytest.mark.parametrize('package, executable', EXECUTABLES)
