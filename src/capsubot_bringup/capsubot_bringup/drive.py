@@ -136,12 +136,17 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
 
 
 def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
-    """`code`, or 1 (said) when the final 0 m/s was not acknowledged by every subscriber."""
-    if delivered:
-        return code
-    out.write(f'drive: the final 0 m/s was not acknowledged by every {topic} subscriber '
-              f'within {DELIVERY_TIMEOUT_S:g} s\n')
-    return code or 1
+    """`code`; says so when the final 0 m/s was not acknowledged by every subscriber.
+
+    A warning, not a failure: a subscriber that cannot acknowledge is often a process that
+    died (DDS keeps it matched until its lease ends, 20 s by default), and the controller,
+    which is what stops the robot, stops by itself after its cmd_timeout.
+    """
+    if not delivered:
+        out.write(f'drive: warning: the final 0 m/s was not acknowledged by every {topic} '
+                  f'subscriber within {DELIVERY_TIMEOUT_S:g} s (a subscriber that died stays '
+                  'matched until its DDS lease ends; a recorder may lack the stop)\n')
+    return code
 
 
 def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
