@@ -27,30 +27,30 @@ from capsubot_common.node_args import file_sections, section_matches
 BACKENDS = ('sim', 'scpi')
 NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
 SIM_TIME_SCHEDULE_LEAD = 0.1  # s of simulated time between a command and its schedule's start
-# The driver's command watchdog counts ROS time: in simulated time a commander starved of CPU
-# for a wall-clock moment looks silent for real_time_factor times as long, so the watchdog
-# gets this much *wall* time at the chosen factor (0.5 s at least, 10 s at most).
-SIM_TIME_WATCHDOG_WALL = 1.0  # s
+# The watchdogs count ROS time: in simulated time a node starved of CPU for a wall-clock
+# moment looks silent for real_time_factor times as long, so in simulated time each gets a
+# budget of *wall* time at the chosen factor, within simulated-time bounds (the upper one
+# also as fast as possible, factor 0).
+SIM_TIME_WATCHDOG_WALL = 1.0  # s: the driver's command_timeout, 0.5-10 simulated s
+SIM_TIME_CMD_VEL_WALL = 2.0   # s: the controller's cmd_timeout, 1-20 simulated s (a
+                              # command-line /cmd_vel publisher stalling must not stop a run)
+
+
+def _wall_budget(real_time_factor: float, wall_s: float, low_s: float, high_s: float) -> float:
+    """Simulated seconds that are `wall_s` of wall time at this factor, within [low_s, high_s]."""
+    if real_time_factor <= 0.0:  # as fast as possible
+        return high_s
+    return min(high_s, max(low_s, wall_s * real_time_factor))
 
 
 def sim_time_command_timeout(real_time_factor: float) -> float:
     """The driver's command_timeout (simulated s) in simulated time at this factor."""
-    if real_time_factor <= 0.0:  # as fast as possible
-        return 10.0
-    return min(10.0, max(0.5, SIM_TIME_WATCHDOG_WALL * real_time_factor))
-
-
-# Likewise the controller's cmd_timeout (no /cmd_vel for this long stops the output): a
-# command-line publisher starved for a wall-clock moment must not stop a simulated run, so
-# it gets 2 s of wall time at the chosen factor (its default 1 s at least, 20 s at most).
-SIM_TIME_CMD_VEL_WALL = 2.0  # s
+    return _wall_budget(real_time_factor, SIM_TIME_WATCHDOG_WALL, 0.5, 10.0)
 
 
 def sim_time_cmd_timeout(real_time_factor: float) -> float:
     """The controller's cmd_timeout (simulated s) in simulated time at this factor."""
-    if real_time_factor <= 0.0:  # as fast as possible
-        return 20.0
-    return min(20.0, max(1.0, SIM_TIME_CMD_VEL_WALL * real_time_factor))
+    return _wall_budget(real_time_factor, SIM_TIME_CMD_VEL_WALL, 1.0, 20.0)
 
 
 @dataclass(frozen=True)
