@@ -6,6 +6,7 @@ nodes must die with `capsubot up` by themselves (parent-death signal) and turn t
 output off on their way out.
 """
 import os
+import pathlib
 import pty
 import re
 import select
@@ -18,7 +19,7 @@ import pytest
 
 from support.bag_reading import read_bag
 from support.driver_session import Session
-from support.processes import NodeProcess, alive, wait_for
+from support.processes import NodeProcess, alive, describe_process, wait_for
 from support.supply_emulator import SupplyEmulator
 
 from capsubot_msgs.msg import CapsuleState, PwmCommand
@@ -59,9 +60,22 @@ def wait_ready(output, process, what='capsubot up ready'):
     return node_pids(output())
 
 
-def check_gone(pids: dict[str, int], since: float) -> float:
-    wait_for(lambda: not any(alive(pid) for pid in pids.values()), GONE_WITHIN + 5,
-             what=f'nodes {pids} to end')
+def ros_log_env(tmp_path) -> dict[str, str]:
+    """The nodes' ROS log files under tmp_path: what they logged after `capsubot up`, whose
+    pipe carried their output, died."""
+    return {'ROS_LOG_DIR': str(tmp_path / 'ros_log')}
+
+
+def check_gone(pids: dict[str, int], since: float, log_dir=None) -> float:
+    try:
+        wait_for(lambda: not any(alive(pid) for pid in pids.values()), GONE_WITHIN + 5,
+                 what=f'nodes {pids} to end')
+    except TimeoutError as error:
+        report = [str(error)] + [f'{name} {describe_process(pid)}'
+                                 for name, pid in pids.items() if alive(pid)]
+        for log in sorted(pathlib.Path(log_dir).glob('*.log')) if log_dir else ():
+            report.append(f'--- {log.name}:\n' + log.read_text(errors='replace')[-1500:])
+        raise AssertionError('\n'.join(report)) from None
     elapsed = time.monotonic() - since
     assert elapsed <= GONE_WITHIN, f'nodes took {elapsed:.1f} s to end'
     return elapsed
@@ -125,7 +139,7 @@ def test_sigkill_to_capsubot_up_leaves_no_node_and_the_output_off(tmp_path, back
     emulator = SupplyEmulator(tmp_path).start() if backend == 'scpi' else None
     args = ['capsubot', 'up'] + (['--backend', 'scpi', '--resource', emulator.resource]
                                  if emulator else [])
-    up = NodeProcess(args, tmp_path / 'up.log').start()
+    up = NodeProcess(args, tmp_path / 'up.log', env=ros_log_env(tmp_path)).start()
     feeder = None
     try:
         pids = wait_ready(up.output, up.process)
@@ -133,13 +147,15 @@ def test_sigkill_to_capsubot_up_leaves_no_node_and_the_output_off(tmp_path, back
         feeder.wait_output_on(emulator)
         since = time.monotonic()
         up.send_signal(signal.SIGKILL)
-        print(f'SIGKILL ({backend}): nodes ended {check_gone(pids, since):.2f} s after it')
+        gone = check_gone(pids, since, ros_log_env(tmp_path)['ROS_LOG_DIR'])
+        print(f'SIGKILL ({backend}): nodes ended {gone:.2f} s after it')
         off = [s for s in feeder.schedules() if s.reason == 'shutdown']
         assert off and not off[-1].output_enabled, feeder.schedules()[-3:]
         if emulator:
             state = emulator.state()
-            assert not state['live'] and state['protection'] == ''  # the driver, not the watchdog
-            assert 'OUTP OFF,(@1)' in state['log'][-6:]
+            # the driver, not the watchdog
+            assert not state['live'] and state['protection'] == '', state['log'][-10:]
+            assert 'OUTP OFF,(@1)' in state['log'][-6:], state['log'][-10:]
     finally:
         if feeder:
             feeder.close()

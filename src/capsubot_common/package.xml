@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>python3-yaml</exec_depend>
+  <!-- delivery.wait_for_acknowledgement builds an rclpy Duration (imported when called) -->
+  <exec_depend>rclpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -135,6 +135,28 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, what: str = 'con
     raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
 
 
+def describe_process(pid: int) -> str:
+    """State and kernel wait channel of a process and each of its threads (for a failure
+    message: which call a process that should have ended is blocked in)."""
+    try:
+        threads = sorted(os.listdir(f'/proc/{pid}/task'), key=int)
+    except FileNotFoundError:
+        return f'{pid}: gone'
+    lines = []
+    for tid in threads:
+        base = f'/proc/{pid}/task/{tid}'
+        try:
+            with open(f'{base}/stat') as stat:
+                fields = stat.read().rsplit(') ', 1)
+            name = fields[0].split(' (', 1)[1]
+            with open(f'{base}/wchan') as wchan:
+                channel = wchan.read().strip() or '-'
+        except (FileNotFoundError, IndexError):
+            continue
+        lines.append(f'  {tid} {name}: state {fields[1][:1]}, waiting in {channel}')
+    return f'{pid}:\n' + '\n'.join(lines)
+
+
 def alive(pid: int) -> bool:
     """True while the process runs (a zombie left to a non-reaping init counts as gone)."""
     try:

@@ -42,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import limited_teardown
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -258,8 +259,10 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
         finally:
             if node is not None:
                 node.stop()
-                node.destroy_node()
-            rclpy.try_shutdown()
+            with limited_teardown():
+                if node is not None:
+                    node.destroy_node()
+                rclpy.try_shutdown()
     return code
 
 

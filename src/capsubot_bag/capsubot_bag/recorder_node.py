@@ -60,6 +60,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
+from capsubot_common.signals import limited_teardown
 
 from . import recording, rosbag2, schemas
 from .ros_interop import (StopSignals, message_class, parameter_value, qos_from_dict, qos_to_dict,
@@ -412,8 +413,10 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
                 report = node.close()
                 if report['error']:
                     code = 1
-                node.destroy_node()
-            rclpy.try_shutdown()
+            with limited_teardown():
+                if node is not None:
+                    node.destroy_node()
+                rclpy.try_shutdown()
     return code
 
 

@@ -19,13 +19,14 @@ from typing import Callable, Sequence
 import rclpy
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_msgs.msg import PwmCommand
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.signals import limited_teardown
 
 from .sweep import SweepPoint
 
@@ -116,7 +117,7 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
             if code:
                 break
         node.stop()
-        if not node.publisher.wait_for_all_acked(Duration(seconds=DELIVERY_TIMEOUT_S)):
+        if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
             report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
                    f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
             return code or 1
@@ -125,6 +126,7 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with limited_teardown():
+            node.destroy_node()
+            rclpy.try_shutdown()
 

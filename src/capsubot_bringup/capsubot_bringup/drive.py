@@ -18,6 +18,8 @@ import tty
 from capsubot_bringup.profile import Stretch, profile_duration, velocity_at
 from capsubot_common import names
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.signals import limited_teardown
 
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
@@ -83,13 +85,13 @@ class CmdVelPublisher:
 
         True when all did within `timeout` s (a recorder then holds the final stop).
         """
-        from rclpy.duration import Duration
         try:
             self.send(0.0)
-            return bool(self.publisher.wait_for_all_acked(Duration(seconds=timeout)))
+            return wait_for_acknowledgement(self.publisher, timeout)
         finally:
-            self.node.destroy_node()
-            self._rclpy.try_shutdown()
+            with limited_teardown():
+                self.node.destroy_node()
+                self._rclpy.try_shutdown()
 
 
 def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys.stdout,

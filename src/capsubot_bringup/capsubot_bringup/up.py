@@ -28,6 +28,8 @@ from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, 
                                    ros_arguments)
 from capsubot_bringup.supervisor import Supervisor, write_safely
 from capsubot_common import names
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.signals import limited_teardown
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -160,13 +162,12 @@ class SuiteSession:
         True when every subscriber (the simulator) acknowledged it.
         """
         from capsubot_msgs.msg import VoltageSchedule
-        from rclpy.duration import Duration
         publisher = self.node.create_publisher(VoltageSchedule, names.SCHEDULE, self.latched)
         message = VoltageSchedule(output_enabled=False, step=0.001, reason='driver died')
         message.header.stamp = self.node.get_clock().now().to_msg()
         message.sequence = 2 ** 63
         publisher.publish(message)
-        return publisher.wait_for_all_acked(Duration(seconds=2.0))
+        return wait_for_acknowledgement(publisher, 2.0)
 
     def watch_keeping_up(self, monitor: KeepUpMonitor) -> None:
         """Feed `monitor` from the simulator's diagnostics, the schedules and the controller."""
@@ -206,8 +207,9 @@ class SuiteSession:
         self._keep_up_pub.publish(array)
 
     def close(self) -> None:
-        self.node.destroy_node()
-        self._rclpy.try_shutdown()
+        with limited_teardown():
+            self.node.destroy_node()
+            self._rclpy.try_shutdown()
 
 
 def _describe(state) -> str:

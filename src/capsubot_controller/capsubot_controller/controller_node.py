@@ -45,7 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 from capsubot_common import names
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import ignore_stop_signals
+from capsubot_common.signals import ignore_stop_signals, limited_teardown
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
@@ -521,9 +521,10 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if rclpy.ok():
             node.stop_output()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with limited_teardown():
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
         ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return 0
 

@@ -11,6 +11,8 @@ import sys
 
 from capsubot_common import names
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.signals import limited_teardown
 
 
 def add_subcommands(subparsers) -> None:
@@ -81,7 +83,6 @@ def run_pwm(args) -> int:
     import time
 
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
@@ -132,7 +133,7 @@ def run_pwm(args) -> int:
     def delivered(timeout_s: float) -> None:
         """Wait until every matched subscriber acknowledged the last command; say so if not
         (the driver's verdict, checked apart, says whether the driver has it)."""
-        if not publisher.wait_for_all_acked(Duration(seconds=timeout_s)):
+        if not wait_for_acknowledgement(publisher, timeout_s):
             print(f'capsubot pwm: warning: the last command was not acknowledged by every '
                   f'subscriber of /capsubot/pwm within {timeout_s:g} s (a recorder may lack it)',
                   file=sys.stderr)
@@ -177,8 +178,9 @@ def run_pwm(args) -> int:
         delivered(1.0)
         return 130
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with limited_teardown():
+            node.destroy_node()
+            rclpy.try_shutdown()
 
 
 def run_supply_idn(args) -> int:

@@ -37,7 +37,6 @@ import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -47,7 +46,8 @@ from rclpy.signals import SignalHandlerOptions
 from builtin_interfaces.msg import Time
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import ignore_stop_signals
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.signals import ignore_stop_signals, limited_teardown
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
@@ -471,8 +471,8 @@ class DriverNode(LifecycleNode):
         if self.finalized:
             return
         self.trigger_shutdown()
-        self._schedule_pub.wait_for_all_acked(Duration(seconds=1.0))
-        self._state_pub.wait_for_all_acked(Duration(seconds=0.5))
+        wait_for_acknowledgement(self._schedule_pub, 1.0)
+        wait_for_acknowledgement(self._state_pub, 0.5)
 
     # -- callbacks -------------------------------------------------------
     def _on_pwm(self, msg: PwmCommand) -> None:
@@ -754,9 +754,10 @@ def main(args=None) -> int:
         pass
     finally:
         node.shutdown_output()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        with limited_teardown():
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown()
         ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return exit_code
 

@@ -51,7 +51,7 @@ from capsubot_msgs.msg import Tracking, VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import ignore_stop_signals
+from capsubot_common.signals import ignore_stop_signals, limited_teardown
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -677,12 +677,13 @@ def main(args=None) -> int:
         print(f'{NODE_NAME}: {error}', file=sys.stderr)
         return 1
     finally:
-        executor.shutdown(timeout_sec=5.0)
-        if spinner.is_alive():
-            spinner.join(timeout=5.0)
-        if node is not None and not spinner.is_alive():
-            node.destroy_node()
-        rclpy.try_shutdown()
+        with limited_teardown():
+            executor.shutdown(timeout_sec=1.0)
+            if spinner.is_alive():
+                spinner.join(timeout=1.0)
+            if node is not None and not spinner.is_alive():
+                node.destroy_node()
+            rclpy.try_shutdown()
         ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
     return 0
 
