@@ -504,6 +504,29 @@ def test_scpi_sigterm_leaves_the_output_off_and_the_watchdog_disarmed(tmp_path):
         emulator.stop()
 
 
+def test_scpi_a_burst_of_stop_signals_leaves_the_output_off_and_the_node_ended(tmp_path):
+    """As when `capsubot up` is SIGKILLed: the parent-death signal can come several times in a
+    row (once per exiting thread of the parent), and Ctrl-C or SIGHUP may add to it."""
+    emulator = SupplyEmulator(tmp_path).start()
+    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
+    session = Session()
+    try:
+        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
+        session.feed(0.06, 0.7, 12.0)
+        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
+        for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP) * 70:
+            driver.send_signal(signum)
+        assert driver.wait(timeout=10) == 0, driver.output()[-2000:]
+        session.stop_feeding()
+        state = emulator.state()
+        assert not state['output'] and not state['wdog_enabled'], state['log'][-6:]
+        assert 'OUTP OFF,(@1)' in state['log'][-3:]
+    finally:
+        session.close()
+        driver.stop()
+        emulator.stop()
+
+
 def test_scpi_persistent_instrument_errors_latch_after_three_tries(tmp_path):
     emulator = SupplyEmulator(tmp_path).start()
     driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))

@@ -6,7 +6,7 @@ import signal
 import threading
 from typing import Callable, Mapping
 
-from capsubot_common.signals import STOP_SIGNALS, ignore_stop_signals
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -91,7 +91,7 @@ class StopSignals:
     SIGNALS = STOP_SIGNALS
 
     def __init__(self, on_repeat: Callable[[int], None] | None = None):
-        self.requested = threading.Event()
+        self.requested = StopFlag()
         self.received: list[int] = []
         self._on_repeat = on_repeat
 

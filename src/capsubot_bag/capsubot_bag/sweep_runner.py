@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import signal
-import threading
 import time
 from typing import Callable, Sequence
 
@@ -26,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import limited_teardown
+from capsubot_common.signals import StopFlag, limited_teardown
 
 from .sweep import SweepPoint
 
@@ -80,7 +79,7 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
     from rclpy.executors import SingleThreadedExecutor
 
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
+    stop = StopFlag()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = SweepRunner(topic, keepalive_rate, namespace=namespace,
                        parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])

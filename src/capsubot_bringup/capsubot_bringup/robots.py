@@ -33,11 +33,11 @@ from __future__ import annotations
 import pathlib
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 
 from capsubot_bringup.plan import UpOptions
+from capsubot_common.signals import StopFlag
 
 KEYS = ('namespace', 'backend', 'resource', 'channel', 'model', 'map', 'params', 'record',
         'closed_loop')
@@ -180,7 +180,7 @@ def run(robots: list[Robot], out=sys.stdout) -> int:
     """Start each robot's suite once the previous one is ready; stop them all (the last
     started first) on Ctrl-C / SIGTERM / SIGHUP or when one ends; the exit code."""
     from capsubot_bringup.supervisor import Supervisor, write_safely
-    stop = threading.Event()
+    stop = StopFlag()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
     supervisor = Supervisor(out)

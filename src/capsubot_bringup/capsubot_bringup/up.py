@@ -20,7 +20,6 @@ import math
 import pathlib
 import signal
 import sys
-import threading
 import time
 
 from capsubot_bringup.keep_up import KeepUpMonitor
@@ -29,7 +28,7 @@ from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, 
 from capsubot_bringup.supervisor import Supervisor, write_safely
 from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import limited_teardown
+from capsubot_common.signals import StopFlag, limited_teardown
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -233,7 +232,7 @@ def run(options: UpOptions, out=sys.stdout) -> int:
     except ValueError as error:
         write_safely(out, f'[up] error: {error}\n')
         return 2
-    stop_requested = threading.Event()
+    stop_requested = StopFlag()
     for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: stop_requested.set())
 
@@ -312,7 +311,7 @@ def _activate_driver(session: SuiteSession, options: UpOptions, say) -> bool:
 
 
 def _watch(supervisor: Supervisor, session: SuiteSession, monitor: KeepUpMonitor,
-           stop_requested: threading.Event, say):
+           stop_requested: StopFlag, say):
     """Until a stop is asked for or a child dies (returned): report the driver latching its
     output off, and serve the keep-up monitor (log each new problem, publish its verdict)."""
     reported = ['']

@@ -7,6 +7,8 @@ terminal's -- would kill a process that had already shut down cleanly, with
 exit code -2. Ignored signals are left as they are, so a node calls
 `ignore_stop_signals()` once its orderly shutdown is done.
 
+A handler only sets a `StopFlag` (no lock: see there); the node's loops poll it.
+
 The middleware's own teardown that follows (destroying the node, shutting
 rclpy down) runs inside `limited_teardown()`, so a stopped process ends even
 if that teardown blocks.
@@ -16,9 +18,45 @@ from __future__ import annotations
 import contextlib
 import faulthandler
 import signal
+import time
 from typing import Iterator
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class StopFlag:
+    """A stop request that a signal handler may set: `threading.Event` without its lock.
+
+    A Python signal handler runs in the main thread between two bytecodes, so it can run in
+    the middle of another handler. `Event.set()` takes a lock: a second signal arriving while
+    the first handler is inside `set()` waits forever for a lock its own thread holds. Such
+    bursts happen: when a parent dies, its child gets the parent-death signal again each
+    time it is handed on to another exiting thread of the parent. Found so: a sim_node and a
+    controller_node still running minutes after `capsubot up` was SIGKILLed, py-spy showing
+    three nested handlers blocked in `Event.set`. Setting a bool takes no lock; `wait`
+    polls it.
+    """
+
+    POLL_S = 0.01  # s between looks in wait()
+
+    def __init__(self) -> None:
+        self._requested = False
+
+    def set(self) -> None:
+        self._requested = True
+
+    def is_set(self) -> bool:
+        return self._requested
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Return True once set, False when `timeout` seconds passed first (None: no limit)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._requested:
+            remaining = self.POLL_S if deadline is None else deadline - time.monotonic()
+            if remaining <= 0.0:
+                return False
+            time.sleep(min(self.POLL_S, remaining))
+        return True
 
 
 def ignore_stop_signals() -> None:

@@ -29,7 +29,6 @@ import math
 import os
 import signal
 import sys
-import threading
 
 import rclpy
 from capsubot_msgs.msg import ControllerStatus, PwmCommand, Tracking, VoltageSchedule
@@ -45,7 +44,7 @@ from rclpy.signals import SignalHandlerOptions
 from capsubot_common import names
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import ignore_stop_signals, limited_teardown
+from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
@@ -502,7 +501,7 @@ def main(args: list[str] | None = None) -> int:
     exit_if_help(sys.argv if args is None else ['controller_node', *args], 'controller_node',
                  __doc__)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop_requested = threading.Event()
+    stop_requested = StopFlag()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop_requested.set())
     try:

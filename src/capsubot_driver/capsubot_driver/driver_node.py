@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import signal
 import sys
-import threading
 import time
 
 import rclpy
@@ -47,7 +46,7 @@ from builtin_interfaces.msg import Time
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import ignore_stop_signals, limited_teardown
+from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
@@ -727,7 +726,7 @@ def main(args=None) -> int:
     """
     exit_if_help(sys.argv if args is None else ['driver_node', *args], 'driver_node',
                  __doc__, ((name, spec[0], spec[1]) for name, spec in PARAMETERS.items()))
-    stop_requested = threading.Event()
+    stop_requested = StopFlag()
 
     def request_stop(signum, frame):
         stop_requested.set()

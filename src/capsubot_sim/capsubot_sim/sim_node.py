@@ -51,7 +51,7 @@ from capsubot_msgs.msg import Tracking, VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import ignore_stop_signals, limited_teardown
+from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -240,7 +240,7 @@ class SimNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         # Set by SIGINT/SIGTERM: the simulation thread finishes its step and
         # returns before the context is shut down (no publish on a dying context).
-        self.stop_requested = threading.Event()
+        self.stop_requested = StopFlag()
         for name, (default, description, bounds, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name, default, description, bounds, read_only))
         self._declare_model(self.get_parameter('model_file').value)
@@ -655,7 +655,7 @@ def main(args=None) -> int:
     node = None
     executor = SingleThreadedExecutor()
     spinner = threading.Thread(target=_spin, args=(executor,), name='ros_callbacks', daemon=True)
-    stop_early = threading.Event()
+    stop_early = StopFlag()
 
     def request_stop(signum, frame):
         stop_early.set()
