@@ -30,6 +30,7 @@ from support.ros2cli import ros2, ros2_environment
 from support.supply_emulator import SupplyEmulator
 
 from capsubot_msgs.msg import CapsuleState
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
 
 pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli]
@@ -102,6 +103,17 @@ def check_clean_exit(launch: Launch, nodes) -> None:
     assert text.count('process has finished cleanly') == len(nodes), text[-3000:]
 
 
+def recorder_received(session: Session, topic: str) -> int:
+    """How many messages of `topic` the recorder has reported (on /diagnostics) receiving."""
+    received = 0
+    for array in session.client.messages('/diagnostics'):
+        for status in array.status:
+            if status.name == 'capsubot_bag: recorder':
+                received = max([received] + [int(kv.value) for kv in status.values
+                                             if kv.key == f'{topic} received'])
+    return received
+
+
 def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whole(tmp_path):
     bag = tmp_path / 'bag'
     launch = Launch(tmp_path / 'launch.log', 'sim.launch.py', f'record:={bag}', 'namespace:=/rail1')
@@ -114,9 +126,15 @@ def test_ctrl_c_twice_to_the_sim_launch_group_leaves_output_off_and_the_bag_whol
         # The simulator loads its compiled kernels at their first use (seconds, signals
         # wait meanwhile): Ctrl-C once it has simulated the solenoid pulling.
         session.client.collect(CapsuleState, '/rail1/capsubot/state', qos_profile_sensor_data)
+        session.client.collect(DiagnosticArray, '/diagnostics')
         session.wait_driving(lambda: any(m.force for m in session.client.messages('/rail1/capsubot/state')),
                              'the simulator stepping with the output on', ACTIVE_TIMEOUT)
         session.wait_driving(lambda: session.schedules()[-1].output_enabled, 'the output on')
+        # ros2 launch starts every node at once and nothing waits for the recorder to match
+        # the others' publishers (capsubot up does): Ctrl-C once it has recorded some.
+        session.wait_driving(lambda: recorder_received(session, '/rail1/capsubot/state') > 0
+                             and recorder_received(session, '/rail1/capsubot/schedule') > 0,
+                             'the recorder receiving state and schedules', ACTIVE_TIMEOUT)
         launch.signal_group(signal.SIGINT)  # Ctrl-C in the terminal: every process of the group
         time.sleep(0.3)
         launch.signal_group(signal.SIGINT)  # ... and again
