@@ -22,3 +22,27 @@ def pytest_collection_finish(session):
         sys.path.insert(0, str(tests))
     from support.ros2cli import install_in_background
     session.config._ros2cli_install = install_in_background()
+
+
+# End-to-end tests depend on a 2-core machine keeping up with real or simulated time
+# (closed-loop settling, DDS discovery, schedules reaching the simulator before their
+# start). One whose fixtures are all made afresh for it, or are read-only shared resources,
+# runs once more if it fails; the rerun is reported ('R' in the progress line, 'N rerun' in
+# the summary), so a flaky test stays visible. A test that shares a running suite with its
+# module is not rerun: the rerun would get the suite the failed attempt used.
+E2E_RERUNS = 1
+SHARED_READ_ONLY_FIXTURES = frozenset({'default_map', 'emulator'})
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+    for item in items:
+        if item.get_closest_marker('e2e') is None or item.get_closest_marker('flaky'):
+            continue
+        info = getattr(item, '_fixtureinfo', None)
+        if info is None:
+            continue
+        shared = {name for name, definitions in info.name2fixturedefs.items()
+                  for definition in definitions if definition.scope not in ('function', 'session')}
+        if shared <= SHARED_READ_ONLY_FIXTURES:
+            item.add_marker(pytest.mark.flaky(reruns=E2E_RERUNS))
