@@ -483,7 +483,9 @@ def test_scpi_watchdog_override_is_explicit_and_logged(tmp_path):
         emulator.stop()
 
 
-def test_scpi_sigterm_leaves_the_output_off_and_the_watchdog_disarmed(tmp_path):
+@pytest.fixture
+def scpi_driving(tmp_path):
+    """An autostarted driver on the emulator, running a 12 V list fed by the test's commands."""
     emulator = SupplyEmulator(tmp_path).start()
     driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
     session = Session()
@@ -491,40 +493,35 @@ def test_scpi_sigterm_leaves_the_output_off_and_the_watchdog_disarmed(tmp_path):
         session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
         session.feed(0.06, 0.7, 12.0)
         wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
-        assert driver.stop(signal.SIGTERM) == 0
-        session.stop_feeding()
-        state = emulator.state()
-        assert not state['output'] and state['transient'] == 'idle'
-        assert state['log'][-3:] == ['OUTP OFF,(@1)', 'VOLT:MODE FIX,(@1)', 'OUTP:PROT:WDOG OFF']
-        assert not state['wdog_enabled']
-        session.wait_schedule(lambda s: s.reason == 'shutdown', 'shutdown schedule')
+        yield emulator, driver, session
     finally:
         session.close()
         driver.stop()
         emulator.stop()
 
 
-def test_scpi_a_burst_of_stop_signals_leaves_the_output_off_and_the_node_ended(tmp_path):
+def test_scpi_sigterm_leaves_the_output_off_and_the_watchdog_disarmed(scpi_driving):
+    emulator, driver, session = scpi_driving
+    assert driver.stop(signal.SIGTERM) == 0
+    session.stop_feeding()
+    state = emulator.state()
+    assert not state['output'] and state['transient'] == 'idle'
+    assert state['log'][-3:] == ['OUTP OFF,(@1)', 'VOLT:MODE FIX,(@1)', 'OUTP:PROT:WDOG OFF']
+    assert not state['wdog_enabled']
+    session.wait_schedule(lambda s: s.reason == 'shutdown', 'shutdown schedule')
+
+
+def test_scpi_a_burst_of_stop_signals_leaves_the_output_off_and_the_node_ended(scpi_driving):
     """As when `capsubot up` is SIGKILLed: the parent-death signal can come several times in a
     row (once per exiting thread of the parent), and Ctrl-C or SIGHUP may add to it."""
-    emulator = SupplyEmulator(tmp_path).start()
-    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
-    session = Session()
-    try:
-        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
-        session.feed(0.06, 0.7, 12.0)
-        wait_running(emulator, [12.0, 0.0], [0.042, 0.018], 'list running')
-        for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP) * 70:
-            driver.send_signal(signum)
-        assert driver.wait(timeout=10) == 0, driver.output()[-2000:]
-        session.stop_feeding()
-        state = emulator.state()
-        assert not state['output'] and not state['wdog_enabled'], state['log'][-6:]
-        assert 'OUTP OFF,(@1)' in state['log'][-3:]
-    finally:
-        session.close()
-        driver.stop()
-        emulator.stop()
+    emulator, driver, session = scpi_driving
+    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP) * 70:
+        driver.send_signal(signum)
+    assert driver.wait(timeout=10) == 0, driver.output()[-2000:]
+    session.stop_feeding()
+    state = emulator.state()
+    assert not state['output'] and not state['wdog_enabled'], state['log'][-6:]
+    assert 'OUTP OFF,(@1)' in state['log'][-3:]
 
 
 def test_scpi_persistent_instrument_errors_latch_after_three_tries(tmp_path):
