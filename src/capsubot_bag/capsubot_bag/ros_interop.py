@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import importlib
 import signal
-import threading
 from typing import Callable, Mapping
 
 from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals
@@ -112,7 +111,7 @@ class StopSignals:
         ignore_stop_signals()
 
 
-def spin_until_stopped(executor, context, stop: threading.Event,
+def spin_until_stopped(executor, context, stop: StopFlag,
                        done: Callable[[], bool] = lambda: False, period_s: float = 0.1) -> None:
     """Spin until `stop` is set (StopSignals.requested), the context shuts down or `done()` is true."""
     while not stop.is_set() and context.ok() and not done():
