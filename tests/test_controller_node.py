@@ -219,8 +219,12 @@ def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
         driving.close()
         count = len(ros_client.messages(PWM))
         assert node.stop(signal.SIGINT) == 0, node.output()[-2000:]
-    final = wait_for(lambda: ros_client.messages(PWM)[count:], 5, what='stop on shutdown')
-    assert final[-1].amplitude == 0.0
+    # node.stop returned once the controller exited, which it does once the test's reader has
+    # acknowledged the stop; the client's executor may still be taking the last messages.
+    wait_for(lambda: any(m.amplitude == 0.0 for m in ros_client.messages(PWM)[count:]), 5,
+             what='stop on shutdown')
+    final = ros_client.messages(PWM)[count:]
+    assert final[-1].amplitude == 0.0, [m.amplitude for m in final]
 
 
 def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps):

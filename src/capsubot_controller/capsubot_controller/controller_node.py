@@ -42,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
+from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
@@ -65,6 +66,9 @@ TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 # Share of a PWM period after each boundary during which the closed loop's dither keeps
 # the decision for the period that just began (see _next_period_index).
 DITHER_GUARD = 0.3
+
+# s the final stop on shutdown may take to be acknowledged (a subscriber that died never does).
+STOP_DELIVERY_TIMEOUT_S = 1.0
 
 
 def _range(low: float, high: float) -> list[FloatingPointRange]:
@@ -485,11 +489,17 @@ class ControllerNode(Node):
         self.status_publisher.publish(status)
 
     def stop_output(self) -> None:
-        """Send a stop (amplitude 0) if driving; used on shutdown."""
+        """Send a stop (amplitude 0) if driving and wait, at most STOP_DELIVERY_TIMEOUT_S, until
+        every matched reliable subscriber (the driver, a recorder) has it; used on shutdown."""
         if not self.stopped and self.last_choice is not None:
             self._send_pwm(self.get_clock().now(), self.last_choice.period,
                            self.last_choice.duty, 0.0)
             self.stopped = True
+            if not wait_for_acknowledgement(self.pwm_publisher, STOP_DELIVERY_TIMEOUT_S):
+                self.get_logger().warning(
+                    f'the final stop on {self.pwm_publisher.topic_name} was not acknowledged by '
+                    f'every subscriber within {STOP_DELIVERY_TIMEOUT_S} s; the driver\'s '
+                    'command watchdog turns the output off')
 
 
 def main(args: list[str] | None = None) -> int:
