@@ -122,7 +122,9 @@ def test_sighup_from_a_closed_terminal_stops_the_suite_in_order(tmp_path):
         reader.join(timeout=5)
         assert up.wait(timeout=30) == 0
         print(f'SIGHUP: nodes ended {check_gone(pids, since):.2f} s after the hang-up')
-        assert not feeder.schedules()[-1].output_enabled
+        # The driver exited once this reader acknowledged its last schedule; the client's
+        # executor may still be taking it.
+        wait_for(lambda: not feeder.schedules()[-1].output_enabled, 5, what='the output off')
     finally:
         hang_up.set()
         if feeder:
@@ -149,8 +151,13 @@ def test_sigkill_to_capsubot_up_leaves_no_node_and_the_output_off(tmp_path, back
         up.send_signal(signal.SIGKILL)
         gone = check_gone(pids, since, ros_log_env(tmp_path)['ROS_LOG_DIR'])
         print(f'SIGKILL ({backend}): nodes ended {gone:.2f} s after it')
-        off = [s for s in feeder.schedules() if s.reason == 'shutdown']
-        assert off and not off[-1].output_enabled, feeder.schedules()[-3:]
+        try:
+            off = wait_for(lambda: [s for s in feeder.schedules() if s.reason == 'shutdown'], 5,
+                           what='the shutdown schedule')
+        except TimeoutError as error:
+            raise AssertionError(feeder.schedules()[-3:]) from error
+        assert not off[-1].output_enabled and not feeder.schedules()[-1].output_enabled, \
+            feeder.schedules()[-3:]
         if emulator:
             state = emulator.state()
             # the driver, not the watchdog
