@@ -227,6 +227,26 @@ def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
     assert final[-1].amplitude == 0.0, [m.amplitude for m in final]
 
 
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_signal_while_driving_sends_the_stop_and_exits_cleanly(tmp_path, ros_client, maps,
+                                                                      signum):
+    """SIGTERM (a supervisor) and SIGHUP (the terminal of `ros2 run` closed) stop the output
+    as Ctrl-C does: the last command is amplitude 0, and the controller exits 0."""
+    ros_client.collect(PwmCommand, PWM)
+    node = start_controller(tmp_path, map_file=str(maps['small']), cmd_timeout=0.0)
+    driving = Driving(ros_client)
+    try:
+        driving.velocity = 0.01
+        wait_pwm(ros_client, lambda m: m.amplitude > 0, 'driving', timeout=30)
+    finally:
+        driving.close()
+        count = len(ros_client.messages(PWM))
+        assert node.stop(signum) == 0, node.output()[-2000:]
+    wait_for(lambda: any(m.amplitude == 0.0 for m in ros_client.messages(PWM)[count:]), 5,
+             what='stop on shutdown')
+    assert ros_client.messages(PWM)[-1].amplitude == 0.0
+
+
 def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps):
     """model_file sets model.*: a map of that model is taken, one of Table 1 refused; a measured map has
     no model to check and is driven by its interpolated velocities."""

@@ -1,4 +1,4 @@
-"""sim_node over DDS: bad schedules, run-time parameter changes, shutdown on SIGTERM."""
+"""sim_node over DDS: bad schedules, run-time parameter changes, shutdown on SIGTERM and SIGHUP."""
 import math
 import signal
 
@@ -73,3 +73,12 @@ def test_invalid_parameters_at_start_fail_with_the_range(tmp_path):
     sim.wait(timeout=30)
     assert sim.returncode == 1
     assert 'Parameter model.M out of range' in sim.output()
+
+
+def test_sighup_from_a_closed_terminal_ends_a_running_simulation_cleanly(ros_client, tmp_path):
+    """The terminal of `ros2 run capsubot_sim sim_node` closed: SIGHUP stops the simulation
+    thread and the node as SIGINT does (exit 0), not by the signal's default action."""
+    sim = start_sim(tmp_path, publish_clock=True, real_time_factor=1.0)
+    ros_client.collect(CapsuleState, '/capsubot/state', best_effort(5000))
+    assert len(receive_all(ros_client, '/capsubot/state', 100)) >= 100
+    assert sim.stop(signal.SIGHUP) == 0, sim.output()[-2000:]

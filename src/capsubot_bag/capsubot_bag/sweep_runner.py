@@ -5,7 +5,7 @@ point's command and re-publishes it at `keepalive_rate` (Hz, node clock) so the
 driver's command watchdog (0.5 s) never stops the output, holds it for the
 point's dwell measured on the node clock (simulated seconds when use_sim_time
 is true, so the dwell follows the simulation however fast it runs), and ends
-with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM, and
+with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM/SIGHUP, and
 exits only once every subscriber acknowledged it (or says it did not).
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import StopFlag, limited_teardown
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
 
 from .sweep import SweepPoint
 
@@ -80,7 +80,7 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
 
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     node = SweepRunner(topic, keepalive_rate, namespace=namespace,
                        parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
     topic = node.publisher.topic_name  # fully qualified, for the reports

@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 from capsubot_bringup.plan import UpOptions
-from capsubot_common.signals import StopFlag
+from capsubot_common.signals import STOP_SIGNALS, StopFlag
 
 KEYS = ('namespace', 'backend', 'resource', 'channel', 'model', 'map', 'params', 'record',
         'closed_loop')
@@ -181,7 +181,7 @@ def run(robots: list[Robot], out=sys.stdout) -> int:
     started first) on Ctrl-C / SIGTERM / SIGHUP or when one ends; the exit code."""
     from capsubot_bringup.supervisor import Supervisor, write_safely
     stop = StopFlag()
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: stop.set())
     supervisor = Supervisor(out)
     executable = [sys.executable, '-m', 'capsubot_bringup.cli']

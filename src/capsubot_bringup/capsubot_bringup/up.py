@@ -28,7 +28,7 @@ from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, 
 from capsubot_bringup.supervisor import Supervisor, write_safely
 from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import StopFlag, limited_teardown
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -43,7 +43,6 @@ KEEP_UP_DIAGNOSTIC = 'capsubot_up: keeping up with the clock'
 KEEP_UP_PUBLISH_INTERVAL = 1.0  # s between /diagnostics verdicts
 KEEP_UP_LOG_INTERVAL = 10.0  # s: each kind of problem is logged at most this often
 SUPPLY_READY_TIMEOUT = 10.0  # s for the driver to report the supply connected once active
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def executable_path(spec: NodeSpec) -> pathlib.Path:

@@ -45,7 +45,7 @@ from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals, limited_teardown
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
@@ -503,7 +503,8 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the node; SIGINT/SIGTERM send a stop to the driver, then shut down cleanly.
+    """Run the node; SIGINT, SIGTERM and SIGHUP (a closed terminal) send a stop to the driver,
+    then shut the node down cleanly.
 
     The signal handlers only set a flag that the spin loop checks: raising
     from a handler could interrupt rclpy in the middle of taking a message.
@@ -512,7 +513,7 @@ def main(args: list[str] | None = None) -> int:
                  __doc__)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop_requested = StopFlag()
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, lambda *_: stop_requested.set())
     try:
         node = ControllerNode()

@@ -46,7 +46,7 @@ from builtin_interfaces.msg import Time
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals, limited_teardown
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
@@ -731,7 +731,7 @@ def main(args=None) -> int:
     def request_stop(signum, frame):
         stop_requested.set()
 
-    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, request_stop)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:

@@ -51,7 +51,7 @@ from capsubot_msgs.msg import Tracking, VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
 from capsubot_common import names
 from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import StopFlag, ignore_stop_signals, limited_teardown
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals, limited_teardown
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -238,7 +238,7 @@ class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        # Set by SIGINT/SIGTERM: the simulation thread finishes its step and
+        # Set by SIGINT/SIGTERM/SIGHUP: the simulation thread finishes its step and
         # returns before the context is shut down (no publish on a dying context).
         self.stop_requested = StopFlag()
         for name, (default, description, bounds, read_only) in PARAMETERS.items():
@@ -647,7 +647,7 @@ def _spin(executor: SingleThreadedExecutor) -> None:
 
 
 def main(args=None) -> int:
-    """Run the node until SIGINT/SIGTERM; then stop the simulation thread, the
+    """Run the node until SIGINT/SIGTERM/SIGHUP; then stop the simulation thread, the
     executor thread, and only then destroy the node and shut rclpy down."""
     exit_if_help(sys.argv if args is None else [NODE_NAME, *args], NODE_NAME, __doc__,
                  ((name, spec[0], spec[1]) for name, spec in PARAMETERS.items()))
@@ -662,7 +662,7 @@ def main(args=None) -> int:
         if node is not None:
             node.stop_requested.set()
 
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, request_stop)
     try:
         node = SimNode()
