@@ -2,7 +2,9 @@
 with topic filters, a start offset, /clock, pause/resume by service, from a bag or a bare .mcap."""
 from __future__ import annotations
 
+import signal
 import statistics
+import sys
 import time
 
 import pytest
@@ -93,8 +95,10 @@ def test_bare_mcap_with_clock_and_pause(tmp_path, ros_client, bag):
         assert not _call(ros_client, '/player/pause').success, 'already paused'
         assert _call(ros_client, '/player/resume').success
         assert player.wait(30.0) == 0, player.output()
-    assert ros_client.messages('/replay/b') and [m.data for m in ros_client.messages('/replay/b')] == [
-        f'b{i}' for i in range(COUNT)]
+    # The player exits once this reader acknowledged the last /replay/b; the client's
+    # executor may still be taking it.
+    wait_for(lambda: len(ros_client.messages('/replay/b')) >= COUNT, 5.0, what='every /replay/b')
+    assert [m.data for m in ros_client.messages('/replay/b')] == [f'b{i}' for i in range(COUNT)]
     assert [m.data for m in ros_client.messages('/replay/a')] == [f'a{i}' for i in range(COUNT)]
     times = [m.clock.sec * 10 ** 9 + m.clock.nanosec for m in ros_client.messages('/clock')]
     assert times == sorted(times) and len(times) > 20
@@ -110,3 +114,39 @@ def test_loop_replays_again(tmp_path, ros_client, bag):
         assert player.stop() == 0
     received = [m.data for m in ros_client.messages('/replay/b')]
     assert received[:2 * COUNT] == [f'b{i}' for i in range(COUNT)] * 2
+
+
+SUBSCRIBER = """
+import sys, time, rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('stopped_subscriber')
+subscription = node.create_subscription(String, '/replay/b', lambda _: None, 50)
+while subscription.get_publisher_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print('matched', flush=True)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+def test_a_reliable_subscriber_that_never_acknowledges_delays_the_exit_boundedly_and_is_named(
+        tmp_path, ros_client, bag):
+    """The player waits for every reliable subscriber to acknowledge the last message before
+    it exits, but a frozen one (SIGSTOP: its DDS threads stop too) costs at most 2 s and is
+    reported by topic, not waited for forever."""
+    subscriber = NodeProcess([sys.executable, '-c', SUBSCRIBER], tmp_path / 'subscriber.log').start()
+    try:
+        with _player(tmp_path, bag, topics=['/replay/b']) as player:
+            wait_for(lambda: 'matched' in subscriber.output(), 30.0, what='the subscriber matched')
+            time.sleep(1.0)  # the player's side of the match completes as well
+            subscriber.send_signal(signal.SIGSTOP)
+            assert _call(ros_client, '/player/resume').success
+            started = time.monotonic()
+            assert player.wait(30.0) == 0, player.output()
+            elapsed = time.monotonic() - started
+        assert 'not acknowledged by every subscriber within 2.0 s: /replay/b' in player.output()
+        assert elapsed >= (COUNT - 1) * STEP * 1e-9 + 2.0, 'replay, then the whole bounded wait'
+    finally:
+        subscriber.send_signal(signal.SIGCONT)
+        subscriber.stop()

@@ -13,7 +13,9 @@ is then not replayed.
 
 Services: ~/pause and ~/resume (std_srvs/Trigger) freeze and continue replay
 (bag time, hence /clock, stands still meanwhile). The node exits when replay
-ends (not looping), on SIGINT/SIGTERM, or with exit code 1 on bad parameters.
+ends (not looping) and every reliable subscriber has acknowledged the last
+message (at most 2 s, a warning names the topics otherwise), on
+SIGINT/SIGTERM/SIGHUP, or with exit code 1 on bad parameters.
 
 Safety: a recording holds the commands that drove the robot and what the
 driver published about the supply. Replayed into a live suite they would
@@ -41,6 +43,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
+from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_args import check_node_parameters, exit_if_help
 from capsubot_common.signals import limited_teardown
 from rosgraph_msgs.msg import Clock
@@ -56,8 +59,12 @@ DRIVER_TOPICS = (names.SCHEDULE, names.SUPPLY_STATE)
 DRIVER_NODE = names.DRIVER_NODE
 DISCOVERY_S = 3.0
 """Seconds the player looks for a running driver_node before replaying commands."""
+DELIVERY_TIMEOUT_S = 2.0
+"""Longest wait (s) after the last message for every matched reliable subscriber to
+acknowledge all that was replayed (a subscriber that died never does)."""
 LINGER_S = 0.3
-"""Seconds the node stays up after the last message so reliable subscribers receive it."""
+"""Seconds the node then stays up: best-effort samples have no acknowledgement to wait
+for, and the writer may still be sending the last ones."""
 
 PARAMETERS = {
     'bag': ('', 'Bag directory or .mcap file to replay.'),
@@ -223,6 +230,17 @@ class Player(Node):
         response.message = 'resumed' if response.success else 'not paused'
         return response
 
+    def wait_for_delivery(self, timeout_s: float) -> bool:
+        """Wait, at most `timeout_s` in all, until every matched reliable subscriber has
+        acknowledged every replayed message; log the topics it did not happen for."""
+        deadline = time.monotonic() + timeout_s
+        late = [topic for topic, publisher in self._publishers_by_topic.items()
+                if not wait_for_acknowledgement(publisher, max(0.0, deadline - time.monotonic()))]
+        if late:
+            self.get_logger().warning(f'not acknowledged by every subscriber within {timeout_s} s: '
+                                      f'{", ".join(late)}')
+        return not late
+
     def stop(self) -> None:
         """End replay and wait for the replay thread."""
         self._stop.set()
@@ -245,6 +263,7 @@ def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | No
             executor.add_node(node)
             spin_until_stopped(executor, node.context, stop.requested, done=node.done.is_set)
             if node.done.is_set() and node.error is None:
+                node.wait_for_delivery(DELIVERY_TIMEOUT_S)
                 deadline = time.monotonic() + LINGER_S
                 while time.monotonic() < deadline:
                     executor.spin_once(timeout_sec=0.05)
