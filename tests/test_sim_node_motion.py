@@ -3,6 +3,8 @@
 The average velocity from the tracking topic must agree with the library's
 steady state on the same quantised schedule within 1 %.
 """
+import time
+
 import numpy as np
 import pytest
 from capsubot_msgs.msg import CapsuleState, Tracking
@@ -71,7 +73,10 @@ def test_changes_apply_at_period_boundaries_late_ones_at_the_next(ros_client, tm
         link.send(schedule_msg(pwm(60, 42), start_ns=100 * MS, sequence=3))
         late = link.wait_diagnostics(lambda d: d['late'] == '1', what='late schedule')
         assert 'in the past' in late['last_late'] and 'started at 1.000000000 s' in late['last_late']
-        assert late['level'] == 1  # WARN
+        assert late['level'] == 1 and 'late' in late['message']  # WARN
+        time.sleep(1.5)  # the 1 s periodic status came since: still WARN (held for 5 s)
+        held = link.diagnostics()
+        assert held['level'] == 1 and held['message'] == late['message'], held
         stepped = link.call(StepSimulation, 'step', StepSimulation.Request(periods=2))
         assert stepped.success, stepped.message
         assert stepped.sim_time.sec == 1 and stepped.sim_time.nanosec == 60 * MS

@@ -6,8 +6,10 @@ would execute) on the exact model and publishes what the robot would do:
 /capsubot/tracking (Tracking, 240 Hz), both reliable (keep last 5000; best-effort
 sensor-data subscribers match them too). Its own status
 (schedules accepted, late, rejected; simulated time; pause; the real-time
-factor achieved) goes to /diagnostics; /capsubot/supply_state belongs to the
-driver.
+factor achieved) goes to /diagnostics, every DIAGNOSTICS_PERIOD_S and at once
+on each schedule; it is WARN, with the problem as its message, for
+PROBLEM_HOLD_S after a schedule was rejected or started late, so a monitor
+sampling it sees the problem. /capsubot/supply_state belongs to the driver.
 
 Time: with publish_clock false the simulation runs on the wall clock (ROS
 system time). With publish_clock true it runs in simulated time from 0,
@@ -67,13 +69,14 @@ from std_srvs.srv import SetBool, Trigger
 from capsubot_sim.model import CapsuleState, ModelParams, load_model_file
 from capsubot_sim.model.params import DESCRIPTIONS
 from capsubot_sim.simulator import (NS_PER_S, AdvanceResult, Pacer, ScheduleRequest, Simulator,
-                                    Submission, SupplySettings, TrackingSettings, seconds_to_ns)
+                                    SupplySettings, TrackingSettings, seconds_to_ns)
 
 NODE_NAME = 'sim_node'
 STATE_TOPIC = names.STATE  # relative: they follow the node's namespace
 TRACKING_TOPIC = names.TRACKING
 SCHEDULE_TOPIC = names.SCHEDULE
 DIAGNOSTICS_PERIOD_S = 1.0
+PROBLEM_HOLD_NS = 5 * NS_PER_S  # wall time the status stays WARN after a rejection or late start
 # Real time: each sample is computed up to REAL_TIME_LEAD_NS before its
 # instant and then published at the instant, sleeping but for the last
 # BUSY_WAIT_NS (a sleep overshoots by ~0.1 ms, more on a loaded machine).
@@ -271,10 +274,10 @@ class SimNode(Node):
         self._state_encoder = HeaderedEncoder(self._frame_id, STATE_FIELDS)
         self._tracking_encoder = HeaderedEncoder(self._frame_id, TRACKING_FIELDS)
         self._counts = {'accepted': 0, 'late': 0, 'rejected': 0}
-        self._last_submission: Submission | None = None
         self._last_rejection = ''
         self._last_late = ''
-        self._new_problem = False  # a rejection or late start since the last diagnostics
+        self._problem = ''  # the latest rejection or late start, WARN until _problem_until_ns
+        self._problem_until_ns = 0  # time.monotonic_ns()
         self._end_reported = False
         self._rate_mark = (time.monotonic_ns(), self._simulator.time_ns)
         self._achieved_factor = math.nan
@@ -465,12 +468,11 @@ class SimNode(Node):
                                   step=msg.step, voltages=np.asarray(msg.voltages, dtype=float),
                                   output_enabled=msg.output_enabled, sequence=msg.sequence)
         result = self._simulator.submit(request)
-        self._last_submission = result
         log = self.get_logger()
         if not result.accepted:
             self._counts['rejected'] += 1
-            self._new_problem = True
             self._last_rejection = f'schedule {result.sequence} rejected: {result.reason}'
+            self._hold_problem(self._last_rejection)
             log.warning(self._last_rejection)
         else:
             self._counts['accepted'] += 1
@@ -478,8 +480,8 @@ class SimNode(Node):
                 # A PWM change planned for an instant that had passed when it
                 # arrived; a stop is always "late" (immediate by design).
                 self._counts['late'] += 1
-                self._new_problem = True
                 self._last_late = f'schedule {result.sequence} late: {result.reason}'
+                self._hold_problem(self._last_late)
                 log.info(self._last_late)
             else:
                 log.debug(f'schedule {result.sequence} accepted: starts at '
@@ -578,11 +580,8 @@ class SimNode(Node):
         if wall_now - wall_mark >= NS_PER_S // 2:
             self._achieved_factor = (sim_now - sim_mark) / (wall_now - wall_mark)
             self._rate_mark = (wall_now, sim_now)
-        last = self._last_submission
-        if self._new_problem and last is not None and not last.accepted:
-            level, message = DiagnosticStatus.WARN, self._last_rejection
-        elif self._new_problem:
-            level, message = DiagnosticStatus.WARN, self._last_late
+        if self._problem and time.monotonic_ns() < self._problem_until_ns:
+            level, message = DiagnosticStatus.WARN, self._problem
         else:
             level = DiagnosticStatus.OK
             message = 'paused' if self._pacer.paused or self._pacer.at_end(sim_now) else 'running'
@@ -618,7 +617,10 @@ class SimNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = _time_msg(sim_now)
         self._diagnostics_pub.publish(array)
-        self._new_problem = False
+
+    def _hold_problem(self, message: str) -> None:
+        self._problem = message
+        self._problem_until_ns = time.monotonic_ns() + PROBLEM_HOLD_NS
 
 
 SIMULATED_TIME_ONLY = {'real_time_factor', 'end_time', 'start_paused'}
