@@ -83,16 +83,21 @@ class TestSimBackend:
     def test_sim_limits_are_rejected_with_a_reason_and_nothing_changes(self, sim):
         sim.feed(0.06, 0.5, 10.0)
         running = sim.wait_schedule(lambda s: s.reason == 'command' and s.amplitude == 10.0, 'running')
+        # Each rejection is replaced within 50 ms by the stream's next accepted command.
+        since = len(sim.states())
         sim.send(0.06, 0.5, 25.0)
-        state = sim.wait_state(lambda s: 'max_voltage' in s.last_rejection, 'rejection')
+        state = sim.wait_state(lambda s: 'max_voltage' in s.last_rejection, 'rejection', since=since)
         assert state.last_rejection == 'amplitude 25 V above max_voltage 20 V'
+        since = len(sim.states())
         sim.send(0.003, 0.5, 5.0)
-        sim.wait_state(lambda s: 'min_period' in s.last_rejection, 'period rejection')
+        sim.wait_state(lambda s: 'min_period' in s.last_rejection, 'period rejection', since=since)
+        since = len(sim.states())
         sim.send(0.06, 0.5, 5e-324)
         sim.wait_state(lambda s: 'smallest non-zero amplitude' in s.last_rejection,
-                       'a subnormal amplitude rejected')
+                       'a subnormal amplitude rejected', since=since)
         # The next accepted command clears last_rejection.
-        sim.wait_state(lambda s: s.last_rejection == '', 'rejection cleared by the stream')
+        sim.wait_state(lambda s: s.last_rejection == '', 'rejection cleared by the stream',
+                       since=since)
         sim.stop_feeding()
         sim.send(0.06, 0.5, 0.0)
         assert all(s.amplitude <= 20.0 and s.amplitude != 5e-324 for s in sim.schedules())
@@ -133,13 +138,15 @@ class TestSimBackend:
         time.sleep(0.5)
         assert not [s for s in sim.states()[before:] if 'rejected' in s.fault], sim.states()[-1]
         for attempt in range(3):
+            since = len(sim.states())
             diagnostics.publish(simulator_diagnostics(
                 last_rejection=f'schedule {schedule.sequence} rejected: above max_voltage',
                 pending='', active_sequence=''))
             off = sim.wait_schedule(lambda s, q=schedule.sequence: s.reason == 'fault'
                                     and s.sequence > q, 'output off after the rejection')
             state = sim.wait_state(lambda s, q=schedule.sequence: f'rejected schedule {q}'
-                                   in s.fault and not s.running, 'fault reported, not running')
+                                   in s.fault and not s.running, 'fault reported, not running',
+                                   since=since)
             assert state.voltage_setpoint == 0.0 and not state.output_enabled
             if attempt < 2:  # retried by the command stream
                 schedule = sim.wait_schedule(lambda s, q=off.sequence: s.reason == 'command'
@@ -374,8 +381,10 @@ class TestScpiBackend:
         before = emulator.state()
         for command, field in (((0.06, 0.5, 25.0), 'max_voltage'), ((2.0, 0.5, 5.0), 'max_period'),
                                ((0.06, 0.0001, 5.0), 'duty')):
+            since = len(session.states())
             session.send(*command)
-            session.wait_state(lambda s, f=field: f in s.last_rejection, f'{field} rejection')
+            session.wait_state(lambda s, f=field: f in s.last_rejection, f'{field} rejection',
+                               since=since)
         time.sleep(0.3)
         after = emulator.state()
         session.stop_feeding()

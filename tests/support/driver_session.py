@@ -22,8 +22,10 @@ from rosgraph_msgs.msg import Clock
 
 from capsubot_common import names
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The driver's latched topics, read with a deep history: a state that the next one replaces
+# 50 ms later (a rejection the command stream clears) must still reach the test.
+OBSERVED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 SCHEDULE, STATE, PWM = (names.qualify(n) for n in (names.SCHEDULE, names.SUPPLY_STATE, names.PWM))
 TIMEOUT = 20.0
@@ -40,8 +42,8 @@ class Session:
         self.namespace = namespace
         self.schedule_topic, self.state_topic, self.driver = (
             names.qualify(n, namespace) for n in (names.SCHEDULE, names.SUPPLY_STATE, names.DRIVER_NODE))
-        self.client.collect(VoltageSchedule, self.schedule_topic, LATCHED)
-        self.client.collect(SupplyState, self.state_topic, LATCHED)
+        self.client.collect(VoltageSchedule, self.schedule_topic, OBSERVED)
+        self.client.collect(SupplyState, self.state_topic, OBSERVED)
         self.client.collect(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.pwm = self.client.publisher(PwmCommand, names.qualify(names.PWM, namespace), 10)
         self._feeding: threading.Event | None = None
@@ -56,9 +58,11 @@ class Session:
         return wait_for(lambda: next((s for s in reversed(self.schedules()) if predicate(s)), None),
                         timeout, what=what)
 
-    def wait_state(self, predicate, what: str, timeout: float = TIMEOUT):
-        """The first supply state, from the latest one received on, that satisfies `predicate`."""
-        first = max(0, len(self.states()) - 1)
+    def wait_state(self, predicate, what: str, timeout: float = TIMEOUT, since: int | None = None):
+        """The first supply state that satisfies `predicate`, from the `since`-th received on
+        (`len(states())` taken before the action whose effect may be replaced at once), or by
+        default from the latest one received."""
+        first = max(0, len(self.states()) - 1) if since is None else since
         return wait_for(lambda: next((s for s in self.states()[first:] if predicate(s)), None),
                         timeout, what=what)
 
