@@ -9,6 +9,18 @@ if 'CAPSUBOT_TEST_DOMAIN_SET' not in os.environ:
     os.environ['CAPSUBOT_TEST_DOMAIN_SET'] = '1'
 
 
+# Property tests (hypothesis) draw the same examples on every run, so a failure in CI is the
+# one a developer gets locally; `--hypothesis-profile=explore` draws new ones each run.
+def _register_hypothesis_profiles():
+    from hypothesis import settings
+    settings.register_profile('deterministic', derandomize=True)
+    settings.register_profile('explore', derandomize=False)
+    settings.load_profile('deterministic')
+
+
+_register_hypothesis_profiles()
+
+
 def pytest_collection_finish(session):
     """When tests that run `ros2` were collected, install the ROS 2 command-line tools for
     them while the tests before them run (tests/support/ros2cli.py); a failed install is

@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from capsubot_sim.model import CapsuleState, ModelParams, propagate, propagate_piecewise
 from capsubot_sim.model.reference import reference_piece
@@ -208,6 +208,10 @@ def test_propagate_rejects_bad_force_and_duration():
 @settings(max_examples=25, deadline=None)
 @given(x_dot=st.floats(-0.3, 0.3), xi=st.floats(-0.01, 0.01), xi_dot=st.floats(-0.5, 0.5),
        force=st.floats(0.0, 2.0), duration=st.floats(0.0, 0.1))
+# A stop followed by a backward slide of 0.16 ms: the reference used to end its segments at
+# their start from then on (100 000 times, about 5 min) instead of integrating the slide.
+@example(x_dot=0.1895345722225235, xi=-0.005156038991979534, xi_dot=-1.926639266226165e-256,
+         force=0.6310513470577918, duration=0.08478170164788157)
 def test_agrees_with_solve_ivp_reference(x_dot, xi, xi_dot, force, duration):
     start = CapsuleState(x_dot=x_dot, xi=xi, xi_dot=xi_dot, slip=int(np.sign(x_dot)))
     final, _ = propagate(PARAMS, start, force, duration)

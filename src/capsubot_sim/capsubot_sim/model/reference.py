@@ -103,6 +103,14 @@ def _turning_event(turns, direction: float):
     return event
 
 
+def _never(_t, _y) -> float:
+    """An event that never fires (keeps the switches' indices when one is left out)."""
+    return 1.0
+
+
+_never.terminal = True
+
+
 def _solve_segment(rhs, t: float, t_end: float, y: np.ndarray, switches: list, turns, direction: float,
                    **options):
     """solve_ivp to the first mode switch or extremum; a switch before the extremum is always found.
@@ -113,16 +121,24 @@ def _solve_segment(rhs, t: float, t_end: float, y: np.ndarray, switches: list, t
     quantity is monotone, so a switch there shows as a sign change of its
     event between the two ends: then that stretch is solved again with the
     switches alone, which finds it.
+
+    A switch whose quantity is exactly zero at the start (a slide that just
+    began from rest, x_dot = 0) moves away from zero until the extremum, so
+    it is left out up to there: solve_ivp's root finder would otherwise
+    return the start itself whenever the quantity is back across zero by the
+    end of the first step, and the segment would end where it began, again
+    and again (found by hypothesis: a backward slide of 0.16 ms after a stop).
     """
     if turns is None:  # the watched quantity stands still (an equilibrium): switches only
         return solve_ivp(rhs, (t, t_end), y, events=switches, **options)
-    solution = solve_ivp(rhs, (t, t_end), y, events=switches + [_turning_event(turns, direction)], **options)
+    watched = [_never if event(t, y) == 0.0 else event for event in switches]
+    solution = solve_ivp(rhs, (t, t_end), y, events=watched + [_turning_event(turns, direction)], **options)
     if solution.status != 1 or any(len(times) for times in solution.t_events[:-1]):
         return solution
     t_turn = float(solution.t[-1])
     end = solution.y[:, -1]
-    if any(event(t, y) * event(t_turn, end) < 0.0 for event in switches):
-        again = solve_ivp(rhs, (t, t_turn), y, events=switches, **options)
+    if any(event(t, y) * event(t_turn, end) < 0.0 for event in watched):
+        again = solve_ivp(rhs, (t, t_turn), y, events=watched, **options)
         if again.status == 1:
             return again
     return solution
