@@ -8,7 +8,7 @@ sensor-data subscribers match them too). Its own status
 (schedules accepted, late, rejected; simulated time; pause; the real-time
 factor achieved) goes to /diagnostics, every DIAGNOSTICS_PERIOD_S and at once
 on each schedule; it is WARN, with the problem as its message, for
-PROBLEM_HOLD_S after a schedule was rejected or started late, so a monitor
+5 s (PROBLEM_HOLD_NS) after a schedule was rejected or started late, so a monitor
 sampling it sees the problem. /capsubot/supply_state belongs to the driver.
 
 Time: with publish_clock false the simulation runs on the wall clock (ROS
