@@ -86,6 +86,17 @@ def wait_status(client, predicate, what, since=(0, 0), timeout=20.0):
     return wait_message(client, STATUS, predicate, what, since[1], timeout)
 
 
+def assert_stopped_last(client, count):
+    """The controller, stopped after `count` PWM commands had arrived, sent amplitude 0 last.
+
+    It exits once this reader acknowledged the stop; the client's executor may still be
+    taking the last messages, so the stop is waited for first."""
+    wait_for(lambda: any(m.amplitude == 0.0 for m in client.messages(PWM)[count:]), 5,
+             what='stop on shutdown')
+    final = client.messages(PWM)[count:]
+    assert final[-1].amplitude == 0.0, [m.amplitude for m in final]
+
+
 def set_parameter(client, name, value):
     """Set one parameter of controller_node; returns the SetParametersResult."""
     service = client.node.create_client(SetParameters, '/controller_node/set_parameters')
@@ -219,12 +230,7 @@ def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
         driving.close()
         count = len(ros_client.messages(PWM))
         assert node.stop(signal.SIGINT) == 0, node.output()[-2000:]
-    # node.stop returned once the controller exited, which it does once the test's reader has
-    # acknowledged the stop; the client's executor may still be taking the last messages.
-    wait_for(lambda: any(m.amplitude == 0.0 for m in ros_client.messages(PWM)[count:]), 5,
-             what='stop on shutdown')
-    final = ros_client.messages(PWM)[count:]
-    assert final[-1].amplitude == 0.0, [m.amplitude for m in final]
+    assert_stopped_last(ros_client, count)
 
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGHUP])
@@ -242,9 +248,7 @@ def test_a_stop_signal_while_driving_sends_the_stop_and_exits_cleanly(tmp_path, 
         driving.close()
         count = len(ros_client.messages(PWM))
         assert node.stop(signum) == 0, node.output()[-2000:]
-    wait_for(lambda: any(m.amplitude == 0.0 for m in ros_client.messages(PWM)[count:]), 5,
-             what='stop on shutdown')
-    assert ros_client.messages(PWM)[-1].amplitude == 0.0
+    assert_stopped_last(ros_client, count)
 
 
 def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps):
