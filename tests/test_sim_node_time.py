@@ -77,22 +77,36 @@ def test_real_time_mode_follows_the_wall_clock(ros_client, tmp_path):
     sim = start_sim(tmp_path, publish_clock=False)
     try:
         link = SimLink(ros_client)
-        ros_client.collect(CapsuleState, '/capsubot/state', best_effort(5000))
+        # Serialized, decoded afterwards: a subscriber that decodes 1 000 messages a second
+        # in Python falls behind on a loaded machine (in the CI run of stop 16 it had taken
+        # none of the schedule's samples 0.6 s after the schedule started).
+        raw_states: list[tuple[float, bytes]] = []
+        ros_client.node.create_subscription(CapsuleState, '/capsubot/state',
+                                            lambda data: raw_states.append((time.time(), data)),
+                                            best_effort(5000), raw=True)
         link.wait_diagnostics(lambda d: d['mode'] == 'real_time', what='running')
         # 1.9-2.0 s ahead, on a 100 ms mark: it arrives in time even on a loaded machine.
         start_ns = (time.time_ns() // (100 * MS) + 20) * (100 * MS)
         link.send(schedule_msg(pwm(60, 42), start_ns=start_ns))
         link.wait_diagnostics(lambda d: d['active_sequence'] == '1', what='schedule running')
-        time.sleep(0.6)
-        states = ros_client.messages('/capsubot/state')
+        wait_for(lambda: raw_states and stamp_ns(deserialize_message(raw_states[-1][1], CapsuleState))
+                 >= start_ns + 600 * MS, 20, what='0.6 s of samples after the schedule started')
+        taken = list(raw_states)
+        # The simulator's own clock against this one, from a status (1 Hz, not backlogged).
+        status = link.wait_diagnostics(lambda d: 0 <= time.time() - float(d['sim_time']) < 1.5, 10,
+                                       what='a status whose sim_time is the wall clock')
         paused = link.call(SetBool, 'pause', SetBool.Request(data=True))
     finally:
         assert sim.stop() == 0
     assert not paused.success and 'publish_clock' in paused.message
+    received = np.array([r for r, _ in taken])
+    states = [deserialize_message(data, CapsuleState) for _, data in taken]
     t = np.array([stamp_ns(s) for s in states])
-    received = np.array([r for r, _ in ros_client.received['/capsubot/state']])
     assert np.all(t % MS == 0)  # the 1 kHz grid of the wall clock
-    assert abs(t[-1] / NS - time.time()) < 5.0
+    age_s = received - t / NS  # how far this process lags, on a loaded machine seconds
+    print(f'samples were {np.median(age_s) * 1e3:.1f} ms old when received (median), {age_s.max():.3f} s at most; '
+          f'the simulator published them {status["state_lateness_p99_ms"]} ms late (p99)')
+    assert np.all(age_s > 0), 'a sample arrived before its stamp: the simulator ran ahead of the wall clock'
     assert received[-1] - received[0] > 0.5
     on = np.array([s.force > 0 for s in states])
     after = t >= start_ns
