@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from support.processes import NodeProcess, wait_for
 from support.ros_client import TestClient
 
-from capsubot_bringup.plan import SIM_TIME_SCHEDULE_LEAD
+from capsubot_bringup.plan import sim_time_schedule_lead
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import CapsuleState, ControllerStatus, VoltageSchedule
@@ -72,7 +72,7 @@ class Suite:
                 'state_rate': 200.0}),
             NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, parameters={
                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,
-                'command_timeout': 2.0, 'schedule_lead_time': SIM_TIME_SCHEDULE_LEAD}),
+                'command_timeout': 2.0, 'schedule_lead_time': sim_time_schedule_lead(RTF)}),
             NodeProcess.node('capsubot_controller', 'controller_node', tmp_path, parameters={
                 'use_sim_time': True, 'map_file': str(map_file), 'cmd_timeout': 0.0}),
         ]
@@ -140,8 +140,12 @@ class Suite:
                          * 1e-9 >= issued), None)
         self.check_alone()
         self.velocity = velocity
-        schedule = wait_for(lambda: first_schedule() or self._died(), 30,
-                            what=f'a schedule for {velocity:+.5f} m/s')
+        try:
+            schedule = wait_for(lambda: first_schedule() or self._died(), 30,
+                                what=f'a schedule for {velocity:+.5f} m/s')
+        except TimeoutError as error:
+            raise AssertionError(f'{error} (issued at {issued:.3f} s, now {self.now():.3f} s)\n'
+                                 f'{self.history()}') from None
         assert not self._died(), self._died()
         start = schedule.start_time.sec + schedule.start_time.nanosec * 1e-9
         self.wait_until(start + seconds)
@@ -184,6 +188,11 @@ class Suite:
                  f'{s.start_time.sec + s.start_time.nanosec * 1e-9:.3f} s, period {s.period} s, '
                  f'duty {s.duty:.4f}, on {s.output_enabled}'
                  for s in self.client.messages('/capsubot/schedule')]
+        lines += [f'status {m.header.stamp.sec + m.header.stamp.nanosec * 1e-9:.3f} s: commanded '
+                  f'{m.commanded_velocity:+.5f}, target {m.target_velocity:+.5f}, measured '
+                  f'{m.measured_velocity:+.5f} m/s, period {m.period} s, duty {m.duty:.4f}, '
+                  f'{m.amplitude} V: {m.message}'
+                  for m in self.client.messages('/capsubot/controller_status')[-15:]]
         for process in self.processes:
             lines += [f'--- {process.command[0]}', process.output()[-1500:]]
         return '\n'.join(lines)

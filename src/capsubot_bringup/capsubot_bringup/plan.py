@@ -26,7 +26,14 @@ from capsubot_common.node_args import file_sections, section_matches
 
 BACKENDS = ('sim', 'scpi')
 NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
-SIM_TIME_SCHEDULE_LEAD = 0.1  # s of simulated time between a command and its schedule's start
+# A schedule must reach the simulator before its start time. In simulated time the way
+# from the controller to the simulator (DDS, three processes) counts real_time_factor times
+# over, so the driver's schedule_lead_time gets a budget of wall time at the chosen factor,
+# within simulated-time bounds; as fast as possible the simulator waits for nobody and the
+# lower bound applies.
+SIM_TIME_SCHEDULE_LEAD = 0.1        # s of simulated time: the least lead in simulated time
+SIM_TIME_SCHEDULE_LEAD_MAX = 0.5    # s of simulated time: the most (adds to the closed loop's delay)
+SIM_TIME_SCHEDULE_LEAD_WALL = 0.05  # s of wall time
 # The watchdogs count ROS time: in simulated time a node starved of CPU for a wall-clock
 # moment looks silent for real_time_factor times as long, so in simulated time each gets a
 # budget of *wall* time at the chosen factor, within simulated-time bounds (the upper one
@@ -46,6 +53,14 @@ def _wall_budget(real_time_factor: float, wall_s: float, low_s: float, high_s: f
 def sim_time_command_timeout(real_time_factor: float) -> float:
     """The driver's command_timeout (simulated s) in simulated time at this factor."""
     return _wall_budget(real_time_factor, SIM_TIME_WATCHDOG_WALL, 0.5, 10.0)
+
+
+def sim_time_schedule_lead(real_time_factor: float) -> float:
+    """The driver's schedule_lead_time (simulated s) in simulated time at this factor."""
+    if real_time_factor <= 0.0:
+        return SIM_TIME_SCHEDULE_LEAD
+    return _wall_budget(real_time_factor, SIM_TIME_SCHEDULE_LEAD_WALL, SIM_TIME_SCHEDULE_LEAD,
+                        SIM_TIME_SCHEDULE_LEAD_MAX)
 
 
 def sim_time_cmd_timeout(real_time_factor: float) -> float:
@@ -247,10 +262,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
                               namespace=namespace))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:
-        # A schedule must reach the simulator before its start time; in
-        # simulated time the DDS delay counts real_time_factor times over, so
-        # the driver plans changes further ahead than on a real supply.
-        driver['schedule_lead_time'] = SIM_TIME_SCHEDULE_LEAD
+        driver['schedule_lead_time'] = sim_time_schedule_lead(options.real_time_factor)
         driver['command_timeout'] = sim_time_command_timeout(options.real_time_factor)
     if options.resource:
         driver['resource'] = options.resource

@@ -34,6 +34,15 @@ def test_in_simulated_time_the_command_watchdog_gets_a_second_of_wall_time(facto
     assert 'command_timeout' not in real_time.parameters
 
 
+@pytest.mark.parametrize('factor, lead', [(0.0, 0.1), (1.0, 0.1), (2.0, 0.1), (4.0, 0.2), (50.0, 0.5)])
+def test_in_simulated_time_schedules_are_planned_50_wall_ms_ahead(factor, lead):
+    [driver] = [s for s in plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
+                if s.name == 'driver_node']
+    assert driver.parameters['schedule_lead_time'] == pytest.approx(lead)
+    [real_time] = [s for s in plan(UpOptions(), CONFIG) if s.name == 'driver_node']
+    assert 'schedule_lead_time' not in real_time.parameters  # the driver's own 30 ms
+
+
 @pytest.mark.parametrize('factor, timeout', [(0.0, 20.0), (0.25, 1.0), (2.0, 4.0), (50.0, 20.0)])
 def test_in_simulated_time_the_controller_waits_two_wall_seconds_for_cmd_vel(factor, timeout):
     [controller] = [s for s in plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
