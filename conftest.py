@@ -58,3 +58,28 @@ def pytest_collection_modifyitems(config, items):
                   for definition in definitions if definition.scope not in ('function', 'session')}
         if shared <= SHARED_READ_ONLY_FIXTURES:
             item.add_marker(pytest.mark.flaky(reruns=E2E_RERUNS))
+
+
+def pytest_runtest_logreport(report):
+    """Keep why a rerun test failed its first attempt (pytest-rerunfailures shows only its name)."""
+    if report.outcome != 'rerun':
+        return
+    crash = getattr(report.longrepr, 'reprcrash', None)
+    message = crash.message if crash is not None else str(report.longrepr)
+    _RERUN_REASONS.append((report.nodeid, message.splitlines()[:12], report.capstdout[-1500:]))
+
+
+_RERUN_REASONS: list[tuple[str, list[str], str]] = []
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Print, for each rerun, the failed attempt's error and printed output."""
+    if not _RERUN_REASONS:
+        return
+    terminalreporter.section('why the rerun tests failed their first attempt')
+    for nodeid, message, stdout in _RERUN_REASONS:
+        terminalreporter.write_line(f'{nodeid}:')
+        for line in message:
+            terminalreporter.write_line(f'    {line[:300]}')
+        for line in stdout.splitlines():
+            terminalreporter.write_line(f'    | {line[:300]}')

@@ -183,16 +183,23 @@ class Suite:
         return (x1 - x0) / (edges[-1] - edges[0])
 
     def history(self) -> str:
-        """The schedules the driver emitted and the processes' last output (for failures)."""
-        lines = [f'schedule {s.sequence} {s.reason}: start '
-                 f'{s.start_time.sec + s.start_time.nanosec * 1e-9:.3f} s, period {s.period} s, '
-                 f'duty {s.duty:.4f}, on {s.output_enabled}'
-                 for s in self.client.messages('/capsubot/schedule')]
+        """For failures: late schedules, watchdog and NaN counts, the schedules the driver emitted,
+        the controller's last statuses and the processes' last output."""
+        outputs = ''.join(process.output() for process in self.processes)
+        statuses = self.client.messages('/capsubot/controller_status')
+        lines = [f'{outputs.count(" late: start time ")} schedule(s) started late; watchdog latched: '
+                 f'{"latched off:" in outputs}; measured velocity NaN in '
+                 f'{sum(math.isnan(m.measured_velocity) for m in statuses if m.mode == "closed_loop")} '
+                 f'closed-loop status(es)']
+        lines += [f'schedule {s.sequence} {s.reason}: start '
+                  f'{s.start_time.sec + s.start_time.nanosec * 1e-9:.3f} s, period {s.period} s, '
+                  f'duty {s.duty:.4f}, on {s.output_enabled}'
+                  for s in self.client.messages('/capsubot/schedule')]
         lines += [f'status {m.header.stamp.sec + m.header.stamp.nanosec * 1e-9:.3f} s: commanded '
                   f'{m.commanded_velocity:+.5f}, target {m.target_velocity:+.5f}, measured '
                   f'{m.measured_velocity:+.5f} m/s, period {m.period} s, duty {m.duty:.4f}, '
                   f'{m.amplitude} V: {m.message}'
-                  for m in self.client.messages('/capsubot/controller_status')[-15:]]
+                  for m in statuses[-15:]]
         for process in self.processes:
             lines += [f'--- {process.command[0]}', process.output()[-1500:]]
         return '\n'.join(lines)
