@@ -60,6 +60,9 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.flaky(reruns=E2E_RERUNS))
 
 
+_RERUN_REASONS: list[tuple[str, list[str], str]] = []  # (test, error lines, printed output)
+
+
 def pytest_runtest_logreport(report):
     """Keep why a rerun test failed its first attempt (pytest-rerunfailures shows only its name)."""
     if report.outcome != 'rerun':
@@ -67,9 +70,6 @@ def pytest_runtest_logreport(report):
     crash = getattr(report.longrepr, 'reprcrash', None)
     message = crash.message if crash is not None else str(report.longrepr)
     _RERUN_REASONS.append((report.nodeid, message.splitlines()[:12], report.capstdout[-1500:]))
-
-
-_RERUN_REASONS: list[tuple[str, list[str], str]] = []
 
 
 def pytest_terminal_summary(terminalreporter):
