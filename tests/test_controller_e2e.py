@@ -185,7 +185,8 @@ class Suite:
     def history(self) -> str:
         """For failures: late schedules, watchdog and NaN counts, the schedules the driver emitted,
         the controller's last statuses and the processes' last output."""
-        outputs = ''.join(process.output() for process in self.processes)
+        texts = [process.output() for process in self.processes]
+        outputs = ''.join(texts)
         statuses = self.client.messages('/capsubot/controller_status')
         lines = [f'{outputs.count(" late: start time ")} schedule(s) started late; watchdog latched: '
                  f'{"latched off:" in outputs}; measured velocity NaN in '
@@ -200,8 +201,8 @@ class Suite:
                   f'{m.measured_velocity:+.5f} m/s, period {m.period} s, duty {m.duty:.4f}, '
                   f'{m.amplitude} V: {m.message}'
                   for m in statuses[-15:]]
-        for process in self.processes:
-            lines += [f'--- {process.command[0]}', process.output()[-1500:]]
+        for process, text in zip(self.processes, texts):
+            lines += [f'--- {process.command[0]}', text[-1500:]]
         return '\n'.join(lines)
 
     def close(self) -> None:

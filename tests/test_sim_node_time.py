@@ -25,9 +25,7 @@ def run_experiment(log_dir, seed: int, end_s: float):
     try:
         link = SimLink(client)
         client.collect(Clock, '/clock', best_effort(20000))
-        raw_frames: list[bytes] = []  # serialized: the cheapest way to keep up with the burst
-        client.node.create_subscription(Tracking, '/capsubot/tracking', raw_frames.append,
-                                        best_effort(20000), raw=True)
+        raw_frames = client.collect_serialized(Tracking, '/capsubot/tracking', best_effort(20000))
         link.send(schedule_msg(pwm(60, 42), start_ns=0))
         link.wait_diagnostics(lambda d: d['pending'] == '1@0.000000000', what='schedule queued')
         started = time.monotonic()
@@ -40,7 +38,7 @@ def run_experiment(log_dir, seed: int, end_s: float):
             wait_for(lambda: len(raw_frames) >= expected, 20, what='all frames')
         except TimeoutError:
             pass
-        tracking = [deserialize_message(data, Tracking) for data in list(raw_frames)]
+        tracking = [deserialize_message(data, Tracking) for _, data in list(raw_frames)]
         clock = [m.clock.sec * NS + m.clock.nanosec for m in client.messages('/clock')]
         frames = {stamp_ns(f): (f.housing, f.core) for f in tracking}
         stamps = [stamp_ns(f) for f in tracking]
@@ -80,10 +78,7 @@ def test_real_time_mode_follows_the_wall_clock(ros_client, tmp_path):
         # Serialized, decoded afterwards: a subscriber that decodes 1 000 messages a second
         # in Python falls behind on a loaded machine (in the CI run of stop 16 it had taken
         # none of the schedule's samples 0.6 s after the schedule started).
-        raw_states: list[tuple[float, bytes]] = []
-        ros_client.node.create_subscription(CapsuleState, '/capsubot/state',
-                                            lambda data: raw_states.append((time.time(), data)),
-                                            best_effort(5000), raw=True)
+        raw_states = ros_client.collect_serialized(CapsuleState, '/capsubot/state', best_effort(5000))
         link.wait_diagnostics(lambda d: d['mode'] == 'real_time', what='running')
         # 1.9-2.0 s ahead, on a 100 ms mark: it arrives in time even on a loaded machine.
         start_ns = (time.time_ns() // (100 * MS) + 20) * (100 * MS)

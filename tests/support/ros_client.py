@@ -45,6 +45,14 @@ class TestClient:
                 self.received[topic].append((time.monotonic(), msg))
         return self.node.create_subscription(msg_type, topic, callback, qos)
 
+    def collect_serialized(self, msg_type, topic: str, qos: QoSProfile | int = 10) -> list[tuple[float, bytes]]:
+        """Subscribe without decoding (the cheapest way to keep up with 1 kHz or a burst);
+        returns the list it fills with (wall-clock receive time in s, serialized message)."""
+        received: list[tuple[float, bytes]] = []
+        self.node.create_subscription(msg_type, topic, lambda data: received.append((time.time(), data)),
+                                      qos, raw=True)
+        return received
+
     def messages(self, topic: str) -> list:
         with self.lock:
             return [m for _, m in self.received[topic]]
