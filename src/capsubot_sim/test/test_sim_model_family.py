@@ -1,16 +1,17 @@
 """The model family (issue 12): the ideal model as its special case, the integrator's accuracy, symmetries.
 
-The ideal model must reproduce, to 1e-12 relative, what the code computed
-before the family existed (data/ideal_reference.json, written by
-data/make_ideal_reference.py at that commit). The integrator of the
-electromechanical model is checked against the closed form where both
-apply, against a 4x finer step of itself, and against scipy's solve_ivp
-(DOP853, events) over whole PWM periods. Proposition (9), V(tau) =
--V(1 - tau), is tested where it holds and where it does not.
+The ideal model must reproduce what the code computed before the family
+existed (data/ideal_reference.json, written by data/make_ideal_reference.py
+from that commit's code) to the solver's tolerance (reference_comparisons.py,
+data/README.md). The integrator of the electromechanical model is checked
+against the closed form where both apply, against a 4x finer step of itself,
+and against scipy's solve_ivp (DOP853, events) over whole PWM periods.
+Proposition (9), V(tau) = -V(1 - tau), is tested where it holds and where it
+does not.
 """
-import json
 import math
 import pathlib
+import sys
 
 import numpy as np
 import pytest
@@ -21,52 +22,60 @@ from capsubot_sim.model import _kernel
 from capsubot_sim.model.reference import reference_voltage_piece
 from capsubot_sim.simulator import ScheduleRequest, Simulator
 
-REFERENCE = json.loads((pathlib.Path(__file__).parent / 'data' / 'ideal_reference.json').read_text())
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from reference_comparisons import (REFERENCE, VELOCITY_SENSITIVITY, WORK_SENSITIVITY,  # noqa: E402
+                                   grid_comparisons, sensitivities, simulator_comparisons, single_comparisons)
+
 IDEAL = ModelParams()
 # A solenoid like the prototype's might be: 2.5 ms coil lag, force ~ i^1.3, 25 %/cm stronger pulled in.
 EXTENDED = ModelParams(coil_time_constant=0.0025, force_exponent=1.3, force_gradient=25.0)
 SCALE = IDEAL.velocity_scale  # m/s per unit of dimensionless velocity
 
 
-def _relative(actual, expected):
-    actual = np.asarray(actual, dtype=float)
-    expected = np.asarray(expected, dtype=float)
-    return np.max(np.abs(actual - expected) / np.maximum(np.abs(expected), 1e-300))
-
-
 # --- defaults reproduce the ideal model of before ---------------------------------------------------
+# Each comparison with the stored numbers, and why its bound is what the solver guarantees: see
+# reference_comparisons.py and data/README.md.
 
 def test_default_parameters_reproduce_the_velocities_of_before_on_the_map_grid():
-    grid = REFERENCE['grid']
-    result = steady_state_grid(IDEAL, np.array(grid['period']), np.array(grid['duty']), amplitude=12.0)
-    assert result.converged.tolist() == grid['converged']
-    moving = np.abs(grid['velocity']) > 0.0
-    assert _relative(result.velocity[moving], np.array(grid['velocity'])[moving]) <= 1e-12
-    assert np.all(result.velocity[~moving] == 0.0)
-    assert _relative(result.solenoid_work, grid['solenoid_work']) <= 1e-12
-    at_10v = REFERENCE['grid_10V']
-    result = steady_state_grid(IDEAL, np.array(at_10v['period']), np.array(at_10v['duty']), amplitude=10.0)
-    assert _relative(result.velocity, at_10v['velocity']) <= 1e-12
+    for key, amplitude in (('grid', 12.0), ('grid_10V', 10.0)):
+        result, moving, comparisons = grid_comparisons(key, amplitude)
+        assert result.converged.tolist() == REFERENCE[key]['converged']
+        # Orbits on which the housing never moves: no slide at all, on every machine.
+        assert np.all(result.velocity[~moving] == 0.0) and np.all(result.friction_work[~moving] == 0.0)
+        assert moving.sum() >= 0.9 * moving.size and np.all(result.multiplier[moving] < 1.0)
+        for comparison in comparisons:
+            assert comparison.worst() <= 1.0, comparison.name
 
 
 def test_default_parameters_reproduce_single_points_and_the_simulator_of_before():
-    for point in REFERENCE['singles']:
-        params = IDEAL.replace(mu=point['mu'])
-        result = steady_state(params, point['period'], point['duty'], point['force'])
+    for point, result, comparisons in single_comparisons():
         assert result.converged == point['converged']
-        assert _relative(result.velocity, point['velocity']) <= 1e-12
-        assert _relative(result.distance, point['distance']) <= 1e-12
-    run = REFERENCE['simulator']
-    sim = Simulator(IDEAL)
-    voltages = [run['amplitude_v']] * run['on_steps'] + [0.0] * (run['period_steps'] - run['on_steps'])
-    sim.submit(ScheduleRequest(start_ns=run['schedule_start_ns'], step=run['step'], voltages=voltages, sequence=1))
-    states = sim.advance(run['advance_to_ns']).states
-    picked = np.searchsorted(states.time_ns, run['time_ns'])
-    assert states.time_ns[picked].tolist() == run['time_ns']
-    for name in ('x', 'xi', 'x_dot'):
-        nonzero = np.abs(run[name]) > 0
-        assert _relative(getattr(states, name)[picked][nonzero], np.array(run[name])[nonzero]) <= 1e-12, name
-        assert np.all(getattr(states, name)[picked][~nonzero] == 0.0), name
+        for comparison in comparisons:
+            assert comparison.worst() <= 1.0, comparison.name
+    times, comparisons = simulator_comparisons()
+    assert times.tolist() == REFERENCE['simulator']['time_ns']
+    for comparison in comparisons:
+        assert comparison.worst() <= 1.0, comparison.name
+
+
+def test_the_reference_bounds_hold_the_sensitivity_of_velocity_and_work_to_the_orbit():
+    checked = 0
+    for key, amplitude in (('grid', 12.0), ('grid_10V', 10.0)):
+        force = IDEAL.force_at_voltage(amplitude)
+        result, moving, _ = grid_comparisons(key, amplitude)
+        for i in np.flatnonzero(moving):
+            point = (result.period[i], result.duty[i])
+            velocity, work = sensitivities(IDEAL, *point, force, result.orbit[i])
+            assert velocity <= VELOCITY_SENSITIVITY and work <= WORK_SENSITIVITY, point
+            checked += 1
+    for point, result, _ in single_comparisons():
+        params = IDEAL.replace(mu=point['mu'])
+        orbit = [result.orbit.x_dot, result.orbit.xi, result.orbit.xi_dot]
+        force = point['force'] or params.F0
+        velocity, _ = sensitivities(params, point['period'], point['duty'], force, orbit)
+        assert velocity <= VELOCITY_SENSITIVITY, point
+        checked += 1
+    assert checked > 220
 
 
 def test_an_exponent_alone_keeps_the_closed_form_with_the_force_of_the_voltage():
