@@ -79,7 +79,8 @@ def compute() -> dict:
 def main() -> None:
     repository = pathlib.Path(subprocess.run(['git', 'rev-parse', '--show-toplevel'], cwd=OUTPUT.parent,
                                              check=True, capture_output=True, text=True).stdout.strip())
-    if subprocess.run(['git', 'cat-file', '-e', REFERENCE_COMMIT + '^{commit}'], cwd=repository).returncode:
+    if subprocess.run(['git', 'cat-file', '-e', REFERENCE_COMMIT + '^{commit}'], cwd=repository,
+                      capture_output=True).returncode:
         sys.exit(f'make_ideal_reference: commit {REFERENCE_COMMIT} is not in this clone\'s history '
                  '(a shallow clone? run `git fetch --unshallow`)')
     with tempfile.TemporaryDirectory(prefix='capsubot-ideal-reference-') as scratch:
