@@ -6,14 +6,15 @@ found or not (`None`, never a zero or a held value), with its four corners,
 centre and side length in pixels. Image coordinates are OpenCV's: x to the
 right, y down, the centre of pixel (column j, row i) at (j, i).
 
-Scale: ArUco's corners are L-corners, which sub-pixel refinement pulls
-about 0.1 px inwards (a 100 px marker measures 99.8 px, a 0.2 % scale
-error), so the side is measured from the edges instead: `edge_points`
-finds each outer edge of the black border where the profile across it
-reaches the mean of the black and white levels, by integrating the
+Outline: ArUco's corners are L-corners, which sub-pixel refinement pulls
+about 0.1-0.2 px inwards (a 100 px marker measures 99.8 px, a 0.2 % scale
+error) and locks towards pixel boundaries (centres up to 0.1 px off on
+sharp images). So each marker's outline is measured from its edges:
+`edge_points` finds points on the outer edges of the black border where
+the profile across an edge steps from black to white, by integrating the
 normalised profile (exact for a step under any symmetric blur, motion blur
-included), and `opposite_edge_side` takes the distances between opposite
-edges.
+included), and `outline_from_edges` fits a line to each edge and
+intersects them. Centre and side come from that outline.
 
 Speed: MarkerDetector searches windows around the last positions with one
 threshold window fitted to the marker size, and falls back to whole-frame
@@ -37,6 +38,9 @@ DEFAULT_MARKER_SIDE = 0.020
 EDGE_PROFILES = 12
 EDGE_SPAN = (0.2, 0.8)
 _EDGE_FRACTIONS = np.linspace(*EDGE_SPAN, EDGE_PROFILES)
+#: Corner k's successor and predecessor around a quadrilateral.
+_NEXT = [1, 2, 3, 0]
+_PREVIOUS = [3, 0, 1, 2]
 #: A profile reaches this far on each side of the edge (cells of the marker grid), in
 #: PROFILE_SAMPLES samples; the black and white levels are the means of its first and last
 #: PROFILE_END_SAMPLES.
@@ -109,45 +113,48 @@ class MarkerObservation:
         and bottom-left corners as printed (ArUco's order).
 
     edge_points: (4, EDGE_PROFILES, 2) float64, points on the outer edges of the
-        black border (top, right, bottom, left), NaN where a profile was unusable;
-        None when not measured.
+        black border (top, right, bottom, left), NaN where a profile was unusable.
+    outline: (4, 2) corners from lines fitted to the edge points (outline_from_edges),
+        None when an edge had too few usable points.
     """
 
     marker_id: int
     corners: np.ndarray
-    edge_points: np.ndarray | None
+    edge_points: np.ndarray
+    outline: np.ndarray | None
 
     @property
     def centre(self) -> np.ndarray:
-        """Intersection of the diagonals (px): the printed centre, also under perspective."""
-        return quadrilateral_centre(self.corners)
+        """Intersection of the outline's diagonals (px; of the corners without an outline):
+        the printed centre, also under perspective."""
+        return quadrilateral_centre(self.corners if self.outline is None else self.outline)
 
     @property
     def side(self) -> float | None:
-        """Side length (px) from the edges (opposite_edge_side); None when an edge was unusable
-        or the edges were not measured."""
-        return None if self.edge_points is None else opposite_edge_side(self.edge_points, self.corners)
+        """Mean edge length of the outline (px); None without an outline."""
+        return None if self.outline is None else quadrilateral_side(self.outline)
 
 
 def quadrilateral_centre(corners: np.ndarray) -> np.ndarray:
     """Intersection of the diagonals 0-2 and 1-3 of a (4, 2) quadrilateral."""
-    p0, p1, p2, p3 = corners
-    d02, d13 = p2 - p0, p3 - p1
-    denominator = d02[0] * d13[1] - d02[1] * d13[0]
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+    ax, ay, bx, by = x2 - x0, y2 - y0, x3 - x1, y3 - y1
+    denominator = ax * by - ay * bx
     if abs(denominator) < 1e-12:
         return corners.mean(axis=0)
-    offset = p1 - p0
-    along = (offset[0] * d13[1] - offset[1] * d13[0]) / denominator
-    return p0 + along * d02
+    along = ((x1 - x0) * by - (y1 - y0) * bx) / denominator
+    return np.array([x0 + along * ax, y0 + along * ay])
 
 
 def quadrilateral_side(corners: np.ndarray) -> float:
     """Mean edge length of a (4, 2) quadrilateral."""
-    return float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    edges = corners[_NEXT] - corners
+    return float(np.sqrt((edges * edges).sum(axis=1)).mean())
 
 
 def edge_points(gray: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarray:
-    """Points (4, EDGE_PROFILES, 2) on the outer edges of a marker's black border (px).
+    """Points (..., 4, EDGE_PROFILES, 2) on the outer edges of markers' black borders (px),
+    for corners (..., 4, 2) of one marker or several.
 
     cells: cells across the marker (its bits + 2 border cells). Each profile
     crosses an edge at right angles, from half a border cell inside (black)
@@ -155,58 +162,72 @@ def edge_points(gray: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarray
     lies where the normalised profile's integral puts the step. NaN where
     the black and white ends differ by less than MIN_EDGE_CONTRAST.
     """
-    stops = np.roll(corners, -1, axis=0)
-    along = stops - corners
-    lengths = np.sqrt((along ** 2).sum(axis=1))
-    cell = lengths.mean() / cells
-    normals = np.column_stack([along[:, 1], -along[:, 0]]) / lengths[:, None]
-    if (corners[1, 0] - corners[0, 0]) * (corners[2, 1] - corners[0, 1]) \
-            < (corners[1, 1] - corners[0, 1]) * (corners[2, 0] - corners[0, 0]):
-        normals = -normals  # corners counter-clockwise in the image: turn the normals outwards
-    offsets = cell * _PROFILE_OFFSETS                                               # inside (-) to outside (+)
-    bases = corners[:, None, :] + _EDGE_FRACTIONS[None, :, None] * along[:, None, :]  # (4, P, 2)
-    samples = bases[:, :, None, :] + offsets[None, None, :, None] * normals[:, None, None, :]
-    reach = cell * PROFILE_HALF_LENGTH + 1.0
-    profiles = _bilinear(gray, samples.reshape(-1, PROFILE_SAMPLES, 2),
-                         corners.min(axis=0) - reach, corners.max(axis=0) + reach)
+    quads = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+    along = quads[:, _NEXT] - quads
+    lengths = np.sqrt((along * along).sum(axis=2))
+    cells_px = lengths.mean(axis=1) / cells
+    normals = np.stack([along[..., 1], -along[..., 0]], axis=-1) / lengths[..., None]
+    # Corners clockwise in the image (ArUco's order): (t_y, -t_x) points outwards; else flip.
+    first, second = along[:, 0], quads[:, 2] - quads[:, 0]
+    clockwise = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0] >= 0
+    normals *= np.where(clockwise, 1.0, -1.0)[:, None, None]
+    offsets = cells_px[:, None] * _PROFILE_OFFSETS  # (M, K): inside (-) to outside (+)
+    bases = quads[:, :, None, :] + _EDGE_FRACTIONS[None, None, :, None] * along[:, :, None, :]  # (M, 4, P, 2)
+    samples = bases[:, :, :, None, :] + offsets[:, None, None, :, None] * normals[:, :, None, None, :]
+    reach = float(cells_px.max()) * PROFILE_HALF_LENGTH + 2.0
+    height, width = gray.shape
+    low = np.maximum(quads.reshape(-1, 2).min(axis=0) - reach, 0).astype(int)
+    high = np.minimum(quads.reshape(-1, 2).max(axis=0) + reach, (width, height)).astype(int)
+    patch = gray[low[1]:high[1], low[0]:high[0]].astype(np.float32)
+    maps = (samples.reshape(-1, PROFILE_SAMPLES, 2) - low).astype(np.float32)
+    profiles = cv2.remap(patch, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     black = profiles[:, :PROFILE_END_SAMPLES].mean(axis=1)
     white = profiles[:, -PROFILE_END_SAMPLES:].mean(axis=1)
     contrast = white - black
     usable = contrast >= MIN_EDGE_CONTRAST
     normalised = np.clip((profiles - black[:, None]) / np.where(usable, contrast, 1.0)[:, None], 0.0, 1.0)
     # The trapezoid integral of the normalised profile is the length of its white part.
-    white_length = (offsets[1] - offsets[0]) * (normalised @ _TRAPEZOID_WEIGHTS)
-    step = np.where(usable, offsets[-1] - white_length, np.nan).reshape(4, EDGE_PROFILES)
-    return bases + step[:, :, None] * normals[:, None, :]
+    markers = len(quads)
+    white_length = (normalised @ _TRAPEZOID_WEIGHTS).reshape(markers, -1) * (offsets[:, 1:2] - offsets[:, :1])
+    step = np.where(usable.reshape(markers, -1), offsets[:, -1:] - white_length, np.nan)
+    points = bases + step.reshape(markers, 4, EDGE_PROFILES, 1) * normals[:, :, None, :]
+    return points.reshape(*np.shape(corners)[:-2], 4, EDGE_PROFILES, 2)
 
 
-def _bilinear(gray: np.ndarray, points: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """Grey levels (float64) at points (rows, columns, 2) (x, y px) inside the box low..high
-    (px), interpolated bilinearly (cv2.remap on the box, positions to 1/32 px)."""
-    height, width = gray.shape
-    x0, y0 = max(0, int(low[0]) - 1), max(0, int(low[1]) - 1)
-    x1, y1 = min(width, int(high[0]) + 2), min(height, int(high[1]) + 2)
-    patch = gray[y0:y1, x0:x1].astype(np.float32)
-    shifted = (points - (x0, y0)).astype(np.float32)
-    return cv2.remap(patch, shifted[..., 0], shifted[..., 1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+def outline_from_edges(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The (..., 4, 2) corners where lines fitted to the points on each edge (..., 4, N, 2;
+    NaN where unusable) meet, the edges ordered as `corners` (..., 4, 2) run; NaN for a
+    marker with an edge of fewer than half its points. Each line is a least-squares fit of
+    the points' offset from the corners' edge against their position along it."""
+    quads = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
+    edges = np.asarray(points, dtype=np.float64).reshape(len(quads), 4, -1, 2)
+    usable = np.logical_and.reduce(np.isfinite(edges), axis=3)
+    count = usable.sum(axis=2)
+    along = quads[:, _NEXT] - quads
+    tangents = along / np.sqrt((along * along).sum(axis=2))[..., None]
+    normals = np.stack([tangents[..., 1], -tangents[..., 0]], axis=-1)
+    relative = np.where(usable[..., None], edges - quads[:, :, None, :], 0.0)
+    u = np.einsum('mkpi,mki->mkp', relative, tangents)
+    o = np.einsum('mkpi,mki->mkp', relative, normals)
+    su, so = u.sum(axis=2), o.sum(axis=2)
+    suu, suo = (u * u).sum(axis=2), (u * o).sum(axis=2)
+    enough = count >= edges.shape[2] / 2
+    safe_count = np.where(enough, count, 1)
+    slope = (safe_count * suo - su * so) / np.where(enough, safe_count * suu - su * su, 1.0)
+    offset = (so - slope * su) / safe_count
+    line_points = quads + offset[..., None] * normals        # line k through this point...
+    directions = tangents + slope[..., None] * normals       # ... along this direction
+    previous_points, previous_directions = line_points[:, _PREVIOUS], directions[:, _PREVIOUS]
+    gap = line_points - previous_points
+    # Corner k: where edge k-1 (ending there) meets edge k (starting there).
+    along_previous = _cross(gap, directions) / _cross(previous_directions, directions)
+    outline = previous_points + along_previous[..., None] * previous_directions
+    outline[~enough.all(axis=1)] = np.nan
+    return outline.reshape(np.shape(corners))
 
 
-def opposite_edge_side(points: np.ndarray, corners: np.ndarray) -> float | None:
-    """Side (px) of a square from points on its four edges (4, N, 2, NaN where unusable) and
-    its corners (4, 2): the mean of the distances between the top and bottom and between the
-    left and right edges, each measured along the edges' normals (from the corners); None
-    when an edge has fewer than half its points."""
-    usable = np.all(np.isfinite(points), axis=2)
-    counts = usable.sum(axis=1)
-    if np.any(counts < points.shape[1] / 2):
-        return None
-    along = np.roll(corners, -1, axis=0) - corners
-    normals = np.column_stack([along[:, 1], -along[:, 0]]) / np.sqrt((along ** 2).sum(axis=1))[:, None]
-    centre = quadrilateral_centre(corners)
-    offsets = np.einsum('kpi,ki->kp', np.where(usable[:, :, None], points - centre, 0.0), normals)
-    distances = np.abs(offsets.sum(axis=1) / counts)
-    return float(distances.sum() / 2.0)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -304,9 +325,8 @@ class MarkerDetector:
         self._fitted = None
         self._frames_missing = 0
 
-    def detect(self, gray: np.ndarray, *, measure_sides: bool = True) -> FrameDetection:
-        """The two markers in this frame (see FrameDetection). measure_sides: also find the
-        edges for MarkerObservation.side (not needed with a rail calibration)."""
+    def detect(self, gray: np.ndarray) -> FrameDetection:
+        """The two markers in this frame (see FrameDetection)."""
         if gray.ndim != 2 or gray.dtype != np.uint8:
             raise ValueError(f'detect needs a 2-D uint8 grayscale image, got {gray.ndim}-D {gray.dtype}')
         windows = self._windows(gray.shape)
@@ -326,12 +346,15 @@ class MarkerDetector:
             result = self._search(gray, (0, 0), self._default_detector)
         found, others, rejected = result
         duplicates = tuple(sorted(m for m in self._wanted if len(found.get(m, ())) > 1))
+        ids = [m for m in self._wanted if len(found.get(m, ())) == 1]
         observations = {}
-        for marker_id in self._wanted:
-            if len(found.get(marker_id, ())) == 1:
-                corners = found[marker_id][0]
-                edges = edge_points(gray, corners, self._cells) if measure_sides else None
-                observations[marker_id] = MarkerObservation(marker_id, corners, edges)
+        if ids:
+            corners = np.stack([found[m][0] for m in ids])
+            edges = edge_points(gray, corners, self._cells)
+            outlines = outline_from_edges(edges, corners)
+            for k, marker_id in enumerate(ids):
+                outline = outlines[k] if np.isfinite(outlines[k]).all() else None
+                observations[marker_id] = MarkerObservation(marker_id, corners[k], edges[k], outline)
         self._remember(observations)
         return FrameDetection(
             housing=observations.get(self.layout.housing_id),
@@ -345,8 +368,8 @@ class MarkerDetector:
         others: set[int] = set()
         if ids is not None:
             shift = np.asarray(offset, dtype=np.float64)
-            for marker_corners, marker_id in zip(corners, ids.ravel()):
-                marker_id = int(marker_id)
+            for marker_corners, raw_id in zip(corners, ids.ravel(), strict=True):
+                marker_id = int(raw_id)
                 if marker_id in self._wanted:
                     found.setdefault(marker_id, []).append(
                         marker_corners.reshape(4, 2).astype(np.float64) + shift)
@@ -374,7 +397,7 @@ class MarkerDetector:
         height, width = shape
         boxes = []
         for marker_id in self._wanted:
-            predicted = self._last[marker_id] + self._motion.get(marker_id, 0.0)
+            predicted = self._last[marker_id] + self._motion[marker_id]
             margin = self.search_margin * quadrilateral_side(predicted)
             low = np.floor(predicted.min(axis=0) - margin)
             high = np.ceil(predicted.max(axis=0) + margin) + 1
@@ -394,7 +417,7 @@ class MarkerDetector:
                 self._motion.pop(marker_id, None)
                 continue
             previous = self._last.get(marker_id)
-            self._motion[marker_id] = (observation.corners - previous) if previous is not None else 0.0
+            self._motion[marker_id] = observation.corners - (observation.corners if previous is None else previous)
             self._last[marker_id] = observation.corners
         if observations:
             cell = min(quadrilateral_side(o.corners) for o in observations.values()) / self._cells
@@ -424,6 +447,6 @@ def find_dictionaries(gray: np.ndarray) -> dict[str, tuple[int, ...]]:
     for name in dictionary_names():
         detector = cv2.aruco.ArucoDetector(predefined_dictionary(name), cv2.aruco.DetectorParameters())
         _, ids, _ = detector.detectMarkers(gray)
-        if ids is not None:
+        if ids is not None and len(ids):
             seen[name] = tuple(sorted({int(i) for i in ids.ravel()}))
     return seen

@@ -27,6 +27,8 @@ from capsubot_tracker.calibration_files import CameraCalibration, RailCalibratio
 DEFAULT_AXIS_MIN_TRAVEL = 0.003
 #: ... and their scatter across it is at most this fraction of the spread along it.
 AXIS_MAX_ACROSS_RATIO = 0.1
+#: ... from at least this many centres (both markers count).
+AXIS_MIN_SAMPLES = 10
 #: Centres of each marker kept while the axis is not known yet (the latest ones).
 AXIS_MAX_SAMPLES = 2048
 #: Marker sightings the scale's running median covers (both markers count).
@@ -94,15 +96,16 @@ class AxisFromMotion:
     """The rail axis from marker centres (undistorted px) as the robot moves.
 
     Each marker's centres are taken about their own mean and pooled; the axis
-    is fixed once their extent along the principal direction reaches
-    min_travel_px with a scatter across it below AXIS_MAX_ACROSS_RATIO of
-    that extent. Origin: the first housing centre seen. reversed: positions
+    is fixed once at least AXIS_MIN_SAMPLES centres extend along the principal
+    direction by min_travel_px with a scatter across it below
+    AXIS_MAX_ACROSS_RATIO of that extent. Origin: the first housing centre seen. reversed: positions
     grow towards -x (-y for a vertical rail) instead of +x (+y).
     """
 
     def __init__(self, *, reversed: bool = False):
         self.reversed = reversed
-        self._centres = {name: collections.deque(maxlen=AXIS_MAX_SAMPLES) for name in ('housing', 'core')}
+        self._centres: dict[str, collections.deque[np.ndarray]] = {
+            name: collections.deque(maxlen=AXIS_MAX_SAMPLES) for name in ('housing', 'core')}
         self._origin: np.ndarray | None = None
         self.axis: RailAxis | None = None
         self.extent_px = 0.0
@@ -121,7 +124,8 @@ class AxisFromMotion:
         if not pooled or self._origin is None:
             return None
         direction, self.extent_px, self.across_px = principal_direction(np.concatenate(pooled))
-        if self.extent_px >= min_travel_px and self.across_px <= AXIS_MAX_ACROSS_RATIO * self.extent_px:
+        if (sum(len(p) for p in pooled) >= AXIS_MIN_SAMPLES and self.extent_px >= min_travel_px
+                and self.across_px <= AXIS_MAX_ACROSS_RATIO * self.extent_px):
             self.axis = RailAxis(self._origin, -direction if self.reversed else direction)
             self._centres.clear()
         return self.axis

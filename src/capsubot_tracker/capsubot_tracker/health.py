@@ -82,7 +82,8 @@ class TrackerStatistics:
 
     def rate_message(self) -> str:
         """One line for the diagnostics: the rates and whether they suffice."""
-        if self.rate_ok is None:
+        if (self.rate_ok is None or self.tracking_rate is None or self.frame_rate is None
+                or self.housing_fraction is None or self.core_fraction is None):
             return 'not enough frames yet for a rate'
         text = (f'{self.tracking_rate:.1f} positions/s of {self.frame_rate:.1f} frames/s '
                 f'(housing found in {100 * self.housing_fraction:.1f} %, core in {100 * self.core_fraction:.1f} %)')

@@ -9,8 +9,8 @@ of the first width bytes), a new array otherwise.
 Encodings (sensor_msgs/image_encodings.hpp): mono8 and 8UC1; mono16 and
 16UC1 (scaled by 1/256 as cv_bridge does; is_bigendian honoured); bgr8,
 rgb8, bgra8, rgba8 (ITU-R BT.601 luma); yuv422 = UYVY and its alias uyvy,
-yuv422_yuy2 = YUYV and its alias yuyv (the luma bytes taken as they are,
-no conversion); nv21 and nv24 (the luma plane).
+yuv422_yuy2 = YUYV and its alias yuyv (their luma bytes, as they are);
+nv21 and nv24 (the luma plane).
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ _ENCODINGS: dict[str, tuple[int, str]] = {
 }
 SUPPORTED_ENCODINGS = tuple(_ENCODINGS)
 _COLOUR_CODES = {'bgr': cv2.COLOR_BGR2GRAY, 'rgb': cv2.COLOR_RGB2GRAY,
-                 'bgra': cv2.COLOR_BGRA2GRAY, 'rgba': cv2.COLOR_RGBA2GRAY}
+                 'bgra': cv2.COLOR_BGRA2GRAY, 'rgba': cv2.COLOR_RGBA2GRAY,
+                 'uyvy': cv2.COLOR_YUV2GRAY_UYVY, 'yuyv': cv2.COLOR_YUV2GRAY_YUY2}
 
 
 class UnsupportedEncodingError(ValueError):
@@ -57,9 +58,5 @@ def image_to_gray(data: Any, encoding: str, width: int, height: int, step: int,
     if kind == 'gray16':
         words = rows[:, :2 * width].view('>u2' if is_bigendian else '<u2')
         return (words >> 8).astype(np.uint8)
-    if kind == 'uyvy':
-        return np.ascontiguousarray(rows[:, 1:2 * width:2])
-    if kind == 'yuyv':
-        return np.ascontiguousarray(rows[:, 0:2 * width:2])
     pixels = rows[:, :pixel_bytes * width].reshape(height, width, pixel_bytes)
     return cv2.cvtColor(pixels, _COLOUR_CODES[kind])

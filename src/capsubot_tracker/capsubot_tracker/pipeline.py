@@ -22,11 +22,24 @@ import time
 import numpy as np
 
 from capsubot_tracker.calibration_files import CameraCalibration, RailCalibration
-from capsubot_tracker.detection import (DEFAULT_SEARCH_MARGIN, FrameDetection, MarkerDetector,
-                                        MarkerLayout, MarkerObservation, opposite_edge_side,
-                                        quadrilateral_centre)
-from capsubot_tracker.geometry import (DEFAULT_AXIS_MIN_TRAVEL, DEFAULT_SCALE_WINDOW, AxisFromMotion,
-                                       MarkerScale, RailAxis, rail_calibration_geometry)
+from capsubot_tracker.detection import (
+    DEFAULT_SEARCH_MARGIN,
+    FrameDetection,
+    MarkerDetector,
+    MarkerLayout,
+    MarkerObservation,
+    outline_from_edges,
+    quadrilateral_centre,
+    quadrilateral_side,
+)
+from capsubot_tracker.geometry import (
+    DEFAULT_AXIS_MIN_TRAVEL,
+    DEFAULT_SCALE_WINDOW,
+    AxisFromMotion,
+    MarkerScale,
+    RailAxis,
+    rail_calibration_geometry,
+)
 from capsubot_tracker.health import DEFAULT_HEALTH_WINDOW, RateRequirement, TrackerHealth, TrackerStatistics
 
 
@@ -46,14 +59,14 @@ class TrackerConfig:
         the rates and latencies cover.
     """
 
-    layout: MarkerLayout = MarkerLayout()
+    layout: MarkerLayout = dataclasses.field(default_factory=MarkerLayout)
     rail_calibration: RailCalibration | None = None
     camera_calibration: CameraCalibration | None = None
     scale_window: int = DEFAULT_SCALE_WINDOW
     axis_min_travel: float = DEFAULT_AXIS_MIN_TRAVEL
     axis_reversed: bool = False
     search_margin: float = DEFAULT_SEARCH_MARGIN
-    rate_requirement: RateRequirement = RateRequirement()
+    rate_requirement: RateRequirement = dataclasses.field(default_factory=RateRequirement)
     health_window: float = DEFAULT_HEALTH_WINDOW
 
     def __post_init__(self) -> None:
@@ -126,7 +139,7 @@ class MarkerTracker:
             self.health.rejected()
             return TrackedFrame(stamp_ns, None, None, None, self.metres_per_pixel, None, None, refusal)
         self._last_stamp_ns = stamp_ns
-        detection = self.detector.detect(gray, measure_sides=self._fixed_scale is None)
+        detection = self.detector.detect(gray)
         centres: dict[str, np.ndarray | None] = {}
         for name, observation in (('housing', detection.housing), ('core', detection.core)):
             centres[name] = None if observation is None else self._measure(observation)
@@ -155,17 +168,21 @@ class MarkerTracker:
     def _measure(self, observation: MarkerObservation) -> np.ndarray:
         """The marker's centre in undistorted pixels; adds its side to the marker scale."""
         camera = self.config.camera_calibration
-        corners = observation.corners if camera is None else camera.undistort_points(observation.corners)
+        outline: np.ndarray | None
+        if camera is None:
+            outline, corners = observation.outline, observation.corners
+        else:
+            corners = camera.undistort_points(observation.corners)
+            usable = np.isfinite(observation.edge_points).all(axis=2)
+            edges = np.full_like(observation.edge_points, np.nan)
+            edges[usable] = camera.undistort_points(observation.edge_points[usable])
+            outline = outline_from_edges(edges, corners)
+            outline = outline if np.isfinite(outline).all() else None
+        if outline is None:
+            return quadrilateral_centre(corners)
         if self._fixed_scale is None:
-            edges = observation.edge_points
-            if camera is not None and edges is not None:
-                finite = np.all(np.isfinite(edges), axis=2)
-                edges = edges.copy()
-                edges[finite] = camera.undistort_points(edges[finite])
-            side = None if edges is None else opposite_edge_side(edges, corners)
-            if side is not None:
-                self._marker_scale.add(self.config.layout.side_of(observation.marker_id), side)
-        return quadrilateral_centre(corners)
+            self._marker_scale.add(self.config.layout.side_of(observation.marker_id), quadrilateral_side(outline))
+        return quadrilateral_centre(outline)
 
     def _refusal(self, gray: np.ndarray, stamp_ns: int) -> str | None:
         """Why this frame cannot be tracked, or None."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 
 import cv2
 import numpy as np
@@ -127,7 +127,7 @@ class MarkerRenderer:
             if name not in MARKERS:
                 raise ValueError(f'covered names {name!r}; markers are {", ".join(MARKERS)}')
         view = self.view
-        level = np.zeros((view.height, view.width), dtype=np.float32)
+        level: np.ndarray = np.zeros((view.height, view.width), dtype=np.float32)
         for name, path in (('housing', housing), ('core', core)):
             if path is None:
                 continue
@@ -149,7 +149,7 @@ class MarkerRenderer:
                 raise ValueError('noise needs an rng (numpy.random.Generator)')
             noise_image = np.empty_like(image)
             cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))  # OpenCV's generator: 5x numpy's speed
-            cv2.randn(noise_image, 0.0, noise)
+            cv2.randn(noise_image, np.array([0.0]), np.array([noise]))
             image += noise_image
         return np.clip(np.rint(image), 0, 255).astype(np.uint8)
 

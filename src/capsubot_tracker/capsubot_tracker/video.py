@@ -20,8 +20,9 @@ import math
 import pathlib
 import re
 import time
+from collections.abc import Callable, Iterator
 from fractions import Fraction
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import cv2
 import numpy as np

@@ -29,7 +29,7 @@ def film(trajectory, *, width, height, fps, exposure, rail_angle=0.0, lens=None,
     return renderer, SimulatedCamera(renderer, trajectory, fps=fps, exposure=exposure, seed=7, **camera)
 
 
-HARSH = dict(noise=2.5, lighting=(LightingStep(1.3, 0.55),), occlusions=(OCCLUSION,))
+HARSH = {'noise': 2.5, 'lighting': (LightingStep(1.3, 0.55),), 'occlusions': (OCCLUSION,)}
 
 
 @pytest.mark.parametrize('width, height, fps, exposure', [
@@ -78,8 +78,8 @@ def test_lens_distortion_is_removed_with_the_camera_calibration(simulated_run, t
 
 def test_a_tilted_rail_gives_its_axis_from_the_motion(simulated_run, track):
     angle = math.radians(8.0)
-    renderer, camera = film(simulated_run, width=800, height=300, fps=240.0, exposure=0.001,
-                            rail_angle=angle, noise=2.0)
+    _, camera = film(simulated_run, width=800, height=300, fps=240.0, exposure=0.001,
+                     rail_angle=angle, noise=2.0)
     tracker = MarkerTracker(TrackerConfig())
     run = track(camera, tracker, round(1.2 * 240))
     direction = tracker.axis.direction
@@ -95,7 +95,7 @@ def test_a_tilted_rail_gives_its_axis_from_the_motion(simulated_run, track):
 
 
 def test_until_the_axis_is_known_no_position_is_given(simulated_run):
-    renderer, camera = film(simulated_run, width=640, height=240, fps=240.0, exposure=0.001)
+    _, camera = film(simulated_run, width=640, height=240, fps=240.0, exposure=0.001)
     tracker = MarkerTracker(TrackerConfig(axis_min_travel=0.004))
     first = tracker.process(camera.frame(0).image, camera.frame(0).stamp_ns)
     assert first.housing is None and first.core is None
@@ -124,7 +124,7 @@ def test_a_stamp_not_after_the_previous_is_refused():
 
 
 def test_a_frame_of_another_size_than_the_calibration_is_refused():
-    renderer, camera = static_camera()
+    renderer, _ = static_camera()
     calibration = renderer.rail_calibration(0.0, 0.1)
     tracker = MarkerTracker(TrackerConfig(rail_calibration=calibration))
     _, other = static_camera(width=800, height=240)
