@@ -28,9 +28,6 @@ from capsubot_tracker.detection import (
     MarkerDetector,
     MarkerLayout,
     MarkerObservation,
-    outline_from_edges,
-    quadrilateral_centre,
-    quadrilateral_side,
 )
 from capsubot_tracker.geometry import (
     DEFAULT_AXIS_MIN_TRAVEL,
@@ -41,6 +38,7 @@ from capsubot_tracker.geometry import (
     rail_calibration_geometry,
 )
 from capsubot_tracker.health import DEFAULT_HEALTH_WINDOW, RateRequirement, TrackerHealth, TrackerStatistics
+from capsubot_tracker.outline import outline_from_edges, quadrilateral_centre, quadrilateral_side
 
 
 @dataclasses.dataclass(frozen=True)

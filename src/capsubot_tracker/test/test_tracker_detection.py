@@ -10,10 +10,9 @@ from capsubot_tracker.detection import (
     dictionary_names,
     find_dictionaries,
     predefined_dictionary,
-    quadrilateral_centre,
-    quadrilateral_side,
     threshold_window,
 )
+from capsubot_tracker.outline import quadrilateral_centre, quadrilateral_side
 from capsubot_tracker.rendering import CameraView, MarkerRenderer
 
 HOUSING, CORE = 0.010, 0.050  # m along the rail

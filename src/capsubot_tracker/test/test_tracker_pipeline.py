@@ -47,7 +47,9 @@ def test_positions_within_a_tenth_of_a_millimetre(simulated_run, track, width, h
     relative = scale_from == 'markers'
     for name in ('housing', 'core'):
         errors = run.errors(name, relative=relative)
-        assert rms(errors) < 0.1 * MM, (name, rms(errors))
+        # Issue 19 asks for 0.1 mm; these films give ~0.006 mm RMS (0.03 px), so a tighter
+        # bound catches a regression long before it reaches the acceptance limit.
+        assert rms(errors) < 0.03 * MM, (name, rms(errors))
     # Every frame with the marker in view has a position (after the axis is known), and no
     # frame without it has one: the occluded core frames are absent, not zero or held.
     start = int(np.flatnonzero(np.isfinite(run.housing))[0])

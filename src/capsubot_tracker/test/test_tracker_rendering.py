@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from capsubot_tracker.calibration_files import CameraCalibration
-from capsubot_tracker.detection import MarkerDetector, outline_from_edges, quadrilateral_centre
+from capsubot_tracker.detection import MarkerDetector
+from capsubot_tracker.outline import outline_from_edges, quadrilateral_centre
 from capsubot_tracker.rendering import CameraView, LightingStep, MarkerRenderer, Occlusion, SimulatedCamera
 
 VIEW = CameraView()
