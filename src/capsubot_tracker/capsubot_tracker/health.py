@@ -3,14 +3,17 @@
 Rate rule (`RateRequirement`): the controller measures the housing's
 average velocity over whole PWM periods (capsubot_controller.closed_loop.
 VelocityEstimator: mean position over one period minus the mean N periods
-before). It gives no estimate from a period with fewer than 2 positions or
-with a gap of more than 2.5 sample intervals, and with fewer than 4
-positions per period the period means alias the oscillation inside the
-period (up to 0.5 % of the velocity at 2 per period, 0.1-0.2 % at 4,
-measured on the exact model at T = 30 ms). So the positions published per
-second (frames with both markers found) must be at least
-samples_per_period / shortest_period: 4 / 0.030 s = 133 Hz by default,
-the shortest period of the 30-200 ms the controller uses.
+before). With n positions per period the period means alias the motion
+inside the period: on the exact model at T = 30 ms the estimate is off by
+up to 0.5 % at n = 2.1, 0.26 % at 3.6, 0.12 % at 4.8 and 0.06 % at 7.2
+(none when n is a whole number, which a real camera does not hold;
+test_tracker_health.py). So the positions per second the node can publish
+(frames with both markers found) must be at least
+samples_per_period / shortest_period: 4 / 0.030 s = 133 Hz by default, the
+shortest of the 30-200 ms periods the controller uses, which keeps that
+error under 0.3 %, a tenth of the controller's 3 % goal. Frames lost in
+bursts cost more: the estimator drops a period with a gap of more than 2.5
+sample intervals and moves its window back.
 
 All rates come from the frames' stamps, never from the wall clock, so the
 same frames give the same counters on any machine; only the latency (time
@@ -106,6 +109,11 @@ class TrackerHealth:
         self.metres_per_pixel: float | None = None
         self._recent: collections.deque[tuple[int, bool, bool, float]] = collections.deque()
         self._intervals: collections.deque[int] = collections.deque(maxlen=64)
+
+    def restart(self) -> None:
+        """Forget the recent stamps (a new stream); the counters go on."""
+        self._recent.clear()
+        self._intervals.clear()
 
     def rejected(self) -> None:
         """A frame that was refused (no detection)."""

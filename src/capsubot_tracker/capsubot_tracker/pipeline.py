@@ -128,6 +128,14 @@ class MarkerTracker:
     def statistics(self) -> TrackerStatistics:
         return self.health.statistics()
 
+    def restart(self) -> None:
+        """A new stream from the same camera (its clock jumped back, the driver restarted):
+        forget the last stamp, the search windows and the recent rates; keep the axis, the
+        scale and the counters. Without it, every frame stamped before the last is refused."""
+        self._last_stamp_ns = None
+        self.detector.reset()
+        self.health.restart()
+
     def process(self, gray: np.ndarray, stamp_ns: int, *, started_ns: int | None = None) -> TrackedFrame:
         """Track one frame. started_ns: time.perf_counter_ns() when the caller began with this
         frame (before decoding it, say), so the latency covers that too; now by default."""

@@ -125,6 +125,19 @@ def test_a_stamp_not_after_the_previous_is_refused():
     assert (statistics.frames, statistics.rejected_frames, statistics.both_found) == (4, 2, 2)
 
 
+def test_a_restarted_stream_is_tracked_again_from_its_new_stamps():
+    renderer, camera = static_camera()
+    tracker = MarkerTracker(TrackerConfig(rail_calibration=renderer.rail_calibration(0.0, 0.1)))
+    image = camera.frame(0).image
+    for stamp in (5_000_000_000, 5_004_166_667):
+        tracker.process(image, stamp)
+    assert tracker.process(image, 1_000).housing is None  # the clock jumped back: refused
+    tracker.restart()
+    assert tracker.process(image, 1_000).housing == pytest.approx(0.01, abs=1e-5)
+    statistics = tracker.statistics()
+    assert (statistics.frames, statistics.rejected_frames, statistics.dropped_frames) == (4, 1, 0)
+
+
 def test_a_frame_of_another_size_than_the_calibration_is_refused():
     renderer, _ = static_camera()
     calibration = renderer.rail_calibration(0.0, 0.1)
