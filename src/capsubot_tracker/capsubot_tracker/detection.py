@@ -147,7 +147,7 @@ class FrameDetection:
             causes.append(f'other ids of the dictionary seen: {", ".join(map(str, self.other_ids))}')
         if self.rejected_candidates and not self.other_ids and self.housing is None and self.core is None:
             causes.append(f'{self.rejected_candidates} square candidates decoded to no marker of '
-                          f'{layout.dictionary} (wrong dictionary? see find_dictionaries)')
+                          f'{layout.dictionary}: a wrong dictionary?')
         return text + (f' ({"; ".join(causes)})' if causes else '')
 
 
@@ -177,8 +177,8 @@ class MarkerDetector:
     window fitted to the markers' cell size; (2) the whole frame with that
     window; (3) the whole frame with OpenCV's three windows (the first
     frame, whenever (2) finds neither marker, and every FULL_SEARCH_EVERY
-    frames while one stays missing). OpenCV's defaults cost
-    about five times (2) at 640x240. A marker missed by (1) sends the frame
+    frames while one stays missing). OpenCV's defaults cost two to five
+    times (2) at 640x240. A marker missed by (1) sends the frame
     to (2), so a window never hides a marker that moved away from it; an id
     seen twice is reported not found, which only a whole-frame search can see.
 

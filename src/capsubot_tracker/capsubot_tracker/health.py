@@ -60,10 +60,13 @@ class TrackerStatistics:
     frames: frames given; rejected_frames: of them, refused (stamp not after
     the previous one, or a frame of another size); dropped_frames: frames
     missing between stamps (estimated from the typical interval).
-    frame_rate, tracking_rate: frames and frames with both markers found per
-    second (Hz); housing_fraction, core_fraction: fraction of frames with that
-    marker found; latency_p50, latency_p99, latency_max (s).
-    rate_ok: tracking_rate >= requirement; None before the window has two frames.
+    housing_found, core_found, both_found: frames that gave a position of that
+    marker, of both (a marker seen before the rail axis is known gives none).
+    frame_rate, tracking_rate: frames and frames with both positions per
+    second (Hz); housing_fraction, core_fraction: fraction of frames with a
+    position of that marker; latency_p50, latency_p99, latency_max (s).
+    metres_per_pixel: the scale in use (m/px). minimum_rate: the requirement (Hz).
+    rate_ok: tracking_rate >= minimum_rate; None before the window has two frames.
     """
 
     frames: int

@@ -58,7 +58,8 @@ def edge_points(gray: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarray
     crosses an edge at right angles, from half a border cell inside (black)
     to half a quiet-zone cell outside (white), sampled bilinearly; the edge
     lies where the normalised profile's integral puts the step. NaN where
-    the black and white ends differ by less than MIN_EDGE_CONTRAST.
+    the black and white ends differ by less than MIN_EDGE_CONTRAST or the
+    profile leaves the image.
     """
     quads = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
     along = quads[:, _NEXT] - quads
@@ -82,7 +83,9 @@ def edge_points(gray: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarray
     black = profiles[:, :PROFILE_END_SAMPLES].mean(axis=1)
     white = profiles[:, -PROFILE_END_SAMPLES:].mean(axis=1)
     contrast = white - black
-    usable = contrast >= MIN_EDGE_CONTRAST
+    flat = samples.reshape(-1, PROFILE_SAMPLES, 2)
+    inside = ((flat >= 0.0) & (flat <= (width - 1, height - 1))).all(axis=(1, 2))
+    usable = (contrast >= MIN_EDGE_CONTRAST) & inside
     normalised = np.clip((profiles - black[:, None]) / np.where(usable, contrast, 1.0)[:, None], 0.0, 1.0)
     # The trapezoid integral of the normalised profile is the length of its white part.
     markers = len(quads)

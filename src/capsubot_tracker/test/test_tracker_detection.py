@@ -94,7 +94,7 @@ def test_the_wrong_dictionary_finds_nothing_and_says_so():
     assert detection.housing is None and detection.core is None
     problem = detection.problem(MarkerLayout())
     assert problem.startswith('housing marker (id 0) and core marker (id 1) of dictionary 4X4_50 not found')
-    assert 'square candidates decoded to no marker of 4X4_50 (wrong dictionary?' in problem
+    assert 'square candidates decoded to no marker of 4X4_50: a wrong dictionary?)' in problem
     seen = find_dictionaries(image)
     assert seen['5X5_100'] == (0, 1) and '4X4_50' not in seen
 
@@ -143,3 +143,15 @@ def test_a_colour_or_16_bit_frame_is_refused():
     with pytest.raises(ValueError, match='2-D uint8 grayscale'):
         MarkerDetector().detect(np.zeros((10, 10, 3), np.uint8))
     assert quadrilateral_side(np.array([[0, 0], [2, 0], [2, 2], [0, 2]], float)) == 2.0
+
+
+def test_a_marker_whose_margin_leaves_the_frame_has_no_outline():
+    renderer = MarkerRenderer()
+    # The core's black square ends 5 px from the right edge: inside, but not the 7.5 px of
+    # margin its edge profiles reach out to.
+    edge_position = (renderer.view.width - 1 - 55 - renderer.view.rail_origin[0]) * renderer.view.metres_per_pixel
+    detection = MarkerDetector().detect(frame(renderer, core=edge_position))
+    assert detection.housing.outline is not None
+    assert detection.core.outline is None and detection.core.side is None
+    assert np.isnan(detection.core.edge_points[1]).all()  # the right edge's profiles
+    assert np.isfinite(detection.core.edge_points[0]).all()
