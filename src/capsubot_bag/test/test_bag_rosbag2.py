@@ -12,6 +12,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
 from capsubot_bag import rosbag2, schemas
+from capsubot_bag.rosbag2.metadata import TIME_MAX
+from capsubot_bag.rosbag2.scanner import MCAP_MAGIC
 
 T0 = 1_700_000_000_000_000_000
 STRING = 'std_msgs/msg/String'
@@ -122,7 +124,7 @@ def test_file_layout_is_what_rosbag2_writes(tmp_path, typestore):
     assert all(r.metadata['ROS_DISTRO'] == 'jazzy' for r in records)
     at_open = yaml.safe_load(records[0].metadata['serialized_metadata'])
     assert (at_open['version'], at_open['message_count'], at_open['topics_with_message_count']) == (9, 0, [])
-    assert at_open['starting_time']['nanoseconds_since_epoch'] == rosbag2.TIME_MAX
+    assert at_open['starting_time']['nanoseconds_since_epoch'] == TIME_MAX
     assert at_open['relative_file_paths'] == ['bag_0.mcap']
     serialized = yaml.safe_load(records[-1].metadata['serialized_metadata'])
     metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -262,7 +264,7 @@ def test_a_truncated_closed_file_is_an_error(tmp_path, typestore):
 @pytest.mark.parametrize('content, reason', [
     (b'', 'empty file'),
     (b'#!/bin/sh\necho not a bag\n' * 20, 'not an MCAP file'),
-    (rosbag2.MCAP_MAGIC + bytes(range(256)) * 4, 'no MCAP record here|first record'),
+    (MCAP_MAGIC + bytes(range(256)) * 4, 'no MCAP record here|first record'),
 ])
 def test_a_file_that_is_not_mcap_is_an_error(tmp_path, content, reason):
     path = tmp_path / 'random.mcap'
