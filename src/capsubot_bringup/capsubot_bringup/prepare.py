@@ -3,7 +3,7 @@
 `make setup` runs it, so no node compiles or computes anything heavy while
 the suite comes up: the simulator and the controller load the compiled
 kernels from numba's cache and the controller loads the default map from the
-project's cache (capsubot_sim.cache). A stamp in the numba cache directory
+project's cache (capsubot_common.cache). A stamp in the numba cache directory
 records what was prepared (model sources, numba and Python versions, map
 file); when it matches and the files are there, the command returns in a
 fraction of a second without importing numba.
@@ -34,7 +34,7 @@ def _model_key() -> str:
 
 
 def _stamp_path() -> pathlib.Path:
-    from capsubot_sim.cache import numba_cache_dir
+    from capsubot_common.cache import numba_cache_dir
     return numba_cache_dir() / STAMP_NAME
 
 
@@ -51,7 +51,7 @@ def is_prepared() -> bool:
 
 def run(out=sys.stdout, force: bool = False, progress_bar: bool | None = None) -> int:
     """Compile (or load) the kernels and build (or load) the default map; the exit code."""
-    from capsubot_sim.cache import cache_dir, configure_numba_cache
+    from capsubot_common.cache import cache_dir, configure_numba_cache
 
     def say(text: str) -> None:
         out.write(f'[prepare] {text}\n')

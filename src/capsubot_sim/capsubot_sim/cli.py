@@ -7,60 +7,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
+from capsubot_common.arguments import bounded_float
 
-def bounded_float(low: float, high: float = math.inf, *, low_inclusive: bool = False,
-                  unit: str = ''):
-    """An argparse type: a finite float above `low` (or at it) and below `high`.
-
-    The error names the allowed range, e.g. "must be finite and > 0 s" or
-    "must lie in the open interval (0, 1)"; argparse adds the argument's name.
-    """
-    suffix = f' {unit}' if unit else ''
-    if math.isinf(high):
-        rule = f'must be finite and {">=" if low_inclusive else ">"} {low:g}{suffix}'
-    else:
-        rule = (f'must lie in the {"half-open" if low_inclusive else "open"} interval '
-                f'{"[" if low_inclusive else "("}{low:g}, {high:g}){suffix}')
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'expected a number, got {text!r}; {rule}') from None
-        above = value >= low if low_inclusive else value > low
-        if not (math.isfinite(value) and above and value < high):
-            raise argparse.ArgumentTypeError(f'{rule}, got {text!r}')
-        return value
-    return parse
-
+from capsubot_sim.arguments import add_model_argument, load_model_argument
 
 _positive_seconds = bounded_float(0.0, unit='s')
 _duty = bounded_float(0.0, 1.0)
 _force = bounded_float(0.0, low_inclusive=True, unit='N')
 _voltage = bounded_float(0.0, low_inclusive=True, unit='V')
-
-
-def add_model_argument(parser: argparse.ArgumentParser, what: str = 'the model') -> None:
-    """--model FILE: the one model-file option of every command that uses the model."""
-    parser.add_argument('--model', default=None, metavar='FILE',
-                        help=f'model file for {what} (YAML, a model: mapping in SI units, as '
-                             '`capsubot identify --out` writes); default: Table 1, ideal solenoid')
-
-
-def load_model_argument(path: str | None, command: str):
-    """ModelParams of a --model FILE (Table 1 when None); prints the error and returns None when invalid."""
-    import sys
-
-    from capsubot_sim.model import ModelFileError, ModelParams, load_model_file
-    if path is None:
-        return ModelParams()
-    try:
-        return load_model_file(path)
-    except ModelFileError as error:
-        print(f'{command}: --model: {error}', file=sys.stderr)
-        return None
 
 
 def run_velocity(args: argparse.Namespace) -> int:

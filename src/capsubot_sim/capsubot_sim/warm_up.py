@@ -1,7 +1,7 @@
 """Compile every model kernel the nodes use, so their first start does not (no rclpy).
 
 Numba compiles a kernel on its first call (tens of seconds for all of them on
-a 2-core machine) and caches the machine code (capsubot_sim.cache). This runs
+a 2-core machine) and caches the machine code (capsubot_common.cache). This runs
 `capsubot_sim.model.warm_up()` (every kernel entry point of both engines, the
 closed form and the integrator of the extended model) and the simulator's
 own path once, on tiny inputs; later processes load the cache in about a

@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from capsubot_sim.cache import configure_numba_cache
+from capsubot_common.cache import configure_numba_cache
 
 configure_numba_cache()  # before the first @njit(cache=True): a writable cache on every install
 
