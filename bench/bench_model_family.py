@@ -24,7 +24,8 @@ import time
 import numpy as np
 
 from _common import format_table, write_results
-from capsubot_sim.identify import MeasuredPoints, identify, predict
+from capsubot_calibration.identify import identify, predict
+from capsubot_calibration.points import MeasuredPoints
 from capsubot_sim.model import ModelParams, steady_state
 from capsubot_sim.model.reference import reference_steady_state
 

@@ -254,7 +254,8 @@ def test_a_stop_signal_while_driving_sends_the_stop_and_exits_cleanly(tmp_path, 
 def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps):
     """model_file sets model.*: a map of that model is taken, one of Table 1 refused; a measured map has
     no model to check and is driven by its interpolated velocities."""
-    from capsubot_sim.identify import MeasuredPoints
+    from capsubot_calibration.measured_map import build_measured
+    from capsubot_calibration.points import MeasuredPoints
     from capsubot_sim.model import save_model_file, steady_state_grid
 
     identified = ModelParams(mu=0.27, coil_time_constant=0.002, force_gradient=20.0)
@@ -264,7 +265,7 @@ def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps)
     truth = steady_state_grid(identified, [0.053] * 9, duties, amplitude=12.0)
     points = MeasuredPoints([0.053] * 9, duties, [12.0] * 9, truth.velocity, [float('nan')] * 9,
                             tuple(f'row {k}' for k in range(9)))
-    measured = vm.build_measured(points, OTHER_GRID, sources=['bench.csv']).save(tmp_path / 'measured.npz')
+    measured = build_measured(points, OTHER_GRID, sources=['bench.csv']).save(tmp_path / 'measured.npz')
     ros_client.collect(PwmCommand, PWM)
     node = start_controller(tmp_path, model_file=str(model_file), map_file=str(own), cmd_timeout=0.0)
     driving = Driving(ros_client)

@@ -15,6 +15,7 @@
   <exec_depend>capsubot_driver</exec_depend>
   <exec_depend>capsubot_controller</exec_depend>
   <exec_depend>capsubot_bag</exec_depend>
+  <exec_depend>capsubot_calibration</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>launch</exec_depend>

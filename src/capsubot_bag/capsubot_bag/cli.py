@@ -1,4 +1,4 @@
-"""`capsubot record | play | analyze | sweep | identify`: recording, replay and analysis of experiments.
+"""`capsubot record | play | analyze | recover`: recording, replay and analysis of experiments.
 
 record  runs the recorder node in this process until Ctrl-C (bag closed whole).
 play    runs the player node until the bag is replayed (or Ctrl-C).
@@ -7,7 +7,7 @@ analyze prints the stretch table, Table 3 and the recording's completeness (the 
         A file that cannot be read to its end (not MCAP, cut inside a record, damaged) is an
         error (exit code 1); a file the recorder did not close (killed) is read by scanning,
         with a warning.
-sweep   drives the running suite through a duty or period sweep (sect. 7).
+recover makes a bag whole after its recorder was killed hard.
 """
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ import argparse
 import sys
 
 from capsubot_common import names
-from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
+from capsubot_common.arguments import bounded_float
+from capsubot_sim.arguments import add_model_argument, load_model_argument
 
 
 def add_subcommands(subparsers) -> None:
@@ -90,29 +91,6 @@ def add_subcommands(subparsers) -> None:
                     'rosbags and Foxglove open it.')
     recover.add_argument('bag', help='bag directory')
     recover.set_defaults(func=_recover)
-
-    sweep = subparsers.add_parser(
-        'sweep', help='drive the running suite through a duty or period sweep',
-        description='Publish PwmCommand on /capsubot/pwm for each point of a sweep, held for '
-                    '--dwell seconds and kept alive against the driver watchdog, then stop. '
-                    'Duty sweep: --period with --duties; period sweep: --duty with --periods. '
-                    'Lists are start:stop:step or comma separated. Record it with `capsubot record`.')
-    sweep.add_argument('--period', type=float, default=None, metavar='S', help='fixed period (duty sweep)')
-    sweep.add_argument('--duties', default=None, metavar='LIST', help='duties, e.g. 0.1:0.9:0.05')
-    sweep.add_argument('--duty', type=float, default=None, help='fixed duty (period sweep)')
-    sweep.add_argument('--periods', default=None, metavar='LIST', help='periods in s, e.g. 0.05:0.15:0.01')
-    sweep.add_argument('--amplitude', type=float, required=True, metavar='V', help='on-voltage')
-    sweep.add_argument('--dwell', type=float, required=True, metavar='S', help='time each point is held')
-    sweep.add_argument('--keepalive-rate', type=float, default=10.0, metavar='HZ',
-                       help='re-publish rate of the command (default 10 Hz)')
-    sweep.add_argument('--topic', default='capsubot/pwm',
-                       help='command topic; a relative name is in --namespace (default capsubot/pwm)')
-    names.add_namespace_option(sweep, 'drive the robot of the suite under NS')
-    sweep.add_argument('--sim-time', action='store_true', help='dwell in simulated seconds (/clock)')
-    sweep.set_defaults(func=_sweep)
-
-    from .identify_cli import add_identify
-    add_identify(subparsers)
 
 
 def _string_array(name: str, values) -> list:
@@ -195,24 +173,3 @@ def _recover(args: argparse.Namespace) -> int:
     print(f"recovered {args.bag}: {info['message_count']} messages on "
           f"{len(info['topics_with_message_count'])} topics")
     return 0
-
-
-def _sweep(args: argparse.Namespace) -> int:
-    import sys
-
-    from . import sweep
-    try:
-        points = sweep.plan(
-            amplitude=args.amplitude, dwell=args.dwell, period=args.period,
-            duties=sweep.parse_values(args.duties, '--duties') if args.duties is not None else (),
-            duty=args.duty,
-            periods=sweep.parse_values(args.periods, '--periods') if args.periods is not None else ())
-    except ValueError as error:
-        print(f'capsubot sweep: {error}', file=sys.stderr)
-        return 2
-    from .sweep_runner import run_sweep
-    clock = 'simulated ' if args.sim_time else ''
-    print(f'{len(points)} points, {sweep.total_time(points):.6g} {clock}s in all', flush=True)
-    return run_sweep(points, topic=args.topic, keepalive_rate=args.keepalive_rate,
-                     sim_time=args.sim_time, report=lambda line: print(line, flush=True),
-                     namespace=args.namespace)

@@ -7,7 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from capsubot_bag import analysis, rosbag2
+from capsubot_bag import rosbag2
+from capsubot_bag.analysis.health import find_stamp_gaps, health_text, recorder_drops, recording_health
+from capsubot_bag.analysis.loading import Command, Recording
+from capsubot_bag.analysis.report import analyze_bag, summary_text
+from capsubot_bag.analysis.stretches import Stretch, VelocityEstimate, measure_velocity, split_stretches
+from capsubot_bag.analysis.sweeps import Eq15Fit, central_symmetry, eq15, find_sweeps, fit_eq15, sign_changes
+from capsubot_bag.analysis.tables import markdown_table
+from capsubot_bag.analysis.tracking import command_stretches, command_tracking_report
 
 TRUE = {'A': 0.01, 'tau_c': 0.52, 'omega_s': 0.35}
 DUTIES = np.round(np.arange(0.1, 0.901, 0.05), 3)
@@ -15,12 +22,12 @@ DUTIES = np.round(np.arange(0.1, 0.901, 0.05), 3)
 
 def _noisy_curve(seed: int, noise: float = 5e-4, true=TRUE, duties=DUTIES):
     rng = np.random.default_rng(seed)
-    return duties, analysis.eq15(duties, true['A'], true['tau_c'], true['omega_s']) + rng.normal(0, noise, len(duties))
+    return duties, eq15(duties, true['A'], true['tau_c'], true['omega_s']) + rng.normal(0, noise, len(duties))
 
 
 def test_fit_recovers_the_parameters_within_their_intervals():
     tau, velocity = _noisy_curve(seed=3)
-    fit = analysis.fit_eq15(tau, velocity)
+    fit = fit_eq15(tau, velocity)
     for name, value in TRUE.items():
         assert fit.contains(name, value), (name, value, fit.ci95[name])
         low, high = fit.ci95[name]
@@ -33,7 +40,7 @@ def test_the_95_percent_intervals_cover_the_truth_about_95_percent_of_the_time()
     seeds = range(60)
     covered = {name: 0 for name in TRUE}
     for seed in seeds:
-        fit = analysis.fit_eq15(*_noisy_curve(seed))
+        fit = fit_eq15(*_noisy_curve(seed))
         for name, value in TRUE.items():
             covered[name] += fit.contains(name, value)
     for name, count in covered.items():
@@ -42,7 +49,7 @@ def test_the_95_percent_intervals_cover_the_truth_about_95_percent_of_the_time()
 
 def test_a_negative_amplitude_and_the_sign_convention():
     true = {'A': -0.028, 'tau_c': 0.53, 'omega_s': 0.33}
-    fit = analysis.fit_eq15(*_noisy_curve(seed=5, noise=1e-3, true=true))
+    fit = fit_eq15(*_noisy_curve(seed=5, noise=1e-3, true=true))
     assert fit.omega_s > 0
     for name, value in true.items():
         assert fit.contains(name, value), (name, fit.values())
@@ -50,17 +57,17 @@ def test_a_negative_amplitude_and_the_sign_convention():
 
 def test_too_few_points_are_refused():
     with pytest.raises(ValueError, match='at least 4'):
-        analysis.fit_eq15([0.2, 0.4, 0.6], [0.0, 1.0, 0.0])
+        fit_eq15([0.2, 0.4, 0.6], [0.0, 1.0, 0.0])
 
 
 def test_symmetry_check_tells_a_centred_curve_from_a_shifted_one():
-    centred = analysis.fit_eq15(*_noisy_curve(seed=2, true={'A': 0.01, 'tau_c': 0.5, 'omega_s': 0.35}))
+    centred = fit_eq15(*_noisy_curve(seed=2, true={'A': 0.01, 'tau_c': 0.5, 'omega_s': 0.35}))
     tau, velocity = _noisy_curve(seed=2, true={'A': 0.01, 'tau_c': 0.5, 'omega_s': 0.35})
-    check = analysis.central_symmetry(centred, tau, velocity)
+    check = central_symmetry(centred, tau, velocity)
     assert check['half_within_ci95']
     assert len(check['pairs']) == 8
     assert check['pair_sum_rms_relative'] < 0.2
-    shifted = analysis.central_symmetry(analysis.fit_eq15(*_noisy_curve(seed=2, noise=2e-4)))
+    shifted = central_symmetry(fit_eq15(*_noisy_curve(seed=2, noise=2e-4)))
     assert not shifted['half_within_ci95']
     assert shifted['deviation_from_half'] == pytest.approx(0.02, abs=0.005)
 
@@ -69,7 +76,7 @@ def test_x_t_over_t_over_whole_periods_removes_the_oscillation():
     period, velocity = 0.1, 0.004
     time = np.arange(0.0, 3.0, 0.002)
     position = velocity * time + 2e-3 * np.sin(2 * np.pi * time / period + 0.3)
-    estimate = analysis.measure_velocity(time, position, 0.5, 2.97, period)
+    estimate = measure_velocity(time, position, 0.5, 2.97, period)
     assert estimate.periods == 24
     assert estimate.t_end == pytest.approx(0.5 + 24 * period)
     assert estimate.velocity == pytest.approx(velocity, rel=1e-6)
@@ -80,20 +87,20 @@ def test_x_t_over_t_over_whole_periods_removes_the_oscillation():
 
 def test_a_window_without_a_whole_period_is_not_measured():
     time = np.linspace(0.0, 1.0, 101)
-    assert analysis.measure_velocity(time, time, 0.5, 0.55, period=0.1) is None
-    assert analysis.measure_velocity(time, time, 2.0, 3.0, period=None) is None
+    assert measure_velocity(time, time, 0.5, 0.55, period=0.1) is None
+    assert measure_velocity(time, time, 2.0, 3.0, period=None) is None
 
 
 def _command(start, duty=0.5, amplitude=12.0, enabled=True, period=0.1):
-    return analysis.Command(start, period, duty, amplitude, enabled)
+    return Command(start, period, duty, amplitude, enabled)
 
 
 def test_stretches_merge_repeated_commands_and_measure_stops_without_periods():
     time = np.arange(0.0, 6.0, 0.01)
     housing = np.where(time < 4.0, 0.01 * time, 0.04)
-    recording = analysis.Recording(time, housing, housing, [
+    recording = Recording(time, housing, housing, [
         _command(0.0, 0.3), _command(2.0, 0.3), _command(2.0, 0.6), _command(4.0, enabled=False)])
-    stretches = analysis.split_stretches(recording, settle=0.5)
+    stretches = split_stretches(recording, settle=0.5)
     assert [(s.start, s.end, s.command.duty) for s in stretches] == [(0.0, 2.0, 0.3), (2.0, 4.0, 0.6),
                                                                      (4.0, float(time[-1]), 0.5)]
     assert stretches[0].estimate.velocity == pytest.approx(0.01)
@@ -102,16 +109,16 @@ def test_stretches_merge_repeated_commands_and_measure_stops_without_periods():
     assert not stopped.command.driving and stopped.estimate.periods == 0
     assert stopped.estimate.velocity == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match='settle'):
-        analysis.split_stretches(recording, settle=-1.0)
+        split_stretches(recording, settle=-1.0)
 
 
 def test_sweeps_are_found_over_duty_and_over_period():
     def stretch(i, period, duty):
-        estimate = analysis.VelocityEstimate(0, 1, 0, 0.001 * i, 1e-5, 0, 0, 10, 100)
-        return analysis.Stretch(i, i, i + 1, _command(i, duty, period=period), estimate)
+        estimate = VelocityEstimate(0, 1, 0, 0.001 * i, 1e-5, 0, 0, 10, 100)
+        return Stretch(i, i, i + 1, _command(i, duty, period=period), estimate)
     stretches = [stretch(i, 0.1, d) for i, d in enumerate((0.2, 0.4, 0.6, 0.8))]
     stretches += [stretch(10 + i, p, 0.3) for i, p in enumerate((0.05, 0.07, 0.09))]
-    sweeps = {(s.kind, s.fixed): s for s in analysis.find_sweeps(stretches)}
+    sweeps = {(s.kind, s.fixed): s for s in find_sweeps(stretches)}
     assert set(sweeps) == {('duty', 0.1), ('period', 0.3)}
     assert sweeps[('duty', 0.1)].x.tolist() == [0.2, 0.4, 0.6, 0.8]
     assert sweeps[('period', 0.3)].x.tolist() == [0.05, 0.07, 0.09]
@@ -134,13 +141,13 @@ def test_analyze_namespace_reads_that_robots_topics(tmp_path, synthetic_sweep, c
 
 
 def test_sign_changes_are_interpolated():
-    assert analysis.sign_changes([0.05, 0.07, 0.09], [-1.0, 1.0, 3.0]) == [pytest.approx(0.06)]
+    assert sign_changes([0.05, 0.07, 0.09], [-1.0, 1.0, 3.0]) == [pytest.approx(0.06)]
 
 
 def test_a_synthetic_sweep_bag_gives_back_its_velocities_and_parameters(tmp_path, synthetic_sweep):
     sweep = synthetic_sweep(dwell=2.0)
     sweep.write(tmp_path / 'sweep')
-    report = analysis.analyze_bag(tmp_path / 'sweep', tmp_path / 'out', settle=0.3)
+    report = analyze_bag(tmp_path / 'sweep', tmp_path / 'out', settle=0.3)
 
     driving = [row for row in report['stretches'] if row['driving']]
     assert [row['duty'] for row in driving] == pytest.approx(sweep.duties)
@@ -153,7 +160,7 @@ def test_a_synthetic_sweep_bag_gives_back_its_velocities_and_parameters(tmp_path
 
     [result] = report['sweeps']
     assert result['kind'] == 'duty' and result['fixed'] == pytest.approx(0.1)
-    fit = analysis.Eq15Fit.from_dict(result['fit'])
+    fit = Eq15Fit.from_dict(result['fit'])
     for name, value in sweep.true.items():
         assert fit.contains(name, value), (name, fit.values(), fit.ci95[name])
     assert result['symmetry']['deviation_from_half'] == pytest.approx(0.02, abs=0.002)
@@ -169,7 +176,7 @@ def test_a_synthetic_sweep_bag_gives_back_its_velocities_and_parameters(tmp_path
     assert 'Std. error' in open(files['table3_md']).read()
     for key in ('timeline_png', 'sweep_0_png'):
         assert open(files[key], 'rb').read(8) == b'\x89PNG\r\n\x1a\n'
-    text = analysis.summary_text(report)
+    text = summary_text(report)
     assert 'tau_c' in text and 'central symmetry' in text
 
 
@@ -196,7 +203,7 @@ def test_velocity_commands_against_achieved_velocity(tmp_path, typestore):
             bag.write('/capsubot/tracking', bytes(typestore.serialize_cdr(message, 'capsubot_msgs/msg/Tracking')),
                       int(t * 1e9))
             position += velocity * 0.01
-    report = analysis.command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=0.1)
+    report = command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=0.1)
     assert [row['commanded_m_s'] for row in report.rows] == [0.02, 0.0, -0.01]
     assert [row['measured_m_s'] for row in report.rows] == pytest.approx([0.02, 0.0, -0.01], abs=1e-3)
     assert report.markdown.startswith('| stretch | start_s | end_s | ended_by | commanded_m_s | '
@@ -247,7 +254,7 @@ def test_last_moving_stretch_ends_at_the_output_off_not_at_the_end_of_the_bag(tm
             bag.write('/capsubot/tracking', bytes(typestore.serialize_cdr(message, 'capsubot_msgs/msg/Tracking')),
                       int(t * 1e9))
             position += (0.02 if t < 4.01 else 0.0) * 0.01
-    report = analysis.command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=1.0)
+    report = command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=1.0)
     moving, stop = report.rows
     assert moving['commanded_m_s'] == 0.02 and moving['ended_by'] == 'next command'
     assert moving['end_s'] == pytest.approx(4.0)
@@ -257,7 +264,7 @@ def test_last_moving_stretch_ends_at_the_output_off_not_at_the_end_of_the_bag(tm
 
 
 def _stretches(commands, schedules, last=100.0):
-    return [(s.start, s.end, s.ended_by) for s in analysis.command_stretches(commands, schedules, last)]
+    return [(s.start, s.end, s.ended_by) for s in command_stretches(commands, schedules, last)]
 
 
 def test_a_watchdog_the_output_came_back_from_does_not_end_a_stretch():
@@ -287,7 +294,7 @@ def test_the_final_stop_ended_by_a_deactivation_after_the_last_sample_says_so():
 
 
 def test_tables_show_epoch_times_to_the_millisecond():
-    table = analysis.markdown_table([{'start_s': 1797427654.9549, 'velocity_m_s': 0.0079901234}])
+    table = markdown_table([{'start_s': 1797427654.9549, 'velocity_m_s': 0.0079901234}])
     assert '| 1797427654.955 | 0.00799012 |' in table
 
 
@@ -296,13 +303,13 @@ def test_tables_show_epoch_times_to_the_millisecond():
 def test_stamp_gaps_are_found_with_their_sizes():
     period = 1_000_000  # 1 kHz, ns
     stamps = [10 ** 12 + k * period for k in range(1000) if not (100 <= k < 110 or k == 500)]
-    gaps = analysis.find_stamp_gaps('/capsubot/state', np.array(stamps + [stamps[3]]))
+    gaps = find_stamp_gaps('/capsubot/state', np.array(stamps + [stamps[3]]))
     assert gaps.period_s == pytest.approx(1e-3)
     assert [(round(g[1] * 1e3, 6), g[2]) for g in gaps.gaps] == [(11.0, 10), (2.0, 1)]
     assert gaps.missing == 11 and gaps.largest_s == pytest.approx(0.011) and gaps.duplicates == 1
-    inside = analysis.find_stamp_gaps('/capsubot/state', np.array(stamps), window=(1000.0003, 1000.099))
+    inside = find_stamp_gaps('/capsubot/state', np.array(stamps), window=(1000.0003, 1000.099))
     assert inside.gaps == [] and inside.messages == 99
-    assert analysis.find_stamp_gaps('/x', np.array([1, 2])) is None
+    assert find_stamp_gaps('/x', np.array([1, 2])) is None
 
 
 def _state_bag(path, typestore, skip=(), report=None):
@@ -333,14 +340,14 @@ def test_recording_health_reads_the_gaps_and_the_recorders_report(tmp_path, type
                           'dropped_by_reason': {'missed_in_dds': 10}, 'sent_before_matching': 0}],
               'totals': {'received': 590, 'written': 590, 'dropped': 10}, 'log_time': 'wall'}
     _state_bag(tmp_path / 'bag', typestore, skip=range(200, 210), report=report)
-    health = analysis.recording_health(tmp_path / 'bag')
+    health = recording_health(tmp_path / 'bag')
     assert health['drops']['source'] == 'metadata.yaml custom_data'
     assert health['drops']['totals']['dropped'] == 10
     gaps = {g['topic']: g for g in health['stamp_gaps']}
     assert gaps['/capsubot/state']['missing'] == 10 and gaps['/capsubot/state']['gap_count'] == 1
     assert gaps['/capsubot/state']['largest_gap_s'] == pytest.approx(0.011)
     assert gaps['/capsubot/tracking']['missing'] == 3  # 4 ms period: stamps 200, 204 and 208 are gone
-    text = analysis.health_text(health)
+    text = health_text(health)
     assert '/capsubot/state: dropped 10 (missed_in_dds 10)' in text
     assert '1 gap, 10 samples missing, the largest 11 ms' in text
 
@@ -364,7 +371,7 @@ def test_a_killed_recording_gets_its_drop_report_from_the_recorders_diagnostics(
             bag.write('/diagnostics', bytes(typestore.serialize_cdr(array, 'diagnostic_msgs/msg/DiagnosticArray')),
                       10 ** 9 + dropped)
     (tmp_path / 'bag' / 'metadata.yaml').unlink()
-    drops = analysis.recorder_drops(tmp_path / 'bag')
+    drops = recorder_drops(tmp_path / 'bag')
     assert drops['source'].startswith('last recorder status')
     assert drops['totals'] == {'received': 100, 'written': 100, 'dropped': 7}
     assert drops['topics'] == [{'topic': '/capsubot/state', 'received': 100, 'written': 100, 'dropped': 7,

@@ -16,6 +16,7 @@ SUBCOMMAND_MODULES = (
     'capsubot_driver.cli',
     'capsubot_controller.cli',
     'capsubot_bag.cli',
+    'capsubot_calibration.cli',
     'capsubot_bringup.commands',
 )
 

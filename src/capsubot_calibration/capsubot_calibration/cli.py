@@ -1,11 +1,14 @@
-"""`capsubot identify`: fit model parameters to recorded sweeps and tables of measured velocities.
+"""`capsubot sweep | identify | map build`: calibration experiments and what is made of them.
 
-The measurements: bags of `capsubot sweep` recordings (one point per
-stretch of constant command, x_t / t as `capsubot analyze` measures it) and
-points tables (--points FILE.csv, columns period_s, duty, amplitude_v,
-velocity_mps[, velocity_uncertainty_mps]). The fit: capsubot_sim.identify.
-Lives here rather than in capsubot_sim because reading bags needs this
-package; heavy imports happen inside the command.
+sweep      drives the running suite through a duty or period sweep (sect. 7), to record.
+identify   fits model parameters to recorded sweeps and tables of measured velocities.
+map build  computes the controller's velocity map from a model (Table 1 or an identified
+           model file) or interpolates it from measured velocities.
+
+The measurements: bags of `capsubot sweep` recordings (one point per stretch of constant
+command, x_t / t as `capsubot analyze` measures it) and points tables (FILE.csv, columns
+period_s, duty, amplitude_v, velocity_mps[, velocity_uncertainty_mps]). Heavy imports
+(numpy, the model, rclpy) happen inside the subcommands so that `capsubot --help` stays fast.
 """
 from __future__ import annotations
 
@@ -14,27 +17,84 @@ import json
 import pathlib
 import sys
 
-from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
+from capsubot_common import names
+from capsubot_common.arguments import available_cores, bounded_float, positive_int
+from capsubot_controller.cli import map_commands
+from capsubot_sim.arguments import add_model_argument, load_model_argument
 
 EXIT_IDENTIFIED, EXIT_NOT_IDENTIFIED, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected an integer >= 1, got {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
-    return value
+def add_subcommands(subparsers) -> None:
+    """Add `sweep`, `identify` and `map build` to the `capsubot` parser."""
+    _add_sweep(subparsers)
+    _add_identify(subparsers)
+    _add_map_build(map_commands(subparsers))
+
+
+def _add_sweep(subparsers) -> None:
+    sweep = subparsers.add_parser(
+        'sweep', help='drive the running suite through a duty or period sweep',
+        description='Publish PwmCommand on /capsubot/pwm for each point of a sweep, held for '
+                    '--dwell seconds and kept alive against the driver watchdog, then stop. '
+                    'Duty sweep: --period with --duties; period sweep: --duty with --periods. '
+                    'Lists are start:stop:step or comma separated. Record it with `capsubot record`.')
+    sweep.add_argument('--period', type=float, default=None, metavar='S', help='fixed period (duty sweep)')
+    sweep.add_argument('--duties', default=None, metavar='LIST', help='duties, e.g. 0.1:0.9:0.05')
+    sweep.add_argument('--duty', type=float, default=None, help='fixed duty (period sweep)')
+    sweep.add_argument('--periods', default=None, metavar='LIST', help='periods in s, e.g. 0.05:0.15:0.01')
+    sweep.add_argument('--amplitude', type=float, required=True, metavar='V', help='on-voltage')
+    sweep.add_argument('--dwell', type=float, required=True, metavar='S', help='time each point is held')
+    sweep.add_argument('--keepalive-rate', type=float, default=10.0, metavar='HZ',
+                       help='re-publish rate of the command (default 10 Hz)')
+    sweep.add_argument('--topic', default='capsubot/pwm',
+                       help='command topic; a relative name is in --namespace (default capsubot/pwm)')
+    names.add_namespace_option(sweep, 'drive the robot of the suite under NS')
+    sweep.add_argument('--sim-time', action='store_true', help='dwell in simulated seconds (/clock)')
+    sweep.set_defaults(func=_sweep)
+
+
+def _add_map_build(commands) -> None:
+    from capsubot_controller import defaults
+
+    positive = bounded_float(0.0)
+    build = commands.add_parser(
+        'build', help='compute a map file from a model or from measurements',
+        description='Compute V(T, tau) for every period on the step grid in [period-min, '
+                    'period-max] and every whole number of on-steps, and write one map file: from the '
+                    'model (Table 1, or --model FILE, e.g. identified by `capsubot identify`), or '
+                    'interpolated from measured velocities (--from-points, --from-bag) where no model '
+                    'fits. The file records what it was built from.')
+    build.add_argument('--out', required=True, help='map file to write (.npz)')
+    build.add_argument('--period-min', type=positive, default=defaults.DEFAULT_PERIOD_MIN,
+                       metavar='S', help='shortest period, s (default %(default)s)')
+    build.add_argument('--period-max', type=positive, default=defaults.DEFAULT_PERIOD_MAX,
+                       metavar='S', help='longest period, s (default %(default)s)')
+    build.add_argument('--step', type=positive, default=defaults.DEFAULT_STEP, metavar='S',
+                       help="the supply's time step, s (default %(default)s)")
+    build.add_argument('--amplitude', type=positive, default=None, metavar='V',
+                       help='on-voltage U0, V (default: %s V for a model map; for a measured map the '
+                            'one the points share)' % defaults.DEFAULT_AMPLITUDE)
+    source = build.add_mutually_exclusive_group()
+    add_model_argument(source, 'the map')
+    source.add_argument('--from-points', action='append', default=[], metavar='FILE.csv',
+                        help='measured points: columns period_s, duty, amplitude_v, velocity_mps'
+                             '[, velocity_uncertainty_mps] (repeatable, with --from-bag too)')
+    build.add_argument('--from-bag', action='append', default=[], metavar='SWEEP',
+                       help='a recorded sweep (bag): one point per stretch of constant command (repeatable)')
+    build.add_argument('--settle', type=bounded_float(0.0, low_inclusive=True, unit='s'), default=0.0,
+                       metavar='S', help='with --from-bag: seconds after each command change left out')
+    build.add_argument('--jobs', type=positive_int, default=available_cores(), metavar='N',
+                       help='worker processes (default: the cores available, %(default)s)')
+    build.add_argument('--no-progress', action='store_true', help='no progress bar')
+    build.set_defaults(func=_build_map)
 
 
 def _names(text: str) -> list[str]:
     return [name.strip() for name in text.split(',') if name.strip()]
 
 
-def add_identify(subparsers) -> None:
-    """Add `identify` to the `capsubot` parser."""
+def _add_identify(subparsers) -> None:
     from capsubot_sim.model.params import FIELDS
 
     parser = subparsers.add_parser(
@@ -62,25 +122,16 @@ def add_identify(subparsers) -> None:
                         help='plot of measured against fitted V (default with --out: FILE.png beside it)')
     parser.add_argument('--json', action='store_true',
                         help='print one JSON object: parameters, ci95, residual_rms_mps, points, ...')
-    parser.add_argument('--jobs', type=_positive_int, default=None, metavar='N',
+    parser.add_argument('--jobs', type=positive_int, default=None, metavar='N',
                         help='processes for the Jacobian (default: the cores available)')
-    parser.add_argument('--max-evaluations', type=_positive_int, default=400, metavar='N',
+    parser.add_argument('--max-evaluations', type=positive_int, default=400, metavar='N',
                         help='model evaluations of all points at most (default %(default)s)')
     parser.set_defaults(func=run_identify)
 
 
-def _jobs(requested: int | None) -> int:
-    import os
-    if requested is not None:
-        return requested
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
 def run_identify(args: argparse.Namespace) -> int:
-    from capsubot_sim import identify as ident
+    from capsubot_calibration import identify as ident
+    from capsubot_calibration.identification_plot import plot_identification
     from capsubot_sim.model import save_model_file
 
     def fail(message: str) -> int:
@@ -90,28 +141,16 @@ def run_identify(args: argparse.Namespace) -> int:
     if not args.bags and not args.points:
         return fail('no measurements: give sweep bags and/or --points FILE.csv')
     try:
-        names = ident.check_fit_names(args.fit)
+        fitted = ident.check_fit_names(args.fit)
     except ValueError as error:
         return fail(str(error))
     start = load_model_argument(args.model, 'capsubot identify')
     if start is None:
         return EXIT_BAD_INPUT
-    parts, sources = [], []
-    for path in args.points:
-        try:
-            parts.append(ident.read_points_csv(path))
-        except ident.PointsFileError as error:
-            return fail(str(error))
-        sources.append(str(path))
-    if args.bags:
-        from . import analysis, rosbag2
-        for bag in args.bags:
-            try:
-                parts.append(analysis.measured_points(bag, settle=args.settle))
-            except (rosbag2.BagError, ValueError, OSError) as error:
-                return fail(str(error))
-            sources.append(str(bag))
-    points = ident.MeasuredPoints.concatenate(parts)
+    measured = _read_measurements(args.points, args.bags, args.settle)
+    if isinstance(measured, str):
+        return fail(measured)
+    points, sources = measured
     quiet = args.json or not sys.stderr.isatty()
 
     def progress(evaluations: int) -> None:
@@ -119,7 +158,7 @@ def run_identify(args: argparse.Namespace) -> int:
             print(f'\rmodel evaluations: {evaluations}', end='', file=sys.stderr, flush=True)
 
     try:
-        result = ident.identify(points, names, start, jobs=_jobs(args.jobs),
+        result = ident.identify(points, fitted, start, jobs=available_cores() if args.jobs is None else args.jobs,
                                 max_evaluations=args.max_evaluations, progress=progress)
     except ValueError as error:
         return fail(str(error))
@@ -138,7 +177,7 @@ def run_identify(args: argparse.Namespace) -> int:
         files['model'] = str(path)
     plot = args.plot or (str(pathlib.Path(args.out).with_suffix('.png')) if args.out else None)
     if plot:
-        files['plot'] = str(ident.plot_identification(points, result, plot, start=start))
+        files['plot'] = str(plot_identification(points, result, plot, start=start))
     record['files'] = files
     if args.json:
         print(json.dumps(record))
@@ -148,3 +187,98 @@ def run_identify(args: argparse.Namespace) -> int:
             print(f'wrote {kind}: {path}')
     identified = result.converged and not result.not_identifiable
     return EXIT_IDENTIFIED if identified else EXIT_NOT_IDENTIFIED
+
+
+def _read_measurements(points_files, bags, settle: float, points_option: str = '', bag_option: str = ''):
+    """(MeasuredPoints, sources) of points tables and recorded sweeps, or the error text (naming
+    the option, when given, and the file)."""
+    from capsubot_bag import rosbag2
+    from capsubot_calibration.points import MeasuredPoints, PointsFileError, read_points_csv
+    from capsubot_calibration.recorded_points import measured_points
+
+    parts, sources = [], []
+    for path in points_files:
+        try:
+            parts.append(read_points_csv(path))
+        except PointsFileError as error:
+            return f'{points_option}: {error}' if points_option else str(error)
+        sources.append(str(path))
+    for bag in bags:
+        try:
+            parts.append(measured_points(bag, settle=settle))
+        except (rosbag2.BagError, ValueError, OSError) as error:
+            return f'{bag_option}: {error}' if bag_option else str(error)
+        sources.append(str(bag))
+    return MeasuredPoints.concatenate(parts), sources
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from capsubot_calibration import sweep
+    try:
+        points = sweep.plan(
+            amplitude=args.amplitude, dwell=args.dwell, period=args.period,
+            duties=sweep.parse_values(args.duties, '--duties') if args.duties is not None else (),
+            duty=args.duty,
+            periods=sweep.parse_values(args.periods, '--periods') if args.periods is not None else ())
+    except ValueError as error:
+        print(f'capsubot sweep: {error}', file=sys.stderr)
+        return 2
+    from capsubot_calibration.sweep_runner import run_sweep
+    clock = 'simulated ' if args.sim_time else ''
+    print(f'{len(points)} points, {sweep.total_time(points):.6g} {clock}s in all', flush=True)
+    return run_sweep(points, topic=args.topic, keepalive_rate=args.keepalive_rate,
+                     sim_time=args.sim_time, report=lambda line: print(line, flush=True),
+                     namespace=args.namespace)
+
+
+def _build_map(args: argparse.Namespace) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    from capsubot_calibration.measured_map import build_measured
+    from capsubot_controller import defaults
+    from capsubot_controller import velocity_map as vm
+
+    if args.model and args.from_bag:
+        print('capsubot map build: --model and --from-bag exclude each other (a map is from a model or '
+              'from measurements)', file=sys.stderr)
+        return 2
+    try:
+        grid = vm.MapGrid(period_min=args.period_min, period_max=args.period_max, step=args.step)
+    except ValueError as error:
+        print(f'capsubot map build: {error}', file=sys.stderr)
+        return 2
+    if args.from_points or args.from_bag:
+        measured = _read_measurements(args.from_points, args.from_bag, args.settle, '--from-points', '--from-bag')
+        if isinstance(measured, str):
+            print(f'capsubot map build: {measured}', file=sys.stderr)
+            return 2
+        points, sources = measured
+        try:
+            velocity_map = build_measured(points, grid, amplitude=args.amplitude, sources=sources)
+        except ValueError as error:
+            print(f'capsubot map build: {error}', file=sys.stderr)
+            return 2
+        known = int(velocity_map.converged.sum())
+        print(f'measured map from {len(points)} points ({", ".join(sources)}), '
+              f'{velocity_map.source["interpolation"]}: {known} of {len(velocity_map)} grid points known')
+    else:
+        params = load_model_argument(args.model, 'capsubot map build')
+        if params is None:
+            return 2
+        amplitude = defaults.DEFAULT_AMPLITUDE if args.amplitude is None else args.amplitude
+        with tqdm(total=grid.size, unit='point', desc='map', disable=args.no_progress) as bar:
+            def progress(done: int) -> None:
+                bar.update(done - bar.n)
+
+            velocity_map = vm.build(params, grid=grid, amplitude=amplitude, jobs=args.jobs,
+                                    progress=progress)
+        known = int(velocity_map.converged.sum())
+    if not known:
+        print('capsubot map build: no point of the map has a velocity', file=sys.stderr)
+        return 1
+    path = velocity_map.save(args.out)
+    print(f'wrote {path}: {len(velocity_map)} points ({known} known), '
+          f'V from {np.nanmin(velocity_map.velocity):+.5f} to '
+          f'{np.nanmax(velocity_map.velocity):+.5f} m/s')
+    return 0

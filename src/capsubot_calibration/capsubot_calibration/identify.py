@@ -1,12 +1,12 @@
 """Identification of model parameters from measured average velocities (no rclpy).
 
-Measurements are points (period T s, duty tau, on-voltage U0 V, average
-velocity V m/s, optionally its standard uncertainty m/s): a table a lab
-already has (read_points_csv) or the stretches of recorded sweeps
-(capsubot_bag.analysis.measured_points). `identify` fits any subset of the
-ModelParams fields by weighted least squares (scipy.optimize.least_squares,
-trust-region reflective within physical bounds, parameters scaled to order
-one), the model's V being the steady state of capsubot_sim.model for each
+Measurements are points (capsubot_calibration.points.MeasuredPoints: period
+T s, duty tau, on-voltage U0 V, average velocity V m/s, optionally its
+standard uncertainty m/s): a table a lab already has (points.read_points_csv)
+or the stretches of recorded sweeps (recorded_points.measured_points).
+`identify` fits any subset of the ModelParams fields by weighted least
+squares (scipy.optimize.least_squares, trust-region reflective within
+physical bounds, parameters scaled to order one), the model's V being the steady state of capsubot_sim.model for each
 point. It reports 95 % confidence intervals (Student t with n - p degrees of
 freedom on the linearised covariance), the correlation matrix, the residual,
 and says which parameters the data do not determine: a confidence interval
@@ -25,23 +25,19 @@ residual variance (as scipy's curve_fit does).
 from __future__ import annotations
 
 import concurrent.futures
-import csv
 import dataclasses
 import math
 import multiprocessing
-import os
-import pathlib
 import sys
 import threading
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from capsubot_calibration.points import MeasuredPoints
 from capsubot_sim.model import ModelParams, steady_state_grid
 from capsubot_sim.model.params import FIELDS, UNITS
 
-CSV_COLUMNS = ('period_s', 'duty', 'amplitude_v', 'velocity_mps')
-CSV_UNCERTAINTY = 'velocity_uncertainty_mps'
 CONFIDENCE = 0.95
 # A parameter is not identifiable when its 95 % half-width exceeds this share of its size ...
 MAX_RELATIVE_HALF_WIDTH = 1.0
@@ -60,129 +56,6 @@ BOUNDS = {'M': (1e-4, 100.0), 'm': (1e-4, 100.0), 'c': (1e-3, 1e6), 'F0': (0.0, 
           'force_exponent': (0.1, 10.0), 'force_gradient': (-1e4, 1e4)}
 # Relative finite-difference step of the Jacobian (the model's V is accurate to ~1e-8 relative).
 DIFF_STEP = 1e-5
-
-
-class PointsFileError(ValueError):
-    """A points table that cannot be read; the message names the file, line and column."""
-
-
-@dataclasses.dataclass(frozen=True)
-class MeasuredPoints:
-    """Measured average velocities, one entry per point (SI).
-
-    period (s), duty (-), amplitude (on-voltage, V), velocity (m/s),
-    uncertainty (standard uncertainty of velocity, m/s; NaN: not given),
-    origin (where each point came from, e.g. 'points.csv:12' or 'bag stretch 3').
-    """
-
-    period: np.ndarray
-    duty: np.ndarray
-    amplitude: np.ndarray
-    velocity: np.ndarray
-    uncertainty: np.ndarray
-    origin: tuple[str, ...]
-
-    def __post_init__(self) -> None:
-        arrays = {}
-        for name in ('period', 'duty', 'amplitude', 'velocity', 'uncertainty'):
-            array = np.array(getattr(self, name), dtype=np.float64).reshape(-1)
-            array.setflags(write=False)
-            arrays[name] = array
-            object.__setattr__(self, name, array)
-        sizes = {array.size for array in arrays.values()} | {len(self.origin)}
-        if len(sizes) != 1:
-            raise ValueError('period, duty, amplitude, velocity, uncertainty and origin must have one entry '
-                             'per point')
-        object.__setattr__(self, 'origin', tuple(str(text) for text in self.origin))
-        checks = (('period', np.isfinite(self.period) & (self.period > 0.0), 'finite and > 0 s'),
-                  ('duty', (self.duty > 0.0) & (self.duty < 1.0), 'in the open interval (0, 1)'),
-                  ('amplitude', np.isfinite(self.amplitude) & (self.amplitude > 0.0), 'finite and > 0 V'),
-                  ('velocity', np.isfinite(self.velocity), 'finite (m/s)'),
-                  ('uncertainty', np.isnan(self.uncertainty) | (self.uncertainty > 0.0),
-                   '> 0 m/s (or not given)'))
-        for name, ok, rule in checks:
-            if not np.all(ok):
-                bad = int(np.flatnonzero(~ok)[0])
-                raise ValueError(f'{name} must be {rule}, got {getattr(self, name)[bad]!r} '
-                                 f'({self.origin[bad]})')
-
-    def __len__(self) -> int:
-        return self.period.size
-
-    @property
-    def has_uncertainties(self) -> bool:
-        """True when every point has an uncertainty."""
-        return len(self) > 0 and bool(np.all(np.isfinite(self.uncertainty)))
-
-    def subset(self, index) -> 'MeasuredPoints':
-        """The points at index (an index array or boolean mask)."""
-        index = np.arange(len(self))[index]
-        return MeasuredPoints(self.period[index], self.duty[index], self.amplitude[index],
-                              self.velocity[index], self.uncertainty[index],
-                              tuple(self.origin[i] for i in index))
-
-    @staticmethod
-    def concatenate(parts: Iterable['MeasuredPoints']) -> 'MeasuredPoints':
-        parts = list(parts)
-        return MeasuredPoints(*(np.concatenate([getattr(p, name) for p in parts]) if parts else np.zeros(0)
-                                for name in ('period', 'duty', 'amplitude', 'velocity', 'uncertainty')),
-                              origin=tuple(o for p in parts for o in p.origin))
-
-
-def read_points_csv(path: os.PathLike | str) -> MeasuredPoints:
-    """A points table: columns period_s, duty, amplitude_v, velocity_mps[, velocity_uncertainty_mps].
-
-    Other columns are ignored; an empty uncertainty cell means "not given".
-    PointsFileError names the file, line and column of anything unreadable.
-    """
-    path = pathlib.Path(path)
-    try:
-        with path.open(newline='', encoding='utf-8') as handle:
-            reader = csv.DictReader(handle)
-            header = reader.fieldnames or []
-            missing = [column for column in CSV_COLUMNS if column not in header]
-            if missing:
-                raise PointsFileError(f'{path}: missing column(s) {missing}; a points table has the columns '
-                                      f'{", ".join(CSV_COLUMNS)}[, {CSV_UNCERTAINTY}] (SI units)')
-            rows = []
-            for row in reader:
-                line = reader.line_num
-                values = []
-                for column in CSV_COLUMNS + ((CSV_UNCERTAINTY,) if CSV_UNCERTAINTY in header else ()):
-                    text = (row.get(column) or '').strip()
-                    if column == CSV_UNCERTAINTY and not text:
-                        values.append(math.nan)
-                        continue
-                    try:
-                        values.append(float(text))
-                    except ValueError:
-                        raise PointsFileError(f'{path}:{line}: column {column}: not a number: {text!r}') from None
-                if len(values) == len(CSV_COLUMNS):
-                    values.append(math.nan)
-                rows.append((values, f'{path.name}:{line}'))
-    except FileNotFoundError:
-        raise PointsFileError(f'{path}: no such points file') from None
-    except (OSError, UnicodeDecodeError, csv.Error) as error:
-        raise PointsFileError(f'{path}: cannot read the points table: {error}') from None
-    if not rows:
-        raise PointsFileError(f'{path}: no points (only a header)')
-    table = np.array([values for values, _ in rows], dtype=np.float64)
-    try:
-        return MeasuredPoints(*table.T, origin=tuple(origin for _, origin in rows))
-    except ValueError as error:
-        raise PointsFileError(f'{path}: {error}') from None
-
-
-def write_points_csv(path: os.PathLike | str, points: MeasuredPoints) -> pathlib.Path:
-    """Write points in the read_points_csv format (uncertainty column always present)."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open('w', newline='', encoding='utf-8') as handle:
-        writer = csv.writer(handle)
-        writer.writerow(CSV_COLUMNS + (CSV_UNCERTAINTY,))
-        for row in zip(points.period, points.duty, points.amplitude, points.velocity, points.uncertainty):
-            writer.writerow(['' if not math.isfinite(value) else repr(float(value)) for value in row])
-    return path
 
 
 def predict(params: ModelParams, points: MeasuredPoints, start_orbits: np.ndarray | None = None
@@ -505,82 +378,6 @@ def _identifiability(names, values, half_widths, correlations, rank_problems, th
         if theta[i] - lower[i] <= 1e-9 * span or upper[i] - theta[i] <= 1e-9 * span:
             problems[name] = 'the fit ends at the bound of its range'
     return problems
-
-
-def _groups(points: MeasuredPoints) -> list[tuple[str, float, float, np.ndarray]]:
-    """(kind 'duty' or 'period', fixed value, amplitude, indices) of sweep-like groups of >= 3 points."""
-    groups = []
-    used = np.zeros(len(points), dtype=bool)
-    for key, kind in ((points.period, 'duty'), (points.duty, 'period')):
-        for amplitude in np.unique(points.amplitude):
-            rounded = np.round(key, 9)
-            for value in np.unique(rounded[(points.amplitude == amplitude) & ~used]):
-                index = np.flatnonzero((rounded == value) & (points.amplitude == amplitude) & ~used)
-                if index.size >= 3:
-                    groups.append((kind, float(value), float(amplitude), index))
-                    used[index] = True
-    return groups
-
-
-def plot_identification(points: MeasuredPoints, identification: Identification, path: os.PathLike | str,
-                        *, start: ModelParams | None = None, curve_points: int = 41) -> pathlib.Path:
-    """Measured against fitted V: a parity plot, and V over tau (or T) per sweep-like group with the
-    fitted (and starting) model's curves. Written with matplotlib's Agg backend."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    groups = _groups(points)
-    panels = 1 + len(groups)
-    columns = min(panels, 3)
-    rows = math.ceil(panels / columns)
-    figure, axes = plt.subplots(rows, columns, figsize=(4.6 * columns, 3.8 * rows), squeeze=False)
-    axes = axes.ravel()
-    error = np.where(np.isfinite(points.uncertainty), points.uncertainty, 0.0)
-    parity = axes[0]
-    parity.errorbar(identification.predicted, points.velocity, yerr=error, fmt='o', ms=3, lw=0.8)
-    span = [float(min(points.velocity.min(), identification.predicted.min())),
-            float(max(points.velocity.max(), identification.predicted.max()))]
-    parity.plot(span, span, color='grey', lw=0.8)
-    parity.set_xlabel('fitted V (m/s)')
-    parity.set_ylabel('measured V (m/s)')
-    parity.set_title(f'{identification.points} points, RMS {identification.residual_rms_mps:.2g} m/s')
-    parity.grid(True, alpha=0.3)
-    for axis, (kind, fixed, amplitude, index) in zip(axes[1:], groups):
-        x = points.duty[index] if kind == 'duty' else points.period[index]
-        if kind == 'duty':
-            grid = np.linspace(max(0.01, x.min() - 0.02), min(0.99, x.max() + 0.02), curve_points)
-            periods, duties = np.full_like(grid, fixed), grid
-            axis.set_xlabel(r'duty $\tau$')
-            axis.set_title(f'T = {fixed * 1e3:.4g} ms, {amplitude:g} V', fontsize=10)
-        else:
-            grid = np.linspace(x.min(), x.max(), curve_points)
-            periods, duties = grid, np.full_like(grid, fixed)
-            axis.set_xlabel('period T (s)')
-            axis.set_title(rf'$\tau$ = {fixed:g}, {amplitude:g} V', fontsize=10)
-        curve_set = MeasuredPoints(periods, duties, np.full_like(grid, amplitude), np.zeros_like(grid),
-                                   np.full_like(grid, np.nan), ('curve',) * grid.size)
-        fitted, converged, _ = predict(identification.params, curve_set)
-        axis.plot(grid, np.where(converged, fitted, np.nan), lw=1.5, label='fitted model')
-        if start is not None:
-            initial, converged, _ = predict(start, curve_set)
-            axis.plot(grid, np.where(converged, initial, np.nan), lw=1.0, ls='--', color='grey',
-                      label='starting model')
-        axis.errorbar(x, points.velocity[index], yerr=error[index], fmt='o', ms=3, lw=0.8, color='black',
-                      label='measured')
-        axis.axhline(0.0, color='grey', lw=0.5)
-        axis.set_ylabel('V (m/s)')
-        axis.grid(True, alpha=0.3)
-        axis.legend(fontsize=7)
-    for axis in axes[panels:]:
-        axis.set_visible(False)
-    figure.suptitle('Identification: measured against fitted V over (T, tau)')
-    figure.tight_layout()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path
 
 
 def identification_section(identification: Identification, sources: Sequence[str]) -> Mapping:

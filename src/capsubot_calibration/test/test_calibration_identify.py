@@ -1,4 +1,4 @@
-"""Identification of model parameters from measured velocities (capsubot_sim.identify), issue 12.
+"""Identification of model parameters from measured velocities (capsubot_calibration.identify), issue 12.
 
 Acceptance: synthetic measurements made by the project's own model at
 parameter values hidden from the fit, plus 1 % noise; the fit starts from
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from capsubot_sim.identify import (MeasuredPoints, PointsFileError, identify, predict, read_points_csv,
-                                   write_points_csv)
+from capsubot_calibration.identify import identify, predict
+from capsubot_calibration.points import MeasuredPoints, PointsFileError, read_points_csv, write_points_csv
 from capsubot_sim.model import ModelParams
 
 HIDDEN = ModelParams(mu=0.26, F0=1.38, coil_time_constant=0.0025, force_gradient=25.0)

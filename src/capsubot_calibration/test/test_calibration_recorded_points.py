@@ -1,4 +1,4 @@
-"""Measured points of a recorded sweep (analysis.measured_points), `capsubot identify` and
+"""Measured points of a recorded sweep (recorded_points.measured_points), `capsubot identify` and
 `capsubot map build --from-bag` on it: a duty sweep whose velocities come from a model with
 a friction coefficient hidden from the fit."""
 from __future__ import annotations
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from capsubot_bag import analysis
+from capsubot_calibration.recorded_points import measured_points
 from capsubot_sim.model import ModelParams, load_model_file, steady_state_grid
 
 HIDDEN = ModelParams(mu=0.34)
@@ -37,14 +38,14 @@ def capsubot(*args, timeout=300):
 
 def test_measured_points_are_the_stretches_of_the_sweep(model_sweep):
     bag, truth = model_sweep
-    points = analysis.measured_points(bag, settle=0.3)
+    points = measured_points(bag, settle=0.3)
     assert len(points) == len(DUTIES)  # the final stop is no point
     assert points.duty.tolist() == pytest.approx(list(DUTIES))
     assert np.all(points.period == pytest.approx(PERIOD)) and np.all(points.amplitude == 12.0)
     np.testing.assert_allclose(points.velocity, truth, rtol=0, atol=2e-6)
     assert np.all(points.uncertainty > 0) and points.origin[0] == 'sweep stretch 0'
     with pytest.raises(ValueError, match='no driving stretch measured over 3 or more whole periods'):
-        analysis.measured_points(bag, settle=10.0)
+        measured_points(bag, settle=10.0)
 
 
 def test_identify_and_map_build_from_the_bag(model_sweep, tmp_path):

@@ -1,7 +1,7 @@
 """Sweep plans: value lists, duty and period sweeps, bad input."""
 import pytest
 
-from capsubot_bag import sweep
+from capsubot_calibration import sweep
 
 
 def test_ranges_include_the_stop_value():

@@ -16,21 +16,14 @@ Two sources (`VelocityMap.source`, recorded in the file):
   with a force gradient, lies where the force law holds: force_gradient * xi
   > -1 over it), and the cost is the energy per metre (J/m: solenoid work
   per period over |distance per period|);
-* measurements (`build_measured`): V interpolated linearly between measured
-  points (a table or recorded sweeps) where no model fits, known only inside
-  what the points cover, and the cost the on-time per metre (s/m: duty /
-  |V|; the energy is not measured, and at a fixed on-voltage the coil's
-  energy grows with the on-time). Its model_params are null.
+* measurements (`capsubot_calibration.measured_map.build_measured`): V
+  interpolated linearly between measured points (a table or recorded
+  sweeps) where no model fits, known only inside what the points cover,
+  and the cost the on-time per metre (s/m: duty / |V|; the energy is not
+  measured, and at a fixed on-voltage the coil's energy grows with the
+  on-time). Its model_params are null.
 
-File format (`FORMAT_NAME`, version `FORMAT_VERSION`): one zip archive, the
-layout of numpy's .npz, with a UTF-8 JSON member `header.json` (format name
-and version, grid, source, model parameters (null for a measured map),
-amplitude, nominal voltage, code version, creation time, units) and one .npy
-member per per-point array. Why: a single self-describing file, arrays
-stored exactly (float64, no text round trip) and compressed, no pickle
-anywhere (loading cannot execute code), and readable without this package:
-`numpy.load(path)['velocity']`, and the header with any zip tool (`unzip -p
-map.npz header.json`). Version 1 files (ideal model only) are still read.
+The grid is `map_grid.MapGrid`; the file format and its checks are in `map_format`.
 """
 from __future__ import annotations
 
@@ -45,20 +38,16 @@ import pathlib
 import subprocess
 import tempfile
 import zipfile
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping
 
 import numpy as np
 
-from capsubot_controller.defaults import DEFAULT_AMPLITUDE, DEFAULT_PERIOD_MAX, DEFAULT_PERIOD_MIN, DEFAULT_STEP
+from capsubot_controller.defaults import DEFAULT_AMPLITUDE
+from capsubot_controller.map_format import (ARRAYS, COST_UNIT, FORMAT_NAME, FORMAT_VERSION, HEADER_MEMBER,
+                                            SOURCE_MEASURED, SOURCE_MODEL, MapFileError, check_arrays,
+                                            header_params, read_header)
+from capsubot_controller.map_grid import MapGrid
 
-FORMAT_NAME = 'capsubot.velocity_map'
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
-HEADER_MEMBER = 'header.json'
-#: Map sources (VelocityMap.source['kind']).
-SOURCE_MODEL, SOURCE_MEASURED = 'model', 'measured'
-#: Unit of the cost array of each source.
-COST_UNIT = {SOURCE_MODEL: 'J/m', SOURCE_MEASURED: 's/m (on-time per metre)'}
 #: Periods a map point's steady state may take, and no second try from rest
 #: when the warm start from a neighbour fails: a motion that settles only
 #: later (half a minute at 0.1 s), or not near its neighbours' orbits, is of
@@ -68,80 +57,9 @@ COST_UNIT = {SOURCE_MODEL: 'J/m', SOURCE_MEASURED: 's/m (on-time per metre)'}
 #: the points around a resonance that a force gradient excites.
 MAP_MAX_PERIODS = 300
 
-#: Per-point arrays stored in the file: name -> (numpy dtype kind, unit of a model map).
-ARRAYS: Mapping[str, tuple[str, str]] = {
-    'period_steps': ('i', 'steps'),
-    'on_steps': ('i', 'steps'),
-    'period': ('f', 's'),
-    'duty': ('f', '1'),
-    'velocity': ('f', 'm/s'),
-    'converged': ('b', 'bool'),
-    'periods_to_converge': ('i', 'periods'),
-    'residual': ('f', 'model units'),
-    'energy_per_metre': ('f', 'J/m'),
-}
-
-
 _RELATIVE_TOLERANCE = 1e-9
 #: m per period: below this the housing counts as not moving (energy per metre inf).
 STILL_DISTANCE = 1e-12
-
-
-class MapFileError(ValueError):
-    """A map file that is malformed, of another format version, or built for other parameters."""
-
-
-def _whole_steps(value: float, step: float, name: str) -> int:
-    """`value` as a whole number of `step`s; ValueError naming `name` otherwise."""
-    steps = round(value / step)
-    if not math.isclose(steps * step, value, rel_tol=1e-6, abs_tol=1e-12):
-        raise ValueError(f'{name} = {value!r} s is not a whole number of steps of {step!r} s')
-    return int(steps)
-
-
-@dataclasses.dataclass(frozen=True)
-class MapGrid:
-    """Periods on the supply's step grid (s) and all whole on-step counts per period."""
-
-    period_min: float = DEFAULT_PERIOD_MIN
-    period_max: float = DEFAULT_PERIOD_MAX
-    step: float = DEFAULT_STEP
-
-    def __post_init__(self) -> None:
-        for name in ('period_min', 'period_max', 'step'):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f'{name} must be a finite number > 0 s, got {value!r}')
-        min_steps = _whole_steps(self.period_min, self.step, 'period_min')
-        max_steps = _whole_steps(self.period_max, self.step, 'period_max')
-        if min_steps < 2:
-            raise ValueError(f'period_min must be at least 2 steps ({2 * self.step!r} s) so that '
-                             f'one on-step and one off-step fit, got {self.period_min!r} s')
-        if max_steps < min_steps:
-            raise ValueError(f'period_max ({self.period_max!r} s) must be >= period_min '
-                             f'({self.period_min!r} s)')
-
-    @property
-    def period_steps_range(self) -> tuple[int, int]:
-        """Smallest and largest period in steps (inclusive)."""
-        return (round(self.period_min / self.step), round(self.period_max / self.step))
-
-    def points(self) -> tuple[np.ndarray, np.ndarray]:
-        """(period_steps, on_steps) of every point, period-major, on-steps ascending."""
-        low, high = self.period_steps_range
-        period_steps = np.concatenate([np.full(n - 1, n, dtype=np.int64)
-                                       for n in range(low, high + 1)])
-        on_steps = np.concatenate([np.arange(1, n, dtype=np.int64) for n in range(low, high + 1)])
-        return period_steps, on_steps
-
-    @property
-    def size(self) -> int:
-        """Number of points: sum over periods of n - 1."""
-        low, high = self.period_steps_range
-        return (low + high - 2) * (high - low + 1) // 2
-
-    def as_dict(self) -> dict:
-        return {'period_min': self.period_min, 'period_max': self.period_max, 'step': self.step}
 
 
 def code_version() -> str:
@@ -192,7 +110,7 @@ class VelocityMap:
             raise MapFileError(f'map source kind must be one of {sorted(COST_UNIT)}, got {kind!r}')
         if (kind == SOURCE_MODEL) != (self.params is not None):
             raise MapFileError('a model map needs its model parameters, a measured map has none')
-        _check_arrays(self.grid, self.arrays)
+        check_arrays(self.grid, self.arrays)
         for array in self.arrays.values():
             array.setflags(write=False)
 
@@ -267,33 +185,6 @@ class VelocityMap:
         return path
 
 
-def _check_arrays(grid: MapGrid, arrays: Mapping[str, np.ndarray]) -> None:
-    """Every array present, 1-D, of the grid's length and kind, and the grid columns exact."""
-    missing = [name for name in ARRAYS if name not in arrays]
-    if missing:
-        raise MapFileError(f'map arrays missing: {", ".join(missing)}')
-    for name, (kind, _) in ARRAYS.items():
-        array = arrays[name]
-        if not isinstance(array, np.ndarray) or array.shape != (grid.size,):
-            shape = getattr(array, 'shape', None)
-            raise MapFileError(f'map array {name!r} has shape {shape}, '
-                               f'the grid needs ({grid.size},)')
-        if array.dtype.kind != kind:
-            raise MapFileError(f'map array {name!r} has dtype {array.dtype}, '
-                               f'expected kind {kind!r}')
-    period_steps, on_steps = grid.points()
-    if not (np.array_equal(arrays['period_steps'], period_steps)
-            and np.array_equal(arrays['on_steps'], on_steps)):
-        raise MapFileError('map points (period_steps, on_steps) do not match the grid')
-    if not np.allclose(arrays['period'], period_steps * grid.step, rtol=1e-12, atol=0):
-        raise MapFileError('map array period does not equal period_steps * step')
-    if not np.allclose(arrays['duty'], on_steps / period_steps, rtol=1e-12, atol=0):
-        raise MapFileError('map array duty does not equal on_steps / period_steps')
-    converged = arrays['converged']
-    if not np.all(np.isfinite(arrays['velocity'][converged])):
-        raise MapFileError('map array velocity is not finite at a converged point')
-
-
 def _energy_per_metre(solenoid_work: np.ndarray, distance: np.ndarray,
                       converged: np.ndarray) -> np.ndarray:
     """J/m: solenoid work per period / |distance per period|.
@@ -308,11 +199,13 @@ def _energy_per_metre(solenoid_work: np.ndarray, distance: np.ndarray,
     return np.where(converged, cost, np.nan)
 
 
-def _now() -> str:
+def utc_now() -> str:
+    """Now, UTC, ISO 8601 to the second: when a map was created."""
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
 
 
-def _check_amplitude(amplitude: float) -> float:
+def check_amplitude(amplitude: float) -> float:
+    """The on-voltage of a map (V) as a float; ValueError unless finite and > 0."""
     if isinstance(amplitude, bool) or not isinstance(amplitude, (int, float)) or not math.isfinite(amplitude) \
             or amplitude <= 0:
         raise ValueError(f'amplitude must be a finite number > 0 V, got {amplitude!r}')
@@ -332,7 +225,7 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
 
     params = ModelParams() if params is None else params
     grid = MapGrid() if grid is None else grid
-    amplitude = _check_amplitude(amplitude)
+    amplitude = check_amplitude(amplitude)
     if not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f'jobs must be an integer >= 1, got {jobs!r}')
     period_steps, on_steps = grid.points()
@@ -365,161 +258,7 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     if params.force_gradient != 0.0:
         source['outside_force_law'] = int(np.count_nonzero(outside))
     return VelocityMap(grid=grid, params=params, amplitude=amplitude, arrays=arrays,
-                       code_version=code_version(), created=_now(), source=source)
-
-
-def build_measured(points, grid: MapGrid | None = None, *, amplitude: float | None = None,
-                   sources: Sequence[str] = ()) -> VelocityMap:
-    """A map interpolated from measured average velocities (capsubot_sim.identify.MeasuredPoints).
-
-    The points at one on-voltage (`amplitude`, V; by default the one all the
-    points share) give V at the grid points by linear interpolation: over
-    the triangles between the points (in period scaled to the grid's span,
-    and duty) when they cover an area, along the sweep when they lie on one
-    period (a duty sweep) or one duty (a period sweep: the grid points
-    nearest that duty at each period). Grid points outside are unknown
-    (`converged` False) and never chosen. Repeated points are averaged
-    (weighted by 1/uncertainty^2 where all have one). sources: what the
-    points came from, recorded in the file. ValueError for unusable points.
-    """
-    grid = MapGrid() if grid is None else grid
-    amplitudes = np.unique(np.round(points.amplitude, 9))
-    if amplitude is None:
-        if amplitudes.size != 1:
-            raise ValueError(f'the points are at several on-voltages ({", ".join(f"{a:g}" for a in amplitudes)} V): '
-                             'a map is for one; choose it with amplitude (--amplitude)')
-        amplitude = float(amplitudes[0])
-    amplitude = _check_amplitude(amplitude)
-    chosen = np.flatnonzero(np.isclose(points.amplitude, amplitude, rtol=1e-9, atol=0.0))
-    if chosen.size == 0:
-        raise ValueError(f'no points at {amplitude:g} V (the points are at '
-                         f'{", ".join(f"{a:g}" for a in amplitudes)} V)')
-    period, duty, velocity = _average_repeats(points, chosen)
-    if period.size < 2:
-        raise ValueError('a measured map needs at least 2 distinct points (T, tau)')
-    period_steps, on_steps = grid.points()
-    grid_period = period_steps * grid.step
-    grid_duty = on_steps / period_steps
-    span = max(grid.period_max - grid.period_min, grid.step)
-    estimate, method = _interpolate(period / span, duty, velocity, grid_period / span, grid_duty,
-                                    period_steps, grid, period, duty)
-    known = np.isfinite(estimate)
-    if not known.any():
-        raise ValueError('the measured points cover no point of the map grid '
-                         f'(periods {grid.period_min:g}..{grid.period_max:g} s on the {grid.step:g} s step)')
-    moving = known & (estimate != 0.0)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        cost = np.where(moving, grid_duty / np.abs(np.where(moving, estimate, 1.0)), np.inf)
-    arrays = {
-        'period_steps': period_steps,
-        'on_steps': on_steps,
-        'period': grid_period,
-        'duty': grid_duty,
-        'velocity': estimate,
-        'converged': known,
-        'periods_to_converge': np.zeros(grid.size, dtype=np.int64),
-        'residual': np.zeros(grid.size),
-        'energy_per_metre': np.where(known, cost, np.nan),
-    }
-    source = {'kind': SOURCE_MEASURED, 'from': [str(name) for name in sources], 'points': int(period.size),
-              'interpolation': method, 'cost': 'on-time per metre (s/m), duty / |V|'}
-    return VelocityMap(grid=grid, params=None, amplitude=amplitude, arrays=arrays, code_version=code_version(),
-                       created=_now(), source=source)
-
-
-def _average_repeats(points, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(period, duty, V) of the distinct points, repeats averaged (1/sigma^2 weights if all have sigma)."""
-    keys = np.column_stack([np.round(points.period[chosen], 12), np.round(points.duty[chosen], 12)])
-    unique, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    sigma = points.uncertainty[chosen]
-    weights = 1.0 / sigma ** 2 if np.all(np.isfinite(sigma)) else np.ones(chosen.size)
-    total = np.bincount(inverse, weights=weights)
-    velocity = np.bincount(inverse, weights=weights * points.velocity[chosen]) / total
-    return unique[:, 0], unique[:, 1], velocity
-
-
-def _interpolate(x, y, values, grid_x, grid_y, period_steps, grid: MapGrid, period, duty):
-    """Linear interpolation of values at (x, y) onto the grid points; NaN outside. Returns (V, method)."""
-    if np.ptp(x) <= 1e-12 and np.ptp(y) > 0:  # one period: a duty sweep
-        on_period = np.isclose(grid_x, x[0], rtol=0.0, atol=1e-3 * grid.step / max(
-            grid.period_max - grid.period_min, grid.step))  # the sweep's period, if it is on the grid
-        order = np.argsort(y)
-        inside = on_period & (grid_y >= y[order[0]] - 1e-12) & (grid_y <= y[order[-1]] + 1e-12)
-        estimate = np.full(grid_x.size, np.nan)
-        estimate[inside] = np.interp(grid_y[inside], y[order], values[order])
-        return estimate, f'linear in duty along the sweep at T = {period[0]:.6g} s'
-    if np.ptp(y) <= 1e-12 and np.ptp(x) > 0:  # one duty: a period sweep
-        nearest = np.abs(grid_y - y[0]) <= 0.5 / period_steps + 1e-12
-        order = np.argsort(x)
-        inside = nearest & (grid_x >= x[order[0]] - 1e-12) & (grid_x <= x[order[-1]] + 1e-12)
-        estimate = np.full(grid_x.size, np.nan)
-        estimate[inside] = np.interp(grid_x[inside], x[order], values[order])
-        return estimate, (f'linear in period along the sweep at duty {duty[0]:.6g} (the nearest whole '
-                          'on-step at each period)')
-    from scipy.interpolate import LinearNDInterpolator
-    from scipy.spatial import QhullError
-
-    try:
-        interpolator = LinearNDInterpolator(np.column_stack([x, y]), values, fill_value=np.nan)
-    except (QhullError, ValueError):
-        raise ValueError('the measured points lie on a line that is neither one period nor one duty; '
-                         'add points off it') from None
-    return (np.asarray(interpolator(np.column_stack([grid_x, grid_y])), dtype=np.float64),
-            'linear over the triangles between the points (Delaunay, period scaled to the grid span)')
-
-
-def _read_header(archive: zipfile.ZipFile, path) -> dict:
-    try:
-        header = json.loads(archive.read(HEADER_MEMBER).decode('utf-8'))
-    except KeyError:
-        raise MapFileError(f'{path}: not a velocity map ({HEADER_MEMBER} missing)') from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise MapFileError(f'{path}: {HEADER_MEMBER} is not valid JSON: {error}') from None
-    if not isinstance(header, dict):
-        raise MapFileError(f'{path}: {HEADER_MEMBER} is not a JSON object')
-    if header.get('format') != FORMAT_NAME:
-        raise MapFileError(f'{path}: format is {header.get("format")!r}, expected {FORMAT_NAME!r}')
-    version = header.get('format_version')
-    if version not in READABLE_VERSIONS:
-        raise MapFileError(f'{path}: format version {version!r}; this code reads versions '
-                           f'{", ".join(map(str, READABLE_VERSIONS))} (rebuild with `capsubot map build`)')
-    required = [('grid', dict), ('amplitude', (int, float)), ('code_version', str), ('created', str)]
-    if version == 1:
-        required += [('model_params', dict), ('nominal_voltage', (int, float))]
-    else:
-        required += [('source', dict)]
-    for key, kind in required:
-        if not isinstance(header.get(key), kind) or isinstance(header.get(key), bool):
-            raise MapFileError(f'{path}: header field {key!r} missing or of the wrong type')
-    if version == 2 and not (header.get('model_params') is None or isinstance(header['model_params'], dict)):
-        raise MapFileError(f'{path}: header field \'model_params\' must be an object or null')
-    return header
-
-
-def _header_params(header: dict, path):
-    """ModelParams of a model map's header (None for a measured map); MapFileError when invalid."""
-    from capsubot_sim.model import ModelParams
-    from capsubot_sim.model.params import FIELDS, TABLE1_FIELDS
-
-    if header['format_version'] == 1:  # the ideal model; the nominal voltage stood beside it
-        expected, values = set(TABLE1_FIELDS), dict(header['model_params'])
-        if set(values) == expected:
-            values['nominal_voltage'] = header['nominal_voltage']
-    else:
-        if header['model_params'] is None:
-            if header['source'].get('kind') != SOURCE_MEASURED:
-                raise MapFileError(f'{path}: model_params missing from a map of kind '
-                                   f'{header["source"].get("kind")!r}')
-            return None
-        expected, values = set(FIELDS), dict(header['model_params'])
-    if set(header['model_params']) != expected:
-        raise MapFileError(f'{path}: model_params must have exactly the fields '
-                           f'{sorted(expected)}, got {sorted(header["model_params"])}')
-    try:
-        return ModelParams.from_dict(values)
-    except (TypeError, ValueError, KeyError) as error:
-        raise MapFileError(f'{path}: model_params invalid: {error}') from None
+                       code_version=code_version(), created=utc_now(), source=source)
 
 
 def _differences(expected: Mapping[str, float], actual: Mapping[str, float]) -> list[str]:
@@ -547,8 +286,8 @@ def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: f
     except (zipfile.BadZipFile, OSError) as error:
         raise MapFileError(f'{path}: not a velocity map file ({error})') from None
     with archive:
-        header = _read_header(archive, path)
-        params = _header_params(header, path)
+        header = read_header(archive, path)
+        params = header_params(header, path)
         try:
             grid_fields = {key: header['grid'][key] for key in ('period_min', 'period_max', 'step')}
             grid = MapGrid(**grid_fields)
@@ -588,8 +327,8 @@ def load(path: os.PathLike | str, *, expected_params=None, expected_amplitude: f
 
 
 def default_cache_dir() -> pathlib.Path:
-    """Where default maps are cached: the project's cache directory (capsubot_sim.cache)."""
-    from capsubot_sim.cache import cache_dir
+    """Where default maps are cached: the project's cache directory (capsubot_common.cache)."""
+    from capsubot_common.cache import cache_dir
     return cache_dir()
 
 
