@@ -1,5 +1,8 @@
 """Session-wide test environment: DDS on loopback, one ROS domain per run."""
 import os
+import subprocess
+
+import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 if 'CAPSUBOT_TEST_DOMAIN_SET' not in os.environ:
@@ -21,45 +24,29 @@ def _register_hypothesis_profiles():
 _register_hypothesis_profiles()
 
 
+ROS2CLI_INSTALL = pytest.StashKey[subprocess.Popen | None]()
+"""The background install of the ROS 2 command-line tools, kept for the session (config.stash)."""
+
+
 def pytest_collection_finish(session):
     """When tests that run `ros2` were collected, install the ROS 2 command-line tools for
-    them while the tests before them run (tests/support/ros2cli.py); a failed install is
+    them while the tests before them run (tests/support/ros/ros2cli.py); a failed install is
     reported by those tests."""
-    import pathlib
-    import sys
     if not any(item.get_closest_marker('ros2cli') for item in session.items):
         return
-    tests = pathlib.Path(__file__).resolve().parent / 'tests'
-    if str(tests) not in sys.path:
-        sys.path.insert(0, str(tests))
-    from support.ros2cli import install_in_background
-    session.config._ros2cli_install = install_in_background()
+    from support.ros.ros2cli import install_in_background
+    session.config.stash[ROS2CLI_INSTALL] = install_in_background()
 
 
 # End-to-end tests depend on a 2-core machine keeping up with real or simulated time
 # (closed-loop settling, DDS discovery, schedules reaching the simulator before their
-# start). One whose fixtures are all made afresh for it, or are read-only shared resources,
-# runs once more if it fails; the rerun is reported ('R' in the progress line, 'N rerun' in
-# the summary), so a flaky test stays visible. A test that shares a running suite with its
-# module is not rerun: the rerun would get the suite the failed attempt used.
-E2E_RERUNS = 1
-SHARED_READ_ONLY_FIXTURES = frozenset({'default_map', 'emulator'})
-
-
-def pytest_collection_modifyitems(config, items):
-    import pytest
-    for item in items:
-        if item.get_closest_marker('e2e') is None or item.get_closest_marker('flaky'):
-            continue
-        info = getattr(item, '_fixtureinfo', None)
-        if info is None:
-            continue
-        shared = {name for name, definitions in info.name2fixturedefs.items()
-                  for definition in definitions if definition.scope not in ('function', 'session')}
-        if shared <= SHARED_READ_ONLY_FIXTURES:
-            item.add_marker(pytest.mark.flaky(reruns=E2E_RERUNS))
-
-
+# start). The modules whose tests may run once more if they fail say so themselves
+# (`pytest.mark.flaky(reruns=1)` of pytest-rerunfailures in their `pytestmark`): those whose
+# fixtures are all made afresh for each test, or are read-only shared resources (a map, the
+# supply emulator); a test that shares a running suite with its module is not rerun, as the
+# rerun would get the suite the failed attempt used. A rerun is reported ('R' in the
+# progress line, 'N rerun' in the summary, and why the first attempt failed below), so a
+# flaky test stays visible.
 _RERUN_REASONS: list[tuple[str, list[str], str]] = []  # (test, error lines, printed output)
 
 

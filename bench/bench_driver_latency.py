@@ -1,6 +1,6 @@
 """Latency of driver_node on loopback: PWM command -> schedule, and -> list running.
 
-Starts the supply emulator (tests/support/supply_emulator.py) and driver_node
+Starts the supply emulator (tests/support/instruments/supply_emulator.py) and driver_node
 with the scpi backend, each in its own process, and measures (wall clock,
 time.time_ns on one machine):
 
@@ -31,19 +31,16 @@ import threading
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'tests'))
 
 import numpy as np  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
+from _common import format_table, write_results
 from capsubot_driver.scpi import VisaSettings, VisaTransport  # noqa: E402
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule  # noqa: E402
 from support.processes import NodeProcess, wait_for  # noqa: E402
-from support.ros_client import TestClient  # noqa: E402
-from support.supply_emulator import SupplyEmulator  # noqa: E402
-
-sys.path.insert(0, str(ROOT / 'bench'))
-from _common import format_table, write_results  # noqa: E402
+from support.ros.client import TestClient  # noqa: E402
+from support.instruments.supply_emulator import SupplyEmulator  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

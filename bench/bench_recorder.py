@@ -43,12 +43,10 @@ import sys
 import tempfile
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'bench'))
-sys.path.insert(0, str(ROOT / 'tests'))
+from _common import format_table, write_results
+from capsubot_bag.recording import SUBSCRIPTION_DEPTH
 
-from _common import format_table, write_results  # noqa: E402
-from capsubot_bag.recording import SUBSCRIPTION_DEPTH  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 RATE_HZ = 1000.0
 GOAL = 20_000
@@ -277,7 +275,8 @@ def _pid_of(log: str, name: str) -> int | None:
 
 def run_suite(seconds: float, workdir: pathlib.Path) -> dict:
     """`capsubot up --record` in real time with a driving profile; drops, gaps and CPU."""
-    from capsubot_bag import analysis, rosbag2
+    from capsubot_bag import rosbag2
+    from capsubot_bag.analysis.health import stamp_gaps
     from capsubot_bag.recording import RECORDING_REPORT_KEY
     from support.processes import NodeProcess, wait_for
 
@@ -307,7 +306,7 @@ def run_suite(seconds: float, workdir: pathlib.Path) -> dict:
             raise RuntimeError(f'capsubot drive failed: {drive.stdout}{drive.stderr}')
         up.stop(signal.SIGINT, timeout=60)
     report = json.loads(rosbag2.read_metadata(bag)['custom_data'][RECORDING_REPORT_KEY])
-    gaps = {g.topic: g for g in analysis.stamp_gaps(bag)}
+    gaps = {g.topic: g for g in stamp_gaps(bag)}
     recorder_gaps = {name: [[a, d] for a, d, _ in g.gaps] for name, g in gaps.items()}
     stamps_per_s = sum(1 / g.period_s for g in gaps.values())
     recorder_messages = stamps_per_s * window  # state + tracking dominate; others are counted below

@@ -24,14 +24,12 @@ import argparse
 import math
 import os
 import pathlib
-import sys
 import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
-sys.path.insert(0, str(ROOT / 'tests'))
 
 import numpy as np  # noqa: E402
 from capsubot_msgs.msg import CapsuleState, Tracking  # noqa: E402
@@ -40,7 +38,7 @@ from std_srvs.srv import SetBool  # noqa: E402
 
 from _common import format_table, write_results  # noqa: E402
 from capsubot_sim.simulator import ScheduleRequest, Simulator  # noqa: E402
-from support.ros_client import TestClient  # noqa: E402
+from support.ros.client import TestClient  # noqa: E402
 from test_sim_node_helpers import MS, NS, SimLink, best_effort, pwm, schedule_msg, stamp_ns, start_sim  # noqa: E402
 
 GOAL_FACTOR = 20.0

@@ -9,6 +9,8 @@ cd "$root"
 source env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((201 + $$ % 30))}
+# The benchmarks use the tests' helpers (tests/support, as pytest.ini's pythonpath does).
+export PYTHONPATH="$root/tests${PYTHONPATH:+:$PYTHONPATH}"
 mkdir -p bench/results
 if [ "$#" -gt 0 ]; then benches=("$@"); else benches=(bench/bench_*.py); fi
 for bench in "${benches[@]}"; do

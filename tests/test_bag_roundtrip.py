@@ -19,7 +19,7 @@ from rosidl_parser import definition as idl
 
 from capsubot_bag import rosbag2, schemas
 from support.processes import NodeProcess
-from support import ros_client as ros_client_support
+from support.ros import client as ros_client_support
 
 SUITE = ['CapsuleState', 'ControllerStatus', 'PwmCommand', 'SupplyState', 'Tracking', 'VoltageSchedule']
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)

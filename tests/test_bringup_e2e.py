@@ -6,12 +6,12 @@ import signal
 
 import pytest
 
-from support.bag_reading import commanded_stretches, housing_velocity, read_bag
+from support.bags.reading import commanded_stretches, housing_velocity, read_bag
 from support.processes import NodeProcess, wait_for
 
 from capsubot_bringup.plan import sim_time_command_timeout
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
 SPEED = 0.012        # m/s, well inside the default map's reach in both directions
 STRETCH = 8.0        # s of simulated time per stretch
@@ -95,7 +95,7 @@ def test_killing_the_controller_stops_the_output_and_is_reported(suite, ros_clie
 
 
 def test_scpi_backend_runs_lists_on_the_emulator_and_ctrl_c_leaves_output_off(tmp_path):
-    from support.supply_emulator import SupplyEmulator
+    from support.instruments.supply_emulator import SupplyEmulator
     with SupplyEmulator(tmp_path) as emulator:
         up = NodeProcess(capsubot('up', '--backend', 'scpi', '--resource', emulator.resource),
                          tmp_path / 'up.log')

@@ -17,15 +17,15 @@ import time
 
 import pytest
 
-from support.bag_reading import read_bag
-from support.driver_session import Session
+from support.bags.reading import read_bag
+from support.ros.driver_session import Session
 from support.processes import NodeProcess, alive, describe_process, wait_for
-from support.supply_emulator import SupplyEmulator
+from support.instruments.supply_emulator import SupplyEmulator
 
 from capsubot_msgs.msg import CapsuleState, PwmCommand
 from rclpy.qos import qos_profile_sensor_data
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
 GONE_WITHIN = 5.0  # s: the acceptance criterion
 COMMAND = PwmCommand(period=0.06, duty=0.7, amplitude=12.0)

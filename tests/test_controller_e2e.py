@@ -16,7 +16,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from support.processes import NodeProcess, wait_for
-from support.ros_client import TestClient
+from support.ros.client import TestClient
 
 from capsubot_bringup.plan import sim_time_schedule_lead
 from capsubot_controller import velocity_map as vm
@@ -24,7 +24,7 @@ from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import CapsuleState, ControllerStatus, VoltageSchedule
 from geometry_msgs.msg import Twist
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
 RTF = 4.0              # simulated seconds per wall second
 OPEN_LOOP_RUN = 8.0    # s of simulated time per open-loop command

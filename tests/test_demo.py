@@ -5,7 +5,7 @@ import pytest
 
 from support.processes import NodeProcess
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
 
 def test_demo_runs_and_reports_each_stretch(tmp_path):

@@ -1,7 +1,7 @@
 """`capsubot drive` exits only after its last message reached every subscriber."""
 from __future__ import annotations
 
-from support.bag_reading import read_bag
+from support.bags.reading import read_bag
 from support.processes import NodeProcess, executable
 
 CAPSUBOT = str(executable('capsubot_bringup', 'capsubot'))

@@ -2,7 +2,7 @@
 import subprocess
 
 from support.processes import INSTALL, NodeProcess, wait_for
-from support.supply_emulator import SupplyEmulator
+from support.instruments.supply_emulator import SupplyEmulator
 
 CAPSUBOT = str(INSTALL / 'capsubot_bringup' / 'lib' / 'capsubot_bringup' / 'capsubot')
 

@@ -5,7 +5,7 @@ import time
 import pytest
 
 from support.processes import wait_for
-from support.supply_emulator import SupplyEmulator
+from support.instruments.supply_emulator import SupplyEmulator
 
 from capsubot_driver.schedule import quantise
 from capsubot_driver.scpi import (ConnectionFault, KeysightN6700, SupplySetup, VisaSettings,

@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-from support.driver_session import TIMEOUT, Session, scpi_parameters, start_driver, wait_running
+from support.ros.driver_session import TIMEOUT, Session, scpi_parameters, start_driver, wait_running
 from support.processes import wait_for
-from support.supply_emulator import SupplyEmulator
+from support.instruments.supply_emulator import SupplyEmulator
 
 from lifecycle_msgs.msg import Transition
 

@@ -7,11 +7,11 @@ import time
 
 import pytest
 
-from support.driver_session import (LEAD_NS, TIMEOUT, Session, scpi_parameters,
+from support.ros.driver_session import (LEAD_NS, TIMEOUT, Session, scpi_parameters,
                                     simulator_diagnostics, stamp_ns, start_driver, start_ns,
                                     wait_running)
 from support.processes import NodeProcess, wait_for
-from support.supply_emulator import SupplyEmulator
+from support.instruments.supply_emulator import SupplyEmulator
 
 from builtin_interfaces.msg import Time
 from capsubot_msgs.msg import PwmCommand

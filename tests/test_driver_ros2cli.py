@@ -1,15 +1,15 @@
 """driver_node and the other nodes under the real ROS 2 command-line tools: what a user
 types must not loosen a limit, kill the node with an invalid transition, or start a node
-when asking for --help. Skipped (saying why) without the tools; see support/ros2cli.py."""
+when asking for --help. Skipped (saying why) without the tools; see support/ros/ros2cli.py."""
 import signal
 import subprocess
 import time
 
 import pytest
 
-from support.driver_session import TIMEOUT, Session, start_driver
+from support.ros.driver_session import TIMEOUT, Session, start_driver
 from support.processes import INSTALL
-from support.ros2cli import ros2
+from support.ros.ros2cli import ros2
 
 pytestmark = pytest.mark.ros2cli
 

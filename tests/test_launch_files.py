@@ -10,7 +10,7 @@ in a process group of its own.
 - missing and bad arguments are refused before any node starts;
 - `ros2 launch -p` shows the nodes, and each file declares only its own arguments.
 
-The tools come from ../shared/ros2cli (installed once per venv, see support/ros2cli.py)
+The tools come from ../shared/ros2cli (installed once per venv, see support/ros/ros2cli.py)
 or a system ROS 2 Jazzy; without either these tests are skipped, saying why. (launch_pytest
 is installed too, but its plugin does not work with this project's pytest 9.)
 """
@@ -23,17 +23,18 @@ import time
 
 import pytest
 
-from support.bag_reading import read_bag
-from support.driver_session import Session
+from support.bags.reading import read_bag
+from support.ros.driver_session import Session
 from support.processes import ROOT, alive, wait_for
-from support.ros2cli import ros2, ros2_environment
-from support.supply_emulator import SupplyEmulator
+from support.ros.ros2cli import ros2, ros2_environment
+from support.instruments.supply_emulator import SupplyEmulator
 
 from capsubot_msgs.msg import CapsuleState
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
 
-pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli]
+pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli,
+              pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 LAUNCH_TEST = ROOT / 'tests' / 'launch' / 'deactivate_sticks_launch_test.py'
 ACTIVE_TIMEOUT = 90.0
 NODES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
@@ -53,7 +54,9 @@ def test_launch_activates_the_driver_once_and_deactivate_sticks(launch_file, emu
     arguments = [f'launch_file:={launch_file}']
     if launch_file == 'supply.launch.py':
         arguments.append(f'resource:={emulator.resource}')
-    result = subprocess.run(['launch_test', str(LAUNCH_TEST), *arguments], env=ros2_environment(),
+    environment = ros2_environment()
+    helpers = os.pathsep.join(filter(None, (str(ROOT / 'tests'), environment.get('PYTHONPATH'))))  # support/
+    result = subprocess.run(['launch_test', str(LAUNCH_TEST), *arguments], env={**environment, 'PYTHONPATH': helpers},
                             capture_output=True, text=True, timeout=300)
     text = result.stdout + result.stderr
     assert result.returncode == 0, text[-4000:]

@@ -58,7 +58,7 @@ def fields_equal(a, b) -> bool:
 @pytest.fixture
 def echo(tmp_path):
     types = [f'capsubot_msgs/msg/{cls.__name__}' for cls in SAMPLES]
-    process = NodeProcess([sys.executable, '-m', 'support.echo_node', *types],
+    process = NodeProcess([sys.executable, '-m', 'support.ros.echo_node', *types],
                           tmp_path / 'echo.log',
                           env={'PYTHONPATH': f"{ROOT / 'tests'}:{os.environ.get('PYTHONPATH', '')}"})
     with process:

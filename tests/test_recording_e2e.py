@@ -13,10 +13,10 @@ import pytest
 from capsubot_bag import rosbag2
 from capsubot_bag.recording import RECORDING_REPORT_KEY
 from capsubot_bringup.plan import UpOptions, suite_topics
-from support.bag_reading import read_bag, stamp_seconds
+from support.bags.reading import read_bag, stamp_seconds
 from support.processes import ROOT, NodeProcess, wait_for
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
 COUNT = 200
 RATE_HZ = 20.0
@@ -42,7 +42,7 @@ def _stamp_gaps(messages, topic, start_s, end_s):
 
 def _send(first: int, *wait_for: str) -> dict:
     sender = subprocess.run(
-        [sys.executable, str(ROOT / 'tests' / 'support' / 'cmd_vel_sequence.py'), '--count', str(COUNT),
+        [sys.executable, str(ROOT / 'tests' / 'support' / 'ros' / 'cmd_vel_sequence.py'), '--count', str(COUNT),
          '--rate', str(RATE_HZ), '--first', str(first), '--wait-for', *wait_for],
         capture_output=True, text=True, timeout=120)
     assert sender.returncode == 0, sender.stdout + sender.stderr

@@ -8,7 +8,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
-from support import ros_client as ros_support
+from support.ros import client as ros_support
 from support.processes import wait_for
 from test_sim_node_helpers import (MS, NS, SimLink, best_effort, check_sampling, frame_times, pwm, schedule_msg,
                                    stamp_ns, start_sim)

@@ -5,10 +5,10 @@ deactivate sticks, and every node exits cleanly at shutdown.
     launch_test tests/launch/deactivate_sticks_launch_test.py launch_file:=supply.launch.py \
         resource:=TCPIP::127.0.0.1::5025::SOCKET
 
-Run by tests/test_launch_files.py (with the supply emulator for supply.launch.py).
+Run by tests/test_launch_files.py (with the supply emulator for supply.launch.py), with tests/ on
+PYTHONPATH for the test helpers (support/).
 """
 import pathlib
-import sys
 import time
 import unittest
 
@@ -21,11 +21,10 @@ from launch.substitutions import LaunchConfiguration
 from geometry_msgs.msg import Twist
 from lifecycle_msgs.msg import Transition
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-from support.driver_session import Session  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data
 
-from capsubot_msgs.msg import CapsuleState  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from capsubot_msgs.msg import CapsuleState
+from support.ros.driver_session import Session  # tests/ on PYTHONPATH: test_launch_files.py
 
 LAUNCH_DIR = pathlib.Path(__file__).resolve().parents[2] / 'install' / 'capsubot_bringup' / \
     'share' / 'capsubot_bringup' / 'launch'

@@ -1,16 +1,13 @@
 """Choosing (T, tau) for a commanded velocity on the hand-made map (see controller_maps.py)."""
 import math
-import pathlib
 import random
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from controller_maps import small_map  # noqa: E402
+from controller_maps import small_map
 
-from capsubot_controller.choice import VelocityChooser  # noqa: E402
+from capsubot_controller.choice import VelocityChooser
 
 
 @pytest.fixture

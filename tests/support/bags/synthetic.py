@@ -1,4 +1,6 @@
-"""Fixtures of capsubot_bag's unit tests: an independent CDR serializer (rosbags) and synthetic bags."""
+"""Synthetic bags of sweeps with a known V(tau), written with the product's BagWriter and serialized
+by an independent CDR serializer (rosbags), for the unit tests of capsubot_bag and
+capsubot_calibration; their conftest.py imports the fixtures `typestore` and `synthetic_sweep`."""
 from __future__ import annotations
 
 import math

@@ -8,17 +8,15 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from support.processes import NodeProcess, wait_for
-from support import ros_client
-from support.supply_emulator import SupplyEmulator
+from support.ros import client as ros_client
+from support.instruments.supply_emulator import SupplyEmulator
 
-from builtin_interfaces.msg import Time
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rosgraph_msgs.msg import Clock
 
 from capsubot_common import names
 

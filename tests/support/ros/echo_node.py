@@ -1,6 +1,6 @@
 """A node that republishes what it receives, for round-trip tests.
 
-Usage: python -m support.echo_node pkg/msg/Type [pkg/msg/Type ...]
+Usage: python -m support.ros.echo_node pkg/msg/Type [pkg/msg/Type ...]
 For every type it subscribes to /echo/in/<Type> and republishes each message
 unchanged on /echo/out/<Type> (reliable, depth 50). Prints "ready" once set up.
 """

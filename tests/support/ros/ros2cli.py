@@ -13,7 +13,6 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import os
-import pathlib
 import shutil
 import subprocess
 
@@ -65,10 +64,8 @@ def install_in_background() -> subprocess.Popen | None:
     """
     if not ((SHARED / 'install.sh').exists() and VENV.exists()) or installed():
         return None
-    code = (f'import sys; sys.path.insert(0, {str(ROOT / "tests")!r}); '
-            'from support.ros2cli import _install; _install()')
-    return subprocess.Popen([str(VENV / 'bin' / 'python'), '-c', code], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    return subprocess.Popen([str(VENV / 'bin' / 'python'), '-m', 'support.ros.ros2cli'], cwd=ROOT / 'tests',
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
 def ros2_environment() -> dict[str, str]:
@@ -96,3 +93,7 @@ def ros2(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedPro
     """Run `ros2 ARGS...` to completion in the tools' environment."""
     return subprocess.run(['ros2', *args], env=ros2_environment(), capture_output=True, text=True,
                           timeout=timeout, **kwargs)
+
+
+if __name__ == '__main__':  # the background install of install_in_background()
+    _install()

@@ -1,0 +1,2 @@
+"""Fixtures of capsubot_bag's unit tests: synthetic bags (tests/support/bags/synthetic.py)."""
+from support.bags.synthetic import synthetic_sweep, typestore  # noqa: F401 (fixtures)

@@ -1,0 +1,1 @@
+"""Stand-ins for lab instruments: an emulated SCPI programmable supply on 127.0.0.1."""
