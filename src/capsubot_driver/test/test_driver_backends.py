@@ -4,7 +4,8 @@ import time
 
 import pytest
 
-from capsubot_driver.backends import WATCHDOG_QUIET_MARGIN_S, ScpiBackend, SimBackend
+from capsubot_driver.backends import ScpiBackend, SimBackend
+from capsubot_driver.backends.scpi import WATCHDOG_QUIET_MARGIN_S
 from capsubot_driver.core import DriverCore, Limits
 from capsubot_driver.scpi.profiles import InstrumentError, Readback, SupplySetup
 from capsubot_driver.scpi.transport import ConnectionFault
@@ -163,7 +164,7 @@ def test_on_a_shared_instrument_a_finite_list_is_re_armed_on_its_boundaries_whil
 
 
 def test_shared_list_counts_bound_the_time_a_dead_drivers_list_runs():
-    from capsubot_driver.backends import rearm_boundary_ns, shared_list_count
+    from capsubot_driver.backends.scpi import rearm_boundary_ns, shared_list_count
     from capsubot_driver.schedule import quantise
     assert shared_list_count(quantise(0.1, 0.3, 5.0), 1.0) == 10
     assert shared_list_count(quantise(0.06, 0.5, 5.0), 1.0) == 16  # 0.96 s <= 1 s

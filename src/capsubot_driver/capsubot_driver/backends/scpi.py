@@ -1,40 +1,19 @@
-"""Output backends: who executes the schedules the driver emits (no rclpy).
-
-- `SimBackend`: the schedule message itself is the output; the simulator
-  node executes /capsubot/schedule. What the simulator reports back (its
-  diagnostics: a schedule rejected, late) is fed in with `observe_simulator`,
-  so a schedule the simulator refused is never reported as running.
-- `ScpiBackend`: a programmable supply over SCPI runs each schedule as a
-  list (see scpi/profiles.py); the schedule is still published for
-  recording. The first connection is made by `start()` in the caller's
-  thread, so a supply that cannot be reached or does not fit the limits
-  fails the driver's configure; afterwards all instrument I/O happens on a
-  worker thread of its own, so the ROS executor never blocks on it.
-
-The node calls `apply(event)` (non-blocking), polls `status()` and calls
-`close(timeout)` on the way out, which turns the output off.
-
-Faults are counted in `status().fault_count`, with `fault_kind` saying what
-happened: 'link' (connection lost), 'instrument' (the executor refused a
-command: SCPI error queue, simulator rejection), 'protection' (the output
-went off, or on, without the driver asking). The node decides what a fault
-means for the lifecycle (core safety model: see driver_node.py).
-"""
+"""ScpiBackend: a programmable supply over SCPI runs each schedule as a list, driven from a worker
+thread of its own (no rclpy); see the package docstring for the faults it counts."""
 from __future__ import annotations
 
 import math
-import re
 import threading
 import time
 import traceback
-from abc import ABC, abstractmethod
-from dataclasses import dataclass, field, replace
-from typing import Callable, Mapping
+from dataclasses import replace
+from typing import Callable
 
-from .core import ScheduleEvent
-from .schedule import PwmSchedule
-from .scpi.profiles import InstrumentError, SupplyProfile, SupplySetup
-from .scpi.transport import ConnectionFault
+from ..core import ScheduleEvent
+from ..schedule import PwmSchedule
+from ..scpi.profiles import InstrumentError, SupplyProfile, SupplySetup
+from ..scpi.transport import ConnectionFault
+from .base import BackendStatus, OutputBackend
 
 # No read-back is started closer than this to a timed list change or trigger
 # (a real N6700 MEAS takes ~20 ms with its default sense settings).
@@ -60,127 +39,6 @@ def rearm_boundary_ns(start_ns: int, pwm: PwmSchedule, count: int) -> int:
     """The period boundary at which a finite list triggered at `start_ns` is triggered again
     (half-way: the other half is the slack for a driver that is late)."""
     return start_ns + max(1, count // 2) * pwm.period_ns
-
-
-@dataclass(frozen=True)
-class BackendStatus:
-    """What the backend knows about the output; NaN where unknown."""
-
-    backend: str
-    resource: str
-    identity: str = ''
-    connected: bool = False
-    output_enabled: bool = False
-    running: bool = False
-    applied_sequence: int = 0
-    measured_voltage: float = math.nan
-    measured_current: float = math.nan
-    current_limited: bool = False
-    fault: str = ''
-    fault_count: int = 0
-    last_fault: str = ''
-    fault_kind: str = ''
-    consecutive_errors: int = 0
-    instrument_errors: tuple[str, ...] = field(default_factory=tuple)
-    trigger_lateness: float = math.nan
-    late_schedules: int = 0
-    reconnect_attempts: int = 0
-    output_known: bool = True
-    output_note: str = ''
-
-
-class OutputBackend(ABC):
-    """Common interface of the backends."""
-
-    name = ''
-
-    @abstractmethod
-    def start(self) -> None:
-        """Begin (connect, start worker threads); raises when the output cannot be reached."""
-
-    @abstractmethod
-    def check(self, pwm: PwmSchedule) -> str:
-        """Why this backend cannot output `pwm`, '' if it can (checked before accepting)."""
-
-    @abstractmethod
-    def apply(self, event: ScheduleEvent) -> None:
-        """Execute `event` from its start time on; returns at once."""
-
-    def set_limits(self, max_voltage: float, max_current: float) -> None:
-        """New (tighter) limits to program into the output device, if it has any."""
-
-    @abstractmethod
-    def status(self) -> BackendStatus:
-        """A snapshot of the output state."""
-
-    @abstractmethod
-    def close(self, timeout: float) -> bool:
-        """Turn the output off and release the instrument; True when the off state is confirmed."""
-
-
-_SIM_REJECTION = re.compile(r'^schedule (\d+) rejected: (.*)$', re.S)
-_SIM_LATE = re.compile(r'^schedule (\d+) late: (.*)$', re.S)
-
-
-class SimBackend(OutputBackend):
-    """The simulator executes /capsubot/schedule; it reports back through its diagnostics."""
-
-    name = 'sim'
-
-    def __init__(self, topic: str = '/capsubot/schedule'):
-        self._status = BackendStatus(backend=self.name, resource=topic,
-                                     identity='capsubot simulator (executes the schedule topic)',
-                                     connected=True)
-        self._lock = threading.Lock()
-        self._reported = {'rejected': 0, 'late': 0}  # highest sequence reported per kind
-
-    def start(self) -> None:
-        return None
-
-    def check(self, pwm: PwmSchedule) -> str:
-        return ''
-
-    def apply(self, event: ScheduleEvent) -> None:
-        with self._lock:
-            self._status = replace(self._status, output_enabled=event.output_on,
-                                   running=event.output_on, applied_sequence=event.sequence)
-
-    def observe_simulator(self, values: Mapping[str, str]) -> None:
-        """The simulator's diagnostic values: a rejection of the applied schedule is a fault
-        (output off, fault_kind 'instrument'); an accepted one clears the error count."""
-        with self._lock:
-            status = self._status
-            applied = status.applied_sequence
-            rejection = _SIM_REJECTION.match(values.get('last_rejection', ''))
-            if rejection and int(rejection.group(1)) == applied > self._reported['rejected']:
-                self._reported['rejected'] = applied
-                reason = f'simulator rejected schedule {applied}: {rejection.group(2)}'
-                self._status = replace(
-                    status, output_enabled=False, running=False, fault=reason, last_fault=reason,
-                    fault_kind='instrument', fault_count=status.fault_count + 1,
-                    consecutive_errors=status.consecutive_errors + 1,
-                    instrument_errors=(status.instrument_errors + (reason,))[-10:])
-                return
-            late = _SIM_LATE.match(values.get('last_late', ''))
-            # An off schedule takes effect at once anyway: only a late start of an output counts.
-            if late and status.output_enabled and int(late.group(1)) == applied > self._reported['late']:
-                self._reported['late'] = applied
-                self._status = replace(status, late_schedules=status.late_schedules + 1)
-                status = self._status
-            pending = {int(item.split('@')[0]) for item in values.get('pending', '').split()
-                       if item.split('@')[0].isdigit()}
-            active = values.get('active_sequence', '')
-            if applied and (applied in pending or active == str(applied)):
-                self._status = replace(status, fault='', consecutive_errors=0)
-
-    def status(self) -> BackendStatus:
-        with self._lock:
-            return self._status
-
-    def close(self, timeout: float) -> bool:
-        with self._lock:
-            self._status = replace(self._status, output_enabled=False, running=False)
-        return True
 
 
 class ScpiBackend(OutputBackend):
