@@ -68,7 +68,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from capsubot_sim.model import CapsuleState, ModelParams, load_model_file
 from capsubot_sim.model.params import DESCRIPTIONS
-from capsubot_sim.simulator import (NS_PER_S, AdvanceResult, Pacer, ScheduleRequest, Simulator,
+from capsubot_sim.pacer import Pacer
+from capsubot_sim.simulator import (NS_PER_S, AdvanceResult, ScheduleRequest, Simulator,
                                     SupplySettings, TrackingSettings, seconds_to_ns)
 
 NODE_NAME = 'sim_node'

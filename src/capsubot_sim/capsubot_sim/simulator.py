@@ -10,33 +10,25 @@ carries over from one advance to the next).
 It samples the capsule state (1 kHz by default) and the camera's marker
 tracking (240 Hz by default) on fixed grids of simulated time.
 
-`Pacer` decides how far simulated time may run at a given wall-clock time:
-real time, a real-time factor, or as fast as possible, with pause, an end
-time and chunking (so a node can serve callbacks between chunks).
-
 Time is an integer count of nanoseconds throughout (the ROS clock's unit),
-so schedule boundaries and sample grids are exact.
+so schedule boundaries and sample grids are exact (capsubot_sim.sampling).
+`capsubot_sim.pacer.Pacer` decides how far simulated time may run at a given
+wall-clock time.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-from fractions import Fraction
 from typing import Sequence
 
 import numpy as np
 
 from capsubot_sim.model import CapsuleState, ModelParams, propagate_voltages
 from capsubot_sim.model.dynamics import voltage_forces
+from capsubot_sim.sampling import NS_PER_S, AdvanceResult, SampleGrid, StateSamples, TrackingSamples, seconds_to_ns
 
-NS_PER_S = 1_000_000_000
 # A schedule's step must equal the supply's step to within this (ns).
 STEP_TOLERANCE_NS = 1
-
-
-def seconds_to_ns(seconds: float) -> int:
-    """Seconds to integer nanoseconds, rounded to nearest."""
-    return int(round(seconds * NS_PER_S))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,86 +143,6 @@ class _Schedule:
     def voltage_at(self, t_ns: int) -> float:
         index = ((t_ns - self.start_ns) // self.step_ns) % len(self.voltages)
         return float(self.voltages[index])
-
-
-@dataclasses.dataclass(frozen=True)
-class StateSamples:
-    """Capsule state on the state grid (SI; time_ns in ns, int64).
-
-    voltage and force are right-continuous (at a step edge, the step that
-    starts there), as the schedule defines them; friction and stuck come
-    from the model, which at an instant where the force switches reports
-    them with the force just before it.
-    """
-
-    time_ns: np.ndarray
-    x: np.ndarray
-    x_dot: np.ndarray
-    xi: np.ndarray
-    xi_dot: np.ndarray
-    force: np.ndarray
-    friction: np.ndarray
-    voltage: np.ndarray
-    stuck: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.time_ns)
-
-
-@dataclasses.dataclass(frozen=True)
-class TrackingSamples:
-    """Absolute marker positions on the camera grid (m; time_ns in ns)."""
-
-    time_ns: np.ndarray
-    housing: np.ndarray
-    core: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.time_ns)
-
-
-@dataclasses.dataclass(frozen=True)
-class AdvanceResult:
-    """Samples due in an advance, and the schedules that started in it."""
-
-    states: StateSamples
-    tracking: TrackingSamples
-    activated: tuple[int, ...] = ()
-
-
-class SampleGrid:
-    """Instants k / rate (k integer) of the absolute clock, exact in ns.
-
-    The rate is taken as a fraction (denominator up to 10**6), so 240 Hz
-    gives instants floor(k * 10**9 / 240) ns with no accumulated drift.
-    """
-
-    def __init__(self, rate: float, start_ns: int):
-        if not (math.isfinite(rate) and 0.0 < rate <= 1e6):
-            raise ValueError(f'sample rate must be in (0, 1e6] Hz, got {rate!r}')
-        fraction = Fraction(rate).limit_denominator(10**6)
-        self.rate = float(fraction)
-        self._numerator = fraction.numerator
-        self._ns_per_count = NS_PER_S * fraction.denominator  # time(k) = k * this // numerator
-        self.next_index = self.index_at_or_after(start_ns)
-
-    def time_of(self, index: int) -> int:
-        return index * self._ns_per_count // self._numerator
-
-    def index_at_or_after(self, t_ns: int) -> int:
-        return -((-t_ns * self._numerator) // self._ns_per_count)
-
-    @property
-    def next_time(self) -> int:
-        return self.time_of(self.next_index)
-
-    def take_until(self, t_ns: int) -> np.ndarray:
-        """Instants from the next one up to and including t_ns (int64 array); moves on."""
-        end = -((-(t_ns + 1) * self._numerator) // self._ns_per_count)  # first index past t_ns
-        a, q = self._ns_per_count, self._numerator
-        times = np.array([k * a // q for k in range(self.next_index, end)], dtype=np.int64)
-        self.next_index = max(end, self.next_index)
-        return times
 
 
 class Simulator:
@@ -551,131 +463,6 @@ class Simulator:
         states = StateSamples(empty_i, empty_f, empty_f, empty_f, empty_f, empty_f,
                               empty_f, empty_f, np.zeros(0, dtype=bool))
         return AdvanceResult(states, TrackingSamples(empty_i, empty_f, empty_f), activated)
-
-
-class Pacer:
-    """How far simulated time may run at a wall-clock instant.
-
-    real_time: simulated time is the wall clock (ns since the epoch) and
-        runs on its own; pause is not available. The simulation may compute
-        the next sample up to lead_ns before its instant, so that a node
-        can publish it at the instant rather than after computing it.
-    Otherwise simulated time starts where the simulator is and runs at
-    real_time_factor times the wall clock, or as fast as possible for 0.
-    Every advance ends on the grid of chunk_ns (whole multiples of it), so
-    as-fast-as-possible runs split the integration at the same instants
-    every time (bit-identical results), and a node can serve callbacks
-    between chunks. end_ns (None = never) pauses the run there.
-    max_lag_s: when the simulation falls behind the requested factor by
-    more than this much wall time it stops trying to catch up.
-    follow: simulated time is another simulator's clock (follow_to() with
-        each /clock received): it advances up to the latest one, never
-        further, in chunks; the clock owner alone has a real-time factor,
-        pause and end.
-    """
-
-    def __init__(self, *, real_time: bool, real_time_factor: float = 1.0,
-                 chunk_ns: int = 5_000_000, end_ns: int | None = None,
-                 paused: bool = False, max_lag_s: float = 0.1, lead_ns: int = 500_000,
-                 follow: bool = False):
-        if chunk_ns < 1:
-            raise ValueError(f'chunk must be >= 1 ns, got {chunk_ns}')
-        if real_time and paused:
-            raise ValueError('pause needs simulated time (publish_clock true)')
-        if follow and (real_time or paused or end_ns is not None):
-            raise ValueError('a follower of another clock has no real time, pause or end of its own')
-        self.follow = follow
-        self.followed_ns: int | None = None  # the latest clock received (follow)
-        self.real_time = real_time
-        self.chunk_ns = int(chunk_ns)
-        self.end_ns = end_ns
-        self.max_lag_ns = seconds_to_ns(max_lag_s)
-        self.lead_ns = int(lead_ns)
-        self.paused = paused
-        self._factor = 1.0
-        self._anchor: tuple[int, int] | None = None  # (wall ns, sim ns) where the factor applies from
-        self.set_real_time_factor(real_time_factor)
-
-    @property
-    def real_time_factor(self) -> float:
-        return self._factor
-
-    def set_real_time_factor(self, factor: float) -> None:
-        """1.0 = real time, 0 = as fast as possible; applies from the next advance."""
-        if not (math.isfinite(factor) and 0.0 <= factor <= 1000.0):
-            raise ValueError(f'real_time_factor must be in [0, 1000], got {factor!r}')
-        self._factor = float(factor)
-        self._anchor = None
-
-    def follow_to(self, clock_ns: int) -> None:
-        """The clock owner's time (ns) just received; time never goes back."""
-        self.followed_ns = clock_ns if self.followed_ns is None else max(self.followed_ns, clock_ns)
-
-    def pause(self) -> None:
-        if self.follow:
-            raise ValueError("a follower's time is the clock owner's: pause the owner")
-        if self.real_time:
-            raise ValueError('pause needs simulated time (publish_clock true)')
-        self.paused = True
-
-    def resume(self) -> None:
-        self.paused = False
-        self._anchor = None
-
-    def _next_chunk_end(self, sim_ns: int) -> int:
-        return (sim_ns // self.chunk_ns + 1) * self.chunk_ns
-
-    def target(self, wall_ns: int, sim_ns: int, due_ns: int | None = None) -> int:
-        """Simulated time (ns) to advance to now; sim_ns means wait.
-
-        wall_ns: the system clock (ns since the epoch) in real-time mode, any
-        monotonic clock otherwise. due_ns: the next sample instant; in real
-        time, within lead_ns before it the target is that instant.
-        """
-        if self.real_time:
-            if due_ns is not None and due_ns - self.lead_ns <= wall_ns < due_ns:
-                return max(sim_ns, due_ns)
-            return max(sim_ns, min(wall_ns, self._next_chunk_end(sim_ns)))
-        if self.follow:
-            if self.followed_ns is None:
-                return sim_ns
-            return max(sim_ns, min(self.followed_ns, self._next_chunk_end(sim_ns)))
-        if self.paused or (self.end_ns is not None and sim_ns >= self.end_ns):
-            return sim_ns
-        limit = self._next_chunk_end(sim_ns)
-        if self.end_ns is not None:
-            limit = min(limit, self.end_ns)
-        if self._factor == 0.0:
-            return limit
-        if self._anchor is None:
-            self._anchor = (wall_ns, sim_ns)
-        wall0, sim0 = self._anchor
-        wanted = sim0 + int((wall_ns - wall0) * self._factor)
-        if wanted - sim_ns > self.max_lag_ns * self._factor:  # cannot keep up: stop catching up
-            self._anchor = (wall_ns - self.max_lag_ns, sim_ns)
-            wanted = sim_ns + int(self.max_lag_ns * self._factor)
-        return max(sim_ns, min(wanted, limit))
-
-    def at_end(self, sim_ns: int) -> bool:
-        """True once the run reached end_ns."""
-        return self.end_ns is not None and sim_ns >= self.end_ns
-
-    def wait_s(self, wall_ns: int, sim_ns: int, due_ns: int) -> float:
-        """Wall seconds until simulated time reaches due_ns (a sample instant); 0 = go now.
-
-        Returns 0.1 while paused or at the end (nothing to do but serve callbacks).
-        """
-        if self.real_time:
-            return max(0.0, (due_ns - self.lead_ns - wall_ns) / NS_PER_S)
-        if self.follow:  # the next /clock wakes the node's loop (it is posted to its inbox)
-            return 0.0 if self.followed_ns is not None and self.followed_ns > sim_ns else 0.1
-        if self.paused or self.at_end(sim_ns):
-            return 0.1
-        if self._factor == 0.0 or self._anchor is None:
-            return 0.0
-        wall0, sim0 = self._anchor
-        due_wall = wall0 + (due_ns - sim0) / self._factor
-        return max(0.0, (due_wall - wall_ns) / NS_PER_S)
 
 
 def _require(condition: bool, message: str) -> None:

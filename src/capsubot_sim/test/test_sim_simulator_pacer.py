@@ -1,7 +1,7 @@
 """Pacer (no ROS): how far simulated time runs per wall-clock instant."""
 import pytest
 
-from capsubot_sim.simulator import Pacer
+from capsubot_sim.pacer import Pacer
 
 MS = 1_000_000
 

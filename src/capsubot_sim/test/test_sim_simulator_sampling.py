@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from capsubot_sim.model import CapsuleState, ModelParams, steady_state, steady_state_piecewise
-from capsubot_sim.simulator import SampleGrid, ScheduleRequest, Simulator, TrackingSettings
+from capsubot_sim.sampling import SampleGrid
+from capsubot_sim.simulator import ScheduleRequest, Simulator, TrackingSettings
 
 MS = 1_000_000
 PWM_60 = [12.0] * 42 + [0.0] * 18
