@@ -1,177 +1,18 @@
-"""What the recorder does apart from ROS: choosing topics, QoS towards publishers, a writer thread (no rclpy).
-
-The recorder node takes serialized messages with their MessageInfo from its
-subscriptions every poll and hands them to `Intake.receive` (counting, time stamps,
-a deque append: taking is never held up by compression or disk writes); a thread takes
-them from the queue and writes the bag (`QueuedBagWriter`). Every topic has counters:
-received, written (in the bag) and dropped, by reason (DROP_REASONS): messages the
-publisher sent that never arrived (from gaps in the publication sequence numbers), a
-full queue, no /clock in simulated time, a topic that cannot be written, a failed write.
-"""
+"""What the recorder does with the messages it takes (no rclpy): the Intake counts, time-stamps and
+queues them, a QueuedBagWriter thread writes them to the bag; every topic has counters of messages
+received, written and dropped by reason (DROP_REASONS), and the bag keeps the report of them."""
 from __future__ import annotations
 
 import collections
 import dataclasses
 import json
-import re
 import struct
 import threading
 import time
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable, Mapping
 
-from capsubot_common import names
-
-from . import rosbag2
-
-SUBSCRIPTION_DEPTH = 10_000
-"""History depth of the recorder's subscriptions: what DDS holds for it while its Python thread
-does not run (10 s of the 1 kHz state; DDS allocates memory only for messages that wait).
-Measured: under CPU overload a recorder's thread went 2-4 s without taking, which a depth of
-1000 turned into lost messages (bench/bench_recorder.py, README)."""
-PLAYBACK_DEFAULT_DEPTH = 10
-"""Depth of a replay publisher when the recording does not know the publishers' depth."""
-DEFAULT_FLUSH_INTERVAL = 0.1
-"""Seconds between puts on disk (chunk closed, written, fsynced) when chunks do not fill."""
-CLOCK_TOPIC = names.CLOCK
-RELIABILITIES = ('reliable', 'best_effort')
-DURABILITIES = ('volatile', 'transient_local')
-
-
-@dataclasses.dataclass(frozen=True)
-class DeclaredTopic:
-    """A topic to subscribe to before it has a publisher: name, type, and the reliability and
-    durability its publishers offer."""
-
-    name: str
-    type: str
-    reliability: str
-    durability: str
-
-    def offered_qos(self) -> dict:
-        """The publishers' QoS as rosbag2 stores a remote endpoint's (history and depth unknown)."""
-        return rosbag2.qos_profile(history='unknown', depth=0, reliability=self.reliability,
-                                   durability=self.durability)
-
-    def text(self) -> str:
-        """The `declared_topics` item: 'NAME TYPE RELIABILITY DURABILITY'."""
-        return f'{self.name} {self.type} {self.reliability} {self.durability}'
-
-
-CLOCK_DECLARATION = DeclaredTopic(CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
-
-
-def parse_declared_topics(items: Iterable[str], namespace: str = names.ROOT) -> list[DeclaredTopic]:
-    """DeclaredTopics from 'NAME TYPE RELIABILITY DURABILITY' items (a relative NAME is in
-    `namespace`, the recorder's); ValueError naming the bad one."""
-    declared: list[DeclaredTopic] = []
-    for item in items:
-        fields = item.split()
-        if not fields:
-            continue
-        if len(fields) != 4:
-            raise ValueError(f"declared_topics item {item!r} must be 'NAME TYPE RELIABILITY "
-                             f"DURABILITY', e.g. '/cmd_vel geometry_msgs/msg/Twist reliable volatile'")
-        name, type_name, reliability, durability = fields
-        if reliability not in RELIABILITIES:
-            raise ValueError(f'declared_topics item {item!r}: reliability must be one of {RELIABILITIES}')
-        if durability not in DURABILITIES:
-            raise ValueError(f'declared_topics item {item!r}: durability must be one of {DURABILITIES}')
-        declared.append(DeclaredTopic(normalize_topic(name, namespace), type_name, reliability, durability))
-    names = [d.name for d in declared]
-    duplicates = sorted({n for n in names if names.count(n) > 1})
-    if duplicates:
-        raise ValueError(f'declared_topics names {duplicates} more than once')
-    return declared
-
-
-def incompatibility(offered: Mapping, requested: Mapping) -> str:
-    """'' if a publisher offering `offered` serves a subscription with `requested` QoS, else the
-    offered policies that it cannot serve (e.g. 'best_effort')."""
-    problems = []
-    if requested.get('reliability') == 'reliable' and offered.get('reliability') == 'best_effort':
-        problems.append('best_effort')
-    if requested.get('durability') == 'transient_local' and offered.get('durability') == 'volatile':
-        problems.append('volatile')
-    return ' and '.join(problems)
-
-
-def normalize_topic(name: str, namespace: str = names.ROOT) -> str:
-    """Absolute topic name: a relative one resolved in `namespace` ('/x' for 'x' in the root,
-    '/a/x' in /a), as ROS resolves a node's relative names."""
-    name = name.strip()
-    if not name:
-        raise ValueError('topic name is empty')
-    return names.qualify(name, namespace)
-
-
-def is_hidden(name: str) -> bool:
-    """True for names with a token starting with '_' (ROS hidden topics, e.g. service events)."""
-    return any(token.startswith('_') for token in name.split('/') if token)
-
-
-def _compile(pattern: str, field: str) -> re.Pattern | None:
-    if not pattern:
-        return None
-    try:
-        return re.compile(pattern)
-    except re.error as error:
-        raise ValueError(f'{field} {pattern!r} is not a valid regular expression: {error}') from None
-
-
-class TopicSelection:
-    """Which topics to record: all (no topics and no regex) or the named ones plus the regex
-    matches, minus the exclude matches (re.search, as `ros2 bag record --regex/--exclude-regex`);
-    `always` topics (e.g. /clock for simulated time) are recorded whatever the filters say.
-    Hidden topics are left out unless named."""
-
-    def __init__(self, topics: Sequence[str] = (), regex: str = '', exclude: str = '',
-                 always: Iterable[str] = (), namespace: str = names.ROOT):
-        self.topics = frozenset(normalize_topic(t, namespace) for t in topics)
-        self.regex = _compile(regex, 'regex')
-        self.exclude = _compile(exclude, 'exclude')
-        self.always = frozenset(normalize_topic(t) for t in always)
-
-    @property
-    def records_all(self) -> bool:
-        return not self.topics and self.regex is None
-
-    def matches(self, name: str) -> bool:
-        if name in self.always:
-            return True
-        if name in self.topics:
-            return not (self.exclude and self.exclude.search(name))
-        if is_hidden(name):
-            return False
-        if self.exclude and self.exclude.search(name):
-            return False
-        if self.records_all:
-            return True
-        return bool(self.regex and self.regex.search(name))
-
-
-def subscription_qos(offered: Sequence[Mapping]) -> dict:
-    """QoS that every offered profile serves: best effort if any publisher is best effort,
-    transient local only if all are (so late-joining gets latched messages), keep last."""
-    reliability = ('best_effort' if any(p.get('reliability') == 'best_effort' for p in offered)
-                   else 'reliable')
-    durability = ('transient_local' if offered and all(p.get('durability') == 'transient_local'
-                                                       for p in offered) else 'volatile')
-    return rosbag2.qos_profile(depth=SUBSCRIPTION_DEPTH, reliability=reliability,
-                               durability=durability)
-
-
-def playback_qos(offered: Sequence[Mapping]) -> dict:
-    """QoS to replay a topic with: best effort only if all recorded publishers were,
-    transient local if all were, the largest recorded depth (10 when unknown)."""
-    reliability = ('best_effort' if offered and all(p.get('reliability') == 'best_effort'
-                                                    for p in offered) else 'reliable')
-    durability = ('transient_local' if offered and all(p.get('durability') == 'transient_local'
-                                                       for p in offered) else 'volatile')
-    depths = [int(p.get('depth', 0)) for p in offered
-              if p.get('history') in ('keep_last', 'keep_all') and int(p.get('depth', 0)) > 0]
-    return rosbag2.qos_profile(depth=max(depths, default=PLAYBACK_DEFAULT_DEPTH),
-                               reliability=reliability, durability=durability)
-
+from .. import rosbag2
+from .topics import CLOCK_TOPIC
 
 DROP_REASONS = {
     'missed_in_dds': 'published while the recorder was subscribed but never delivered to it '
@@ -374,6 +215,13 @@ class Intake:
         return len(self._held)
 
 
+DEFAULT_FLUSH_INTERVAL = 0.1
+"""Seconds between puts on disk (chunk closed, written, fsynced) when chunks do not fill."""
+RECORDING_REPORT_KEY = 'capsubot_recording_report'
+"""custom_data key of the recorder's report: JSON with per-topic received, written, dropped
+(and reasons), totals, the log-time clock and, in simulated time, the first /clock."""
+
+
 def _reception_time(item) -> int:
     return item[2]['received_timestamp']
 
@@ -540,8 +388,3 @@ class QueuedBagWriter:
                 return
             if counters is not None:
                 counters.write_failed += 1
-
-
-RECORDING_REPORT_KEY = 'capsubot_recording_report'
-"""custom_data key of the recorder's report: JSON with per-topic received, written, dropped
-(and reasons), totals, the log-time clock and, in simulated time, the first /clock."""
