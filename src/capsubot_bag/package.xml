@@ -12,6 +12,7 @@
   <exec_depend>capsubot_msgs</exec_depend>
   <exec_depend>capsubot_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -22,6 +23,8 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2-support</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
+  <!-- LZ4-compressed chunks of MCAP files from other recorders (rosbag2/scanner.py) -->
+  <exec_depend>python3-lz4</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags</test_depend>

@@ -1,6 +1,4 @@
 """Build script of capsubot_driver (ament_python)."""
-from glob import glob
-
 from setuptools import find_packages, setup
 
 PACKAGE = 'capsubot_driver'
@@ -12,8 +10,6 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,13 +1,14 @@
 """Analysis as in sect. 7: x_t/t per stretch, the eq. (15) fit and its intervals, the symmetry check."""
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 
 import numpy as np
 import pytest
 
-from capsubot_bag import rosbag2
+from capsubot_bag import cli, rosbag2
 from capsubot_bag.analysis.health import find_stamp_gaps, health_text, recorder_drops, recording_health
 from capsubot_bag.analysis.loading import Command, Recording
 from capsubot_bag.analysis.report import analyze_bag, summary_text
@@ -124,16 +125,23 @@ def test_sweeps_are_found_over_duty_and_over_period():
     assert sweeps[('period', 0.3)].x.tolist() == [0.05, 0.07, 0.09]
 
 
+def capsubot(argv) -> int:
+    """`capsubot ARGV` with the package's own subcommands (capsubot_bag.cli)."""
+    parser = argparse.ArgumentParser(prog='capsubot')
+    cli.add_subcommands(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
 def test_analyze_namespace_reads_that_robots_topics(tmp_path, synthetic_sweep, capsys):
     import json
 
-    from capsubot_bringup.cli import main
     sweep = synthetic_sweep(dwell=1.0)
     sweep.write(tmp_path / 'sweep', namespace='/a')
-    assert main(['analyze', str(tmp_path / 'sweep'), '--out', str(tmp_path / 'out'),
+    assert capsubot(['analyze', str(tmp_path / 'sweep'), '--out', str(tmp_path / 'out'),
                  '--no-plots', '--no-model', '--json']) == 1, 'no /capsubot/tracking in the bag'
     assert 'capsubot/tracking' in capsys.readouterr().err
-    assert main(['analyze', str(tmp_path / 'sweep'), '--namespace', '/a', '--out', str(tmp_path / 'out'),
+    assert capsubot(['analyze', str(tmp_path / 'sweep'), '--namespace', '/a', '--out', str(tmp_path / 'out'),
                  '--no-plots', '--no-model', '--json']) == 0
     report = json.loads(capsys.readouterr().out)
     assert report['tracking_topic'] == '/a/capsubot/tracking'
