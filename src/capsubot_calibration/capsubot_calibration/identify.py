@@ -328,7 +328,7 @@ def _covariance(jac: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, dict
     """
     p = len(names)
     column = np.linalg.norm(jac, axis=0)
-    problems = {names[i]: 'the data do not depend on it' for i in np.flatnonzero(~(column > 0.0))}
+    problems = {names[int(i)]: 'the data do not depend on it' for i in np.flatnonzero(~(column > 0.0))}
     seen = np.flatnonzero(column > 0.0)
     covariance = np.full((p, p), np.nan)
     for i in range(p):

@@ -80,9 +80,12 @@ class MeasuredPoints:
     @staticmethod
     def concatenate(parts: Iterable['MeasuredPoints']) -> 'MeasuredPoints':
         parts = list(parts)
-        return MeasuredPoints(*(np.concatenate([getattr(p, name) for p in parts]) if parts else np.zeros(0)
-                                for name in ('period', 'duty', 'amplitude', 'velocity', 'uncertainty')),
-                              origin=tuple(o for p in parts for o in p.origin))
+
+        def joined(name: str) -> np.ndarray:
+            return np.concatenate([getattr(p, name) for p in parts]) if parts else np.zeros(0)
+
+        return MeasuredPoints(joined('period'), joined('duty'), joined('amplitude'), joined('velocity'),
+                              joined('uncertainty'), origin=tuple(o for p in parts for o in p.origin))
 
 
 def read_points_csv(path: os.PathLike | str) -> MeasuredPoints:
@@ -124,7 +127,9 @@ def read_points_csv(path: os.PathLike | str) -> MeasuredPoints:
         raise PointsFileError(f'{path}: no points (only a header)')
     table = np.array([values for values, _ in rows], dtype=np.float64)
     try:
-        return MeasuredPoints(*table.T, origin=tuple(origin for _, origin in rows))
+        period, duty, amplitude, velocity, uncertainty = table.T
+        return MeasuredPoints(period, duty, amplitude, velocity, uncertainty,
+                              origin=tuple(origin for _, origin in rows))
     except ValueError as error:
         raise PointsFileError(f'{path}: {error}') from None
 

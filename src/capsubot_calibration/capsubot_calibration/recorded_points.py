@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import pathlib
 
+import numpy as np
+
 from capsubot_bag.analysis.loading import SCHEDULE_TOPIC, TRACKING_TOPIC, load_recording
 from capsubot_bag.analysis.stretches import split_stretches
 from capsubot_calibration.points import MeasuredPoints
@@ -23,14 +25,15 @@ def measured_points(bag, settle: float = 0.0, tracking_topic: str = TRACKING_TOP
     Raises ValueError when the bag has no such stretch.
     """
     stretches = split_stretches(load_recording(bag, tracking_topic, schedule_topic), settle)
-    chosen = [s for s in stretches if s.command.driving and s.estimate is not None
+    chosen = [(s, s.estimate) for s in stretches if s.command.driving and s.estimate is not None
               and s.estimate.periods >= min_periods and math.isfinite(s.estimate.velocity)]
     if not chosen:
         raise ValueError(f'{bag}: no driving stretch measured over {min_periods} or more whole periods '
                          f'(after settling {settle:g} s)')
-    uncertainty = [s.estimate.velocity_uncertainty for s in chosen]
+    uncertainty = [e.velocity_uncertainty for _, e in chosen]
     return MeasuredPoints(
-        period=[s.command.period for s in chosen], duty=[s.command.duty for s in chosen],
-        amplitude=[s.command.amplitude for s in chosen], velocity=[s.estimate.velocity for s in chosen],
-        uncertainty=[u if math.isfinite(u) and u > 0.0 else math.nan for u in uncertainty],
-        origin=tuple(f'{pathlib.Path(bag).name} stretch {s.index}' for s in chosen))
+        period=np.array([s.command.period for s, _ in chosen]), duty=np.array([s.command.duty for s, _ in chosen]),
+        amplitude=np.array([s.command.amplitude for s, _ in chosen]),
+        velocity=np.array([e.velocity for _, e in chosen]),
+        uncertainty=np.array([u if math.isfinite(u) and u > 0.0 else math.nan for u in uncertainty]),
+        origin=tuple(f'{pathlib.Path(bag).name} stretch {s.index}' for s, _ in chosen))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import pathlib
 import sys
+from typing import Any
 
 
 def cache_dir() -> pathlib.Path:
@@ -38,7 +39,7 @@ def configure_numba_cache() -> pathlib.Path:
     """
     path = numba_cache_dir()
     os.environ.setdefault('NUMBA_CACHE_DIR', str(path))
-    config = sys.modules.get('numba.core.config')
+    config: Any = sys.modules.get('numba.core.config')  # a module: its attributes are numba's settings
     if config is not None:
         config.CACHE_DIR = str(path)
     return path

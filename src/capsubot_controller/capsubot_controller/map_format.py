@@ -88,7 +88,8 @@ def read_header(archive: zipfile.ZipFile, path) -> dict:
     if version not in READABLE_VERSIONS:
         raise MapFileError(f'{path}: format version {version!r}; this code reads versions '
                            f'{", ".join(map(str, READABLE_VERSIONS))} (rebuild with `capsubot map build`)')
-    required = [('grid', dict), ('amplitude', (int, float)), ('code_version', str), ('created', str)]
+    required: list[tuple[str, type | tuple[type, ...]]] = [
+        ('grid', dict), ('amplitude', (int, float)), ('code_version', str), ('created', str)]
     if version == 1:
         required += [('model_params', dict), ('nominal_voltage', (int, float))]
     else:

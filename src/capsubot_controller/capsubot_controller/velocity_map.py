@@ -38,7 +38,7 @@ import pathlib
 import subprocess
 import tempfile
 import zipfile
-from typing import Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
@@ -47,6 +47,9 @@ from capsubot_controller.map_format import (ARRAYS, COST_UNIT, FORMAT_NAME, FORM
                                             SOURCE_MEASURED, SOURCE_MODEL, MapFileError, check_arrays,
                                             header_params, read_header)
 from capsubot_controller.map_grid import MapGrid
+
+if TYPE_CHECKING:  # the model (numba) is imported only where a map is built or read
+    from capsubot_sim.model import ModelParams
 
 #: Periods a map point's steady state may take, and no second try from rest
 #: when the warm start from a neighbour fails: a motion that settles only
@@ -97,7 +100,7 @@ class VelocityMap:
     """
 
     grid: MapGrid
-    params: object  # capsubot_sim.model.ModelParams, or None for a measured map
+    params: ModelParams | None  # None for a measured map
     amplitude: float        # V, the supply's on-voltage U0
     arrays: Mapping[str, np.ndarray]
     code_version: str
@@ -254,7 +257,7 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
             np.asarray(result.solenoid_work, dtype=np.float64).reshape(-1),
             np.asarray(result.distance, dtype=np.float64).reshape(-1), converged),
     }
-    source = {'kind': SOURCE_MODEL, 'engine': 'closed form' if params.closed_form else 'integrator'}
+    source: dict[str, Any] = {'kind': SOURCE_MODEL, 'engine': 'closed form' if params.closed_form else 'integrator'}
     if params.force_gradient != 0.0:
         source['outside_force_law'] = int(np.count_nonzero(outside))
     return VelocityMap(grid=grid, params=params, amplitude=amplitude, arrays=arrays,

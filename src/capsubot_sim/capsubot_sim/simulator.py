@@ -201,7 +201,8 @@ class Simulator:
     @property
     def running_period_ns(self) -> int | None:
         """Period of the running schedule (ns), None when the output is off."""
-        return self._active.period_ns if self.output_enabled else None
+        active = self._active
+        return active.period_ns if active is not None and active.output_enabled else None
 
     @property
     def next_sample_ns(self) -> int:
@@ -383,6 +384,7 @@ class Simulator:
         self._time_ns = to_ns
         if not len(times):
             return self._empty_result(activated)
+        assert samples is not None  # propagate_voltages samples whenever it is given sample times
 
         row = np.empty_like(order)
         row[order] = np.arange(len(order))

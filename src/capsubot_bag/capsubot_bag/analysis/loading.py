@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -66,7 +66,7 @@ def decoded_messages(path, topics: Iterable[str]):
     from mcap_ros2._dynamic import generate_dynamic
 
     definitions = rosbag2.message_definitions(path)
-    decoders = {}
+    decoders: dict[str, Callable] = {}  # message type -> the decoder generated from its schema
     for message in rosbag2.read_messages(path, topics):
         decoder = decoders.get(message.type)
         if decoder is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+from typing import Any
 
 from capsubot_common import names
 
@@ -20,7 +21,7 @@ def analyze_sweep(sweep: Sweep, model: bool = True, params=None) -> dict:
     """Numbers of one sweep: points, eq. (15) fit and symmetry (duty sweeps), sign
     changes, the model curve; with the fit's A and the period in the paper's units
     when the model parameters are known."""
-    result = {
+    result: dict[str, Any] = {
         'kind': sweep.kind, 'label': sweep.label, 'fixed': sweep.fixed, 'amplitude_V': sweep.amplitude,
         'points': [{'x': float(x), 'velocity_m_s': float(v), 'uncertainty_m_s': float(u)}
                    for x, v, u in zip(sweep.x, sweep.velocity, sweep.uncertainty)],

@@ -136,7 +136,7 @@ def split_stretches(recording: Recording, settle: float = 0.0) -> list[Stretch]:
         raise ValueError(f'settle {settle} must be >= 0 s')
     commands = merge_commands(recording.commands)
     last_sample = float(recording.time[-1])
-    stretches = []
+    stretches: list[Stretch] = []
     for index, command in enumerate(commands):
         end = commands[index + 1].start if index + 1 < len(commands) else last_sample
         if end <= command.start:

@@ -15,9 +15,10 @@ import math
 from typing import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy import optimize, stats
 
-from .stretches import Stretch
+from .stretches import Stretch, VelocityEstimate
 
 CONFIDENCE = 0.95
 MIN_SWEEP_POINTS = 3
@@ -44,23 +45,23 @@ class Sweep:
 def find_sweeps(stretches: Sequence[Stretch]) -> list[Sweep]:
     """Groups of measured driving stretches with >= 3 distinct duties (or periods) at one
     period (or duty) and amplitude."""
-    measured = [s for s in stretches if s.command.driving and s.estimate is not None]
+    measured = [(s, s.estimate) for s in stretches if s.command.driving and s.estimate is not None]
     sweeps = []
     for kind, fixed_of, x_of in (('duty', lambda c: c.period, lambda c: c.duty),
                                  ('period', lambda c: c.duty, lambda c: c.period)):
-        groups: dict[tuple[float, float], list[Stretch]] = {}
-        for stretch in measured:
+        groups: dict[tuple[float, float], list[tuple[Stretch, VelocityEstimate]]] = {}
+        for stretch, estimate in measured:
             key = (round(fixed_of(stretch.command), 9), round(stretch.command.amplitude, 9))
-            groups.setdefault(key, []).append(stretch)
+            groups.setdefault(key, []).append((stretch, estimate))
         for (fixed, amplitude), members in groups.items():
-            if len({round(x_of(s.command), 9) for s in members}) < MIN_SWEEP_POINTS:
+            if len({round(x_of(s.command), 9) for s, _ in members}) < MIN_SWEEP_POINTS:
                 continue
-            members = sorted(members, key=lambda s: x_of(s.command))
+            members = sorted(members, key=lambda member: x_of(member[0].command))
             sweeps.append(Sweep(
                 kind, fixed, amplitude,
-                np.array([x_of(s.command) for s in members]),
-                np.array([s.estimate.velocity for s in members]),
-                np.array([s.estimate.velocity_uncertainty for s in members])))
+                np.array([x_of(s.command) for s, _ in members]),
+                np.array([e.velocity for _, e in members]),
+                np.array([e.velocity_uncertainty for _, e in members])))
     return sweeps
 
 
@@ -126,23 +127,23 @@ def _initial_guess(tau: np.ndarray, velocity: np.ndarray) -> tuple[float, float,
     return best[1], best[2], best[3]
 
 
-def fit_eq15(tau: Sequence[float], velocity: Sequence[float]) -> Eq15Fit:
+def fit_eq15(tau: npt.ArrayLike, velocity: npt.ArrayLike) -> Eq15Fit:
     """Fit eq. (15) to (tau, V) by Levenberg-Marquardt (scipy curve_fit, method 'lm')."""
-    tau = np.asarray(tau, dtype=float)
-    velocity = np.asarray(velocity, dtype=float)
-    keep = np.isfinite(tau) & np.isfinite(velocity)
-    tau, velocity = tau[keep], velocity[keep]
-    n = len(tau)
+    tau_given = np.asarray(tau, dtype=float)
+    velocity_given = np.asarray(velocity, dtype=float)
+    keep = np.isfinite(tau_given) & np.isfinite(velocity_given)
+    tau_fit, velocity_fit = tau_given[keep], velocity_given[keep]
+    n = len(tau_fit)
     if n < MIN_FIT_POINTS:
         raise ValueError(f'eq. (15) has 3 parameters: {n} points given, at least {MIN_FIT_POINTS} needed')
-    p0 = _initial_guess(tau, velocity)
-    popt, pcov = optimize.curve_fit(eq15, tau, velocity, p0=p0, method='lm', maxfev=20000)
+    p0 = _initial_guess(tau_fit, velocity_fit)
+    popt, pcov = optimize.curve_fit(eq15, tau_fit, velocity_fit, p0=p0, method='lm', maxfev=20000)
     if popt[2] < 0.0:
         # (A, tau_c, -w) is the same curve as (-A, tau_c, w): report w > 0.
         flip = np.diag([-1.0, 1.0, -1.0])
         popt, pcov = flip @ popt, flip @ pcov @ flip
     dof = n - 3
-    residual = velocity - eq15(tau, *popt)
+    residual = velocity_fit - eq15(tau_fit, *popt)
     residual_std = math.sqrt(float(residual @ residual) / dof)
     stderr = np.sqrt(np.clip(np.diag(pcov), 0.0, None))
     t_value = float(stats.t.ppf(0.5 + CONFIDENCE / 2.0, dof))
@@ -154,8 +155,8 @@ def fit_eq15(tau: Sequence[float], velocity: Sequence[float]) -> Eq15Fit:
         n=n, dof=dof, residual_std=residual_std, covariance=np.asarray(pcov).tolist())
 
 
-def central_symmetry(fit: Eq15Fit, tau: Sequence[float] | None = None,
-                     velocity: Sequence[float] | None = None) -> dict:
+def central_symmetry(fit: Eq15Fit, tau: npt.ArrayLike | None = None,
+                     velocity: npt.ArrayLike | None = None) -> dict:
     """Sect. 7.1.1: is the curve centrally symmetric about (0.5, 0)?
 
     From the fit: tau_c - 0.5, in standard errors, and whether the 95 % interval
@@ -188,7 +189,7 @@ def central_symmetry(fit: Eq15Fit, tau: Sequence[float] | None = None,
     return result
 
 
-def sign_changes(x: Sequence[float], velocity: Sequence[float]) -> list[float]:
+def sign_changes(x: npt.ArrayLike, velocity: npt.ArrayLike) -> list[float]:
     """Where V changes sign along x (linear interpolation between neighbours), e.g. the
     resonance period of sect. 7.2."""
     x = np.asarray(x, dtype=float)

@@ -141,7 +141,7 @@ def command_tracking_report(bag, out_dir=None, settle: float = 0.0, cmd_topic: s
         raise rosbag2.BagError(f'{bag} has no message on {cmd_topic}')
     data = np.array(sorted(samples), dtype=float)
     time_s, housing = data[:, 0], data[:, 1]
-    rows = []
+    rows: list[dict] = []
     for stretch in command_stretches(commands, output_changes(bag), float(time_s[-1])):
         estimate = measure_velocity(time_s, housing, stretch.start + settle, stretch.end, None)
         measured = estimate.velocity if estimate else math.nan

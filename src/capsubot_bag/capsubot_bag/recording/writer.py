@@ -84,7 +84,7 @@ class PublisherSequences:
     MAX_RUNS = 32
     __slots__ = ('_runs', 'before_first')
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._runs: list[int] = []  # last number of each run, most recently extended first
         self.before_first = 0
         """Messages the publishers sent before their first one that reached the subscription
@@ -332,7 +332,7 @@ class QueuedBagWriter:
         intake = self.intake
         simulated = intake is not None and intake.simulated
         report['log_time'] = 'simulated' if simulated else 'wall'
-        if simulated:
+        if simulated and intake is not None:
             report['first_clock_ns'] = intake.first_clock_ns
             report['stamped_at_first_clock'] = intake.stamped_at_first_clock
         return {RECORDING_REPORT_KEY: json.dumps(report, separators=(',', ':'))}

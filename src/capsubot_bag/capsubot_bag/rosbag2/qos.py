@@ -1,7 +1,7 @@
 """QoS profiles in rosbag2's form (metadata version 9: policy names, durations as {sec, nsec})."""
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
@@ -32,7 +32,7 @@ def qos_profile(history: str = 'keep_last', depth: int = 10, reliability: str = 
                 liveliness_lease_duration: Mapping | None = None,
                 avoid_ros_namespace_conventions: bool = False) -> dict:
     """One QoS profile as rosbag2 (metadata version 9) stores it; durations default to infinite."""
-    profile = {
+    profile: dict[str, Any] = {
         'history': history, 'depth': int(depth), 'reliability': reliability,
         'durability': durability,
         'deadline': dict(deadline or INFINITE_DURATION),

@@ -87,6 +87,7 @@ class FileReader:
         if self.complete:
             with open(file, 'rb') as stream:
                 summary = SeekingReader(stream).get_summary()
+            assert summary is not None  # has_summary() read it
             self.schemas = dict(summary.schemas)
             self.channels = dict(summary.channels)
         else:
@@ -133,9 +134,9 @@ class FileReader:
             elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is not None and wanted(channel, record.log_time):
-                    yield make(channel, record)
+                recorded = channels.get(record.channel_id)
+                if recorded is not None and wanted(recorded, record.log_time):
+                    yield make(recorded, record)
 
 
 def read_topics(path: os.PathLike | str) -> list[TopicMetadata]:

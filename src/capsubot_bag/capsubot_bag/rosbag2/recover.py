@@ -96,8 +96,8 @@ def recover(path: os.PathLike | str) -> dict:
             reader = FileReader(file)
             found_schemas, found_channels = reader.schemas, reader.channels
         else:
-            salvages[file] = salvage = _salvage(file)
-            found_schemas, found_channels = salvage.schemas, salvage.channels
+            salvages[file] = salvaged = _salvage(file)
+            found_schemas, found_channels = salvaged.schemas, salvaged.channels
         for schema in found_schemas.values():
             definitions.setdefault(schema.name, schema.data.decode('utf-8'))
         for channel in found_channels.values():

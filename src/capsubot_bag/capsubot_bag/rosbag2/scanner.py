@@ -7,7 +7,7 @@ import os
 import pathlib
 import struct
 import zlib
-from typing import Iterator
+from typing import Any, Iterator
 
 import zstandard
 from mcap.data_stream import ReadDataStream
@@ -22,7 +22,7 @@ from .errors import DamagedFileError
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 _RECORD_HEAD = struct.Struct('<BQ')
-_RECORD_TYPES = {
+_RECORD_TYPES: dict[int, Any] = {  # opcode -> the mcap record class that reads it
     Opcode.HEADER: Header, Opcode.FOOTER: Footer, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel,
     Opcode.MESSAGE: Message, Opcode.CHUNK: Chunk, Opcode.MESSAGE_INDEX: MessageIndex,
     Opcode.CHUNK_INDEX: ChunkIndex, Opcode.ATTACHMENT: Attachment,

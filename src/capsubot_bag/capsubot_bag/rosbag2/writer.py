@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
+from typing import BinaryIO, cast
 
 from mcap.writer import CompressionType, Writer
 from mcap.writer import __version__ as MCAP_VERSION
@@ -154,17 +155,14 @@ class BagWriter:
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
         """Store one CDR message of an added topic; times in ns (publish time defaults to log time)."""
-        writer = self._writer
-        if writer is None:
-            raise BagError(f'bag {self.path} is not open')
+        stream, writer = self._open_file()
         if topic not in self._topics:
             raise BagError(f'topic {topic} was not added to the bag')
         current = self._files[-1]
         if current.message_count and self._should_split(current, log_time):
             self._split()
-            writer = self._writer
+            stream, writer = self._open_file()
             current = self._files[-1]
-        stream = self._stream
         position = stream.tell()
         writer.add_message(self._channel_ids[topic], log_time, data,
                            log_time if publish_time is None else publish_time)
@@ -181,10 +179,11 @@ class BagWriter:
     def flush(self, sync: bool = True) -> None:
         """Close the chunk in progress and hand it to the OS, then (sync) fsync the file, so
         neither a hard kill nor a power loss can take what was written before."""
-        if self._writer is not None:
-            self._writer.flush()
+        if self.is_open:
+            stream, writer = self._open_file()
+            writer.flush()
             if sync:
-                self._stream.sync()
+                stream.sync()
 
     # -- information -----------------------------------------------------
     @property
@@ -201,8 +200,14 @@ class BagWriter:
         return bag_information(self._topics.values(), self._counts, self._files, self.custom_data)
 
     # -- internals -------------------------------------------------------
+    def _open_file(self) -> tuple[_DurableFile, Writer]:
+        """The current file and its MCAP writer; BagError when the bag is not open."""
+        if self._stream is None or self._writer is None:
+            raise BagError(f'bag {self.path} is not open')
+        return self._stream, self._writer
+
     def _should_split(self, current: FileStats, log_time: int) -> bool:
-        if self.max_bag_size and self._stream.tell() - self._head_size >= self.max_bag_size:
+        if self.max_bag_size and self._open_file()[0].tell() - self._head_size >= self.max_bag_size:
             return True
         return bool(self.max_bag_duration_ns and log_time - current.start >= self.max_bag_duration_ns)
 
@@ -213,24 +218,26 @@ class BagWriter:
     def _start_file(self) -> None:
         index = len(self._files)
         path = self.path / f'{self.path.name}_{index}.mcap'
-        self._stream = _DurableFile(path)
-        self._writer = Writer(self._stream, chunk_size=self.chunk_size,
-                              compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library=LIBRARY)
+        stream = _DurableFile(path)
+        # The mcap writer needs only write, tell and flush of its output.
+        writer = Writer(cast(BinaryIO, stream), chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
+        self._stream, self._writer = stream, writer
+        writer.start(profile=PROFILE, library=LIBRARY)
         self._files.append(FileStats(path))
         self._schema_ids = {}
         self._channel_ids = {}
-        self._writer.add_metadata('rosbag2', self._metadata_record())
+        writer.add_metadata('rosbag2', self._metadata_record())
         for name in self._topics:
             self._register_channel(name)
-        self._stream.flush()
-        self._stream.sync()
-        self._head_size = self._stream.tell()  # header and metadata record: not counted for a split
+        stream.flush()
+        stream.sync()
+        self._head_size = stream.tell()  # header and metadata record: not counted for a split
 
     def _finish_file(self) -> None:
-        self._writer.add_metadata('rosbag2', self._metadata_record())
-        self._writer.finish()
-        self._stream.close()
+        stream, writer = self._open_file()
+        writer.add_metadata('rosbag2', self._metadata_record())
+        writer.finish()
+        stream.close()
         self._writer = None
         self._stream = None
 
@@ -240,15 +247,16 @@ class BagWriter:
         self._start_file()
 
     def _register_channel(self, name: str) -> int:
+        writer = self._open_file()[1]
         topic = self._topics[name]
         schema_id = self._schema_ids.get(topic.type)
         if schema_id is None:
-            schema_id = self._writer.register_schema(
+            schema_id = writer.register_schema(
                 topic.type, 'ros2msg', self._definitions[topic.type].encode('utf-8'))
             self._schema_ids[topic.type] = schema_id
         metadata = {'offered_qos_profiles': dump_qos_profiles(topic.offered_qos_profiles),
                     'topic_type_hash': topic.type_description_hash}
-        channel_id = self._writer.register_channel(name, 'cdr', schema_id, metadata)
+        channel_id = writer.register_channel(name, 'cdr', schema_id, metadata)
         self._channel_ids[name] = channel_id
         return channel_id
 

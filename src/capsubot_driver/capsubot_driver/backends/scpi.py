@@ -315,7 +315,7 @@ class ScpiBackend(OutputBackend):
                 self._update(output_enabled=False, running=False,
                              applied_sequence=desired.sequence)
             else:
-                self._change(desired)
+                self._change(desired, desired.pwm)
             if limits is not None:
                 with self._cond:
                     self._limits_pending = self._limits_pending or limits
@@ -327,7 +327,7 @@ class ScpiBackend(OutputBackend):
             return
         now = self.clock_ns()
         rearm = self._rearm_check_ns()
-        if desired is not None and rearm is not None and now >= rearm:
+        if desired is not None and rearm is not None and self._rearm_at_ns is not None and now >= rearm:
             # The same PWM again from the re-arm boundary on (see the profiles' docstring):
             # loaded in the last off-time and triggered on the boundary, as a change is.
             with self._cond:
@@ -391,16 +391,15 @@ class ScpiBackend(OutputBackend):
                 if self._desired is event and not self._closing:
                     self._cond.wait(max(wake, 0) / 1e9)
 
-    def _change(self, event: ScheduleEvent) -> None:
+    def _change(self, event: ScheduleEvent, pwm: PwmSchedule) -> None:
         """Abort during the running list's last off-time, load, trigger on the boundary.
 
         The instrument's list runs `_phase_offset_ns` behind the published
         schedule when its last trigger was late; the abort follows the
         instrument's actual phase (never cutting a pulse) and the trigger goes
         out at the planned start whenever the abort is done by then, so a late
-        trigger shifts the phase only until the next change.
+        trigger shifts the phase only until the next change. `pwm`: the event's (not None).
         """
-        pwm = event.pwm
         running = self._running
         if running is not None:
             off_ns = running.period_ns - running.on_ns

@@ -7,6 +7,8 @@ output off instead of trusting that it is). `parameters` are driver_node's
 """
 from __future__ import annotations
 
+from typing import Any
+
 from .profiles import InstrumentError, make_profile
 from .transport import ConnectionFault, VisaSettings, VisaTransport, decode_escapes
 
@@ -15,7 +17,7 @@ def settings_from_parameters(parameters: dict) -> VisaSettings:
     """VisaSettings from driver_node parameters (missing ones take the transport defaults)."""
     keys = {'timeout': 'visa_timeout', 'open_timeout': 'visa_open_timeout',
             'query_delay': 'query_delay'}
-    values = {field: float(parameters[name]) for field, name in keys.items() if name in parameters}
+    values: dict[str, Any] = {field: float(parameters[name]) for field, name in keys.items() if name in parameters}
     for field in ('read_termination', 'write_termination'):
         if field in parameters:
             values[field] = decode_escapes(str(parameters[field]))
