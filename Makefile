@@ -1,9 +1,9 @@
-# The capsubot workspace. `make demo` runs the main job, `make test` every
-# test; both set the workspace up first (scripts/setup.sh, idempotent).
+# The capsubot workspace. `make demo` runs the main job, `make test` the lint
+# and every test; both set the workspace up first (scripts/setup.sh, idempotent).
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
-.PHONY: help setup test demo bench lock clean
+.PHONY: help setup lint test demo bench lock clean
 
 help:  ## list the targets
 	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-7s %s\n", $$1, $$2}'
@@ -11,7 +11,10 @@ help:  ## list the targets
 setup:  ## venv with pinned wheels, CMake path rewrite, colcon build
 	@bash scripts/setup.sh
 
-test: setup  ## every test (unit, nodes over DDS, end to end)
+lint: setup  ## ruff (lint, import order) and mypy (the pure modules)
+	@bash scripts/lint.sh
+
+test: setup  ## lint, then every test (unit, nodes over DDS, end to end)
 	@bash scripts/test.sh $(PYTEST_ARGS)
 
 demo: setup  ## the suite in simulated time driven through a velocity profile, recorded and analysed
