@@ -10,7 +10,8 @@ import os
 import pathlib
 import platform
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 RESULTS_DIR = pathlib.Path(__file__).resolve().parent / 'results'
 
@@ -42,9 +43,9 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     text_rows = [[cell(value) for value in row] for row in rows]
     widths = [max(len(str(h)), *(len(r[i]) for r in text_rows)) if text_rows else len(str(h))
               for i, h in enumerate(headers)]
-    lines = ['  '.join(str(h).rjust(w) for h, w in zip(headers, widths)),
+    lines = ['  '.join(str(h).rjust(w) for h, w in zip(headers, widths, strict=True)),
              '  '.join('-' * w for w in widths)]
-    lines += ['  '.join(value.rjust(w) for value, w in zip(row, widths)) for row in text_rows]
+    lines += ['  '.join(value.rjust(w) for value, w in zip(row, widths, strict=True)) for row in text_rows]
     return '\n'.join(lines)
 
 

@@ -30,17 +30,15 @@ import tempfile
 import threading
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-import numpy as np  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+import numpy as np
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from _common import format_table, write_results
-from capsubot_driver.scpi import VisaSettings, VisaTransport  # noqa: E402
-from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule  # noqa: E402
-from support.processes import NodeProcess, wait_for  # noqa: E402
-from support.ros.client import TestClient  # noqa: E402
-from support.instruments.supply_emulator import SupplyEmulator  # noqa: E402
+from capsubot_driver.scpi import VisaSettings, VisaTransport
+from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import NodeProcess, wait_for
+from support.ros.client import TestClient
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -81,7 +81,7 @@ def main() -> int:
     rows, records = [], []
     built = None
     for jobs in JOBS:
-        seconds, built = time_call(lambda: vm.build(grid=grid, jobs=jobs))
+        seconds, built = time_call(lambda jobs=jobs: vm.build(grid=grid, jobs=jobs))
         converged = int(built.converged.sum())
         records.append({'jobs': jobs, 'points': len(built), 'converged': converged,
                         'build_s': seconds, 'points_per_s': len(built) / seconds,

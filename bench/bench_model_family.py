@@ -53,11 +53,12 @@ def steady_state_rows():
     steady_state(HIDDEN, 0.05, 0.3)  # load the compiled kernels before timing
     rows, records = [], []
     for period, duty in POINTS:
-        wall, _, runs = timed(lambda: [steady_state(HIDDEN, period, duty) for _ in range(MODEL_REPEATS)])
+        wall, _, runs = timed(lambda period=period, duty=duty: [steady_state(HIDDEN, period, duty)
+                                                                for _ in range(MODEL_REPEATS)])
         model = runs[-1]
         model_s = wall / MODEL_REPEATS
         fine_model = steady_state(HIDDEN, period, duty, steps_per_period=240)
-        baseline_s, _, baseline = timed(lambda: reference_steady_state(HIDDEN, period, duty))
+        baseline_s, _, baseline = timed(lambda period=period, duty=duty: reference_steady_state(HIDDEN, period, duty))
         fine = reference_steady_state(HIDDEN, period, duty, tol=1e-12, rtol=1e-12, atol=1e-15)
         scale = abs(fine.velocity)
         record = {

@@ -34,6 +34,7 @@ divided by the messages in it (idle work such as topic discovery included).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import pathlib
@@ -64,8 +65,9 @@ def _cpu_seconds(pid: int) -> float:
 def publish(topics: int, rate: float, seconds: float) -> None:
     """Publisher process: wait for a subscriber on every topic, then publish at `rate` per topic."""
     import rclpy
-    from capsubot_msgs.msg import Tracking
     from rclpy.qos import QoSProfile
+
+    from capsubot_msgs.msg import Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
@@ -107,9 +109,10 @@ def publish(topics: int, rate: float, seconds: float) -> None:
 def receive(topics: int, seconds: float) -> None:
     """Baseline process: raw subscriptions that only count, for `seconds`."""
     import rclpy
-    from capsubot_msgs.msg import Tracking
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile
+
+    from capsubot_msgs.msg import Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_receiver')
@@ -189,8 +192,9 @@ def receive_polled(seconds: float) -> None:
     """Suite baseline process: takes /capsubot/state and /capsubot/tracking raw every 20 ms, as
     the recorder does, and only counts; prints its message count and CPU time at the end."""
     import rclpy
-    from capsubot_msgs.msg import CapsuleState, Tracking
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from capsubot_msgs.msg import CapsuleState, Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_receive_polled')
@@ -214,9 +218,10 @@ def receive_polled(seconds: float) -> None:
     gaps = {}
     for topic, values in stamps.items():
         values.sort()
-        steps = [b - a for a, b in zip(values, values[1:])]
+        steps = [b - a for a, b in itertools.pairwise(values)]
         period = sorted(steps)[len(steps) // 2] if steps else 0
-        gaps[topic] = [[a * 1e-9, (b - a) * 1e-9] for a, b in zip(values, values[1:]) if period and b - a > 1.5 * period]
+        gaps[topic] = [[a * 1e-9, (b - a) * 1e-9] for a, b in itertools.pairwise(values)
+                       if period and b - a > 1.5 * period]
     print(json.dumps({'received': count, 'cpu_s': cpu, 'seconds': seconds, 'gaps': gaps}), flush=True)
 
 
@@ -224,8 +229,9 @@ def publish_state_like(seconds: float) -> None:
     """SIGKILL case publisher: CapsuleState at 1 kHz and Tracking at 240 Hz (best effort, as the
     simulator publishes), stamped with the wall clock, until killed or `seconds` have passed."""
     import rclpy
-    from capsubot_msgs.msg import CapsuleState, Tracking
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from capsubot_msgs.msg import CapsuleState, Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_state_publisher')
@@ -340,6 +346,7 @@ def run_kills(kills: int, flush_interval: float, workdir: pathlib.Path) -> list[
     that was itself descheduled before the kill sent nothing meanwhile)."""
     import random
     import struct
+
     from capsubot_bag import rosbag2
     from support.processes import NodeProcess
 

@@ -32,11 +32,11 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 200))
 
 import numpy as np  # noqa: E402
-from capsubot_msgs.msg import CapsuleState, Tracking  # noqa: E402
-from capsubot_msgs.srv import StepSimulation  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402
 
 from _common import format_table, write_results  # noqa: E402
+from capsubot_msgs.msg import CapsuleState, Tracking  # noqa: E402
+from capsubot_msgs.srv import StepSimulation  # noqa: E402
 from capsubot_sim.simulator import ScheduleRequest, Simulator  # noqa: E402
 from support.ros.client import TestClient  # noqa: E402
 from test_sim_node_helpers import MS, NS, SimLink, best_effort, pwm, schedule_msg, stamp_ns, start_sim  # noqa: E402

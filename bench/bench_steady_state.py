@@ -35,10 +35,12 @@ def main() -> int:
     records = []
     for omega_t_2pi, duty in POINTS:
         period = omega_t_2pi * params.natural_period
-        loop_time, model_runs = time_call(lambda: [steady_state(params, period, duty) for _ in range(MODEL_REPEATS)])
+        loop_time, model_runs = time_call(lambda period=period, duty=duty: [steady_state(params, period, duty)
+                                                                            for _ in range(MODEL_REPEATS)])
         model_time = loop_time / MODEL_REPEATS
         model = model_runs[-1]
-        baseline_time, baseline = time_call(lambda: reference_steady_state(params, period, duty))
+        baseline_time, baseline = time_call(
+            lambda period=period, duty=duty: reference_steady_state(params, period, duty))
         fine = reference_steady_state(params, period, duty, tol=1e-13, rtol=1e-12, atol=1e-15)
         scale = params.velocity_scale
         record = {
@@ -63,7 +65,7 @@ def main() -> int:
     steady_state_grid(params, periods[:4], duties[:4])
     grid_times = {}
     for jobs in (1, 2):
-        grid_times[jobs], grid = time_call(lambda: steady_state_grid(params, periods, duties, jobs=jobs))
+        grid_times[jobs], grid = time_call(lambda jobs=jobs: steady_state_grid(params, periods, duties, jobs=jobs))
     model_total = sum(r['model_time_s'] for r in records)
     baseline_total = sum(r['baseline_time_s'] for r in records)
     summary = {

@@ -179,5 +179,6 @@ def test_the_check_finds_a_lazy_import_that_is_not_declared(tmp_path):
         'import os\nimport rclpy\nfrom . import names\n\n\ndef f():\n    from numpy import linalg\n')
     (package / 'test' / 'test_module.py').write_text('import pytest\nfrom support import processes\n')
     assert undeclared_imports(package, {'rclpy'}) == [
-        '<exec_depend>python3-numpy</exec_depend> missing: numpy is imported by capsubot_common/capsubot_common/module.py',
+        '<exec_depend>python3-numpy</exec_depend> missing: numpy is imported by '
+        'capsubot_common/capsubot_common/module.py',
         '<test_depend>python3-pytest</test_depend> missing: pytest is imported by capsubot_common/test/test_module.py']

@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='Lookup map of the steady-state velocity V(T, tau) and the controller node that steers the capsule by it.',
+    description='Lookup map of the steady-state velocity V(T, tau) and the controller node that steers the '
+                'capsule by it.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='Driver node: PWM command to the 1 ms voltage schedule of a programmable supply, over SCPI (PyVISA) or to the simulator.',
+    description='Driver node: PWM command to the 1 ms voltage schedule of a programmable supply, over SCPI '
+                '(PyVISA) or to the simulator.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

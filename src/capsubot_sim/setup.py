@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='Exact event-driven model of the capsule robot (paper eqs. 1-5) and a simulator node standing in for supply and robot.',
+    description='Exact event-driven model of the capsule robot (paper eqs. 1-5) and a simulator node '
+                'standing in for supply and robot.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -15,12 +15,11 @@ import unittest
 import launch
 import launch_testing.actions
 import launch_testing.asserts
+from geometry_msgs.msg import Twist
 from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription, OpaqueFunction
 from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration
-from geometry_msgs.msg import Twist
 from lifecycle_msgs.msg import Transition
-
 from rclpy.qos import qos_profile_sensor_data
 
 from capsubot_msgs.msg import CapsuleState

@@ -11,7 +11,7 @@ import pathlib
 import signal
 import subprocess
 import time
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install'
@@ -67,14 +67,14 @@ class NodeProcess:
              parameters: Mapping[str, object] | None = None,
              params_file: str | os.PathLike | None = None,
              extra_args: Iterable[str] = (), env: Mapping[str, str] | None = None,
-             log_name: str | None = None, namespace: str | None = None) -> 'NodeProcess':
+             log_name: str | None = None, namespace: str | None = None) -> NodeProcess:
         """A node executable with `--ros-args` parameters (in `namespace`, if given)."""
         command = [str(executable(package, name)), *extra_args,
                    *ros_args(parameters, params_file, namespace=namespace)]
         log = pathlib.Path(log_dir) / f'{log_name or name}.log'
         return cls(command, log, env)
 
-    def start(self) -> 'NodeProcess':
+    def start(self) -> NodeProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, 'wb')
         self.process = subprocess.Popen(self.command, stdout=self._log,
@@ -82,7 +82,7 @@ class NodeProcess:
                                         start_new_session=True)
         return self
 
-    def __enter__(self) -> 'NodeProcess':
+    def __enter__(self) -> NodeProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -151,7 +151,8 @@ def _analyze(args: argparse.Namespace) -> int:
         report = analysis.analyze_bag(
             args.bag, args.out, settle=args.settle,
             tracking_topic=names.qualify(args.tracking_topic, args.namespace),
-            schedule_topic=names.qualify(args.schedule_topic, args.namespace), plots=not args.no_plots, model=not args.no_model,
+            schedule_topic=names.qualify(args.schedule_topic, args.namespace), plots=not args.no_plots,
+            model=not args.no_model,
             params=params, namespace=args.namespace)
     except (rosbag2.BagError, ValueError, OSError) as error:
         print(f'capsubot analyze: {error}', file=sys.stderr)

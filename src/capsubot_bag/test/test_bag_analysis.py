@@ -39,7 +39,7 @@ def test_fit_recovers_the_parameters_within_their_intervals():
 
 def test_the_95_percent_intervals_cover_the_truth_about_95_percent_of_the_time():
     seeds = range(60)
-    covered = {name: 0 for name in TRUE}
+    covered = dict.fromkeys(TRUE, 0)
     for seed in seeds:
         fit = fit_eq15(*_noisy_curve(seed))
         for name, value in TRUE.items():

@@ -73,8 +73,8 @@ def _add_map_build(commands) -> None:
     build.add_argument('--step', type=positive, default=defaults.DEFAULT_STEP, metavar='S',
                        help="the supply's time step, s (default %(default)s)")
     build.add_argument('--amplitude', type=positive, default=None, metavar='V',
-                       help='on-voltage U0, V (default: %s V for a model map; for a measured map the '
-                            'one the points share)' % defaults.DEFAULT_AMPLITUDE)
+                       help=f'on-voltage U0, V (default: {defaults.DEFAULT_AMPLITUDE} V for a model map; for a '
+                            'measured map the one the points share)')
     source = build.add_mutually_exclusive_group()
     add_model_argument(source, 'the map')
     source.add_argument('--from-points', action='append', default=[], metavar='FILE.csv',

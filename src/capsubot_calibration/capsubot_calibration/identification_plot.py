@@ -52,7 +52,8 @@ def plot_identification(points: MeasuredPoints, identification: Identification, 
     parity.set_ylabel('measured V (m/s)')
     parity.set_title(f'{identification.points} points, RMS {identification.residual_rms_mps:.2g} m/s')
     parity.grid(True, alpha=0.3)
-    for axis, (kind, fixed, amplitude, index) in zip(axes[1:], groups):
+    # More axes than groups (a grid of panels): the ones left over are hidden below.
+    for axis, (kind, fixed, amplitude, index) in zip(axes[1:], groups, strict=False):
         x = points.duty[index] if kind == 'duty' else points.period[index]
         if kind == 'duty':
             grid = np.linspace(max(0.01, x.min() - 0.02), min(0.99, x.max() + 0.02), curve_points)

@@ -30,7 +30,7 @@ import math
 import multiprocessing
 import sys
 import threading
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -235,7 +235,7 @@ def identify(points: MeasuredPoints, fit: Sequence[str], start: ModelParams | No
     evaluations = 0
 
     def model_at(theta: np.ndarray) -> ModelParams:
-        return start.replace(**{name: float(value) for name, value in zip(names, theta * scale)})
+        return start.replace(**{name: float(value) for name, value in zip(names, theta * scale, strict=True)})
 
     def counted(count: int) -> None:
         nonlocal evaluations
@@ -274,7 +274,8 @@ def identify(points: MeasuredPoints, fit: Sequence[str], start: ModelParams | No
         else:
             velocities = list(pool.map(_evaluate, trials, [points] * p, [seeds] * p))
         counted(p)
-        return np.column_stack([((v - points.velocity) / sigma - base) / h for v, h in zip(velocities, steps)])
+        return np.column_stack([((v - points.velocity) / sigma - base) / h
+                                for v, h in zip(velocities, steps, strict=True)])
 
     residuals_cache: dict[bytes, np.ndarray] = {}
 

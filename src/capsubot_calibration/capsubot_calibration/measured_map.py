@@ -6,7 +6,7 @@ at a fixed on-voltage the coil's energy grows with the on-time). Its model_param
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -10,7 +10,7 @@ import dataclasses
 import math
 import os
 import pathlib
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -70,7 +70,7 @@ class MeasuredPoints:
         """True when every point has an uncertainty."""
         return len(self) > 0 and bool(np.all(np.isfinite(self.uncertainty)))
 
-    def subset(self, index) -> 'MeasuredPoints':
+    def subset(self, index) -> MeasuredPoints:
         """The points at index (an index array or boolean mask)."""
         index = np.arange(len(self))[index]
         return MeasuredPoints(self.period[index], self.duty[index], self.amplitude[index],
@@ -78,7 +78,7 @@ class MeasuredPoints:
                               tuple(self.origin[i] for i in index))
 
     @staticmethod
-    def concatenate(parts: Iterable['MeasuredPoints']) -> 'MeasuredPoints':
+    def concatenate(parts: Iterable[MeasuredPoints]) -> MeasuredPoints:
         parts = list(parts)
 
         def joined(name: str) -> np.ndarray:
@@ -141,6 +141,6 @@ def write_points_csv(path: os.PathLike | str, points: MeasuredPoints) -> pathlib
     with path.open('w', newline='', encoding='utf-8') as handle:
         writer = csv.writer(handle)
         writer.writerow(CSV_COLUMNS + (CSV_UNCERTAINTY,))
-        for row in zip(points.period, points.duty, points.amplitude, points.velocity, points.uncertainty):
+        for row in zip(points.period, points.duty, points.amplitude, points.velocity, points.uncertainty, strict=True):
             writer.writerow(['' if not math.isfinite(value) else repr(float(value)) for value in row])
     return path

@@ -13,11 +13,9 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
-from capsubot_common.history import RELIABLE_HISTORY_DEPTH
-from capsubot_msgs.msg import PwmCommand
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -25,7 +23,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsubot_common import names
 from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
+from capsubot_msgs.msg import PwmCommand
 
 from .sweep import SweepPoint
 

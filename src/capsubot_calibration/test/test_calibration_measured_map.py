@@ -48,7 +48,7 @@ def test_a_measured_period_sweep_and_an_area_of_points():
                            MEASURED_GRID)
     known = sweep.converged
     # The on-step nearest duty 0.4 at each period: 2/5, 2/6 or 3/6? |k/n - 0.4| <= 1/(2n)
-    assert set(zip(sweep.period_steps[known].tolist(), sweep.on_steps[known].tolist())) == {
+    assert set(zip(sweep.period_steps[known].tolist(), sweep.on_steps[known].tolist(), strict=True)) == {
         (5, 2), (6, 2), (7, 3), (8, 3)}
     area = build_measured(_points([0.05, 0.08, 0.05, 0.08], [0.2, 0.2, 0.8, 0.8], [1.0, 2.0, 3.0, 4.0]),
                           MEASURED_GRID)

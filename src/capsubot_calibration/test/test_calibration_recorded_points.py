@@ -24,7 +24,7 @@ def model_sweep(tmp_path, synthetic_sweep):
     """A bag of a duty sweep at 60 ms whose stretches move at the hidden model's V."""
     sweep = synthetic_sweep(period=PERIOD, duties=DUTIES, dwell=1.5, noise=1e-6, wobble=1e-4)
     truth = steady_state_grid(HIDDEN, np.full(len(DUTIES), PERIOD), np.array(DUTIES), amplitude=12.0).velocity
-    table = dict(zip(DUTIES, truth))
+    table = dict(zip(DUTIES, truth, strict=True))
     sweep.velocity = lambda duty: float(table[round(duty, 3)])
     sweep.write(tmp_path / 'sweep')
     return tmp_path / 'sweep', truth

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

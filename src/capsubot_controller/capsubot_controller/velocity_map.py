@@ -38,14 +38,25 @@ import pathlib
 import subprocess
 import tempfile
 import zipfile
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from capsubot_controller.defaults import DEFAULT_AMPLITUDE
-from capsubot_controller.map_format import (ARRAYS, COST_UNIT, FORMAT_NAME, FORMAT_VERSION, HEADER_MEMBER,
-                                            SOURCE_MEASURED, SOURCE_MODEL, MapFileError, check_arrays,
-                                            header_params, read_header)
+from capsubot_controller.map_format import (
+    ARRAYS,
+    COST_UNIT,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    HEADER_MEMBER,
+    SOURCE_MEASURED,
+    SOURCE_MODEL,
+    MapFileError,
+    check_arrays,
+    header_params,
+    read_header,
+)
 from capsubot_controller.map_grid import MapGrid
 
 if TYPE_CHECKING:  # the model (numba) is imported only where a map is built or read
@@ -204,7 +215,7 @@ def _energy_per_metre(solenoid_work: np.ndarray, distance: np.ndarray,
 
 def utc_now() -> str:
     """Now, UTC, ISO 8601 to the second: when a map was created."""
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds')
 
 
 def check_amplitude(amplitude: float) -> float:

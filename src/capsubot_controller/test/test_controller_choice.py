@@ -5,9 +5,8 @@ import random
 import numpy as np
 import pytest
 
-from controller_maps import small_map
-
 from capsubot_controller.choice import VelocityChooser
+from controller_maps import small_map
 
 
 @pytest.fixture

@@ -6,10 +6,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from controller_maps import SMALL_GRID, small_map
-
 from capsubot_controller import velocity_map as vm
 from capsubot_sim.model import ModelParams
+from controller_maps import SMALL_GRID, small_map
 
 
 def test_default_grid_is_every_supply_command():
@@ -18,7 +17,7 @@ def test_default_grid_is_every_supply_command():
     assert grid.period_steps_range == (20, 200)
     assert grid.size == len(period_steps) == sum(n - 1 for n in range(20, 201)) == 19729
     assert np.all((on_steps >= 1) & (on_steps <= period_steps - 1))
-    assert len(set(zip(period_steps.tolist(), on_steps.tolist()))) == grid.size
+    assert len(set(zip(period_steps.tolist(), on_steps.tolist(), strict=True))) == grid.size
 
 
 @pytest.mark.parametrize('kwargs, field', [
@@ -157,7 +156,7 @@ def test_build_with_the_model_is_antisymmetric_and_consistent():
     assert 'capsubot_controller' in built.code_version and built.created.endswith('+00:00')
     # Paper eq. (9): V(tau) = -V(1 - tau); on the grid k <-> n - k.
     lookup = {(n, k): v for n, k, v, ok in zip(built.period_steps, built.on_steps,
-                                               built.velocity, built.converged) if ok}
+                                               built.velocity, built.converged, strict=True) if ok}
     pairs = [(v, lookup[(n, n - k)]) for (n, k), v in lookup.items() if (n, n - k) in lookup]
     assert len(pairs) > 100
     scale = max(abs(v) for v, _ in pairs)

@@ -9,7 +9,6 @@ import argparse
 import json
 
 from capsubot_common.arguments import bounded_float
-
 from capsubot_sim.arguments import add_model_argument, load_model_argument
 
 _positive_seconds = bounded_float(0.0, unit='s')

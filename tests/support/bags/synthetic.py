@@ -13,6 +13,8 @@ from capsubot_bag import rosbag2, schemas
 
 TRACKING = 'capsubot_msgs/msg/Tracking'
 SCHEDULE = 'capsubot_msgs/msg/VoltageSchedule'
+SWEEP_DUTIES = tuple(np.round(np.arange(0.1, 0.901, 0.05), 3))
+"""The duties of a synthetic sweep: 0.1 to 0.9 in steps of 0.05."""
 
 
 def typestore_from_schemas(*type_names: str):
@@ -41,7 +43,7 @@ class SyntheticSweep:
     """Writes a bag of a duty sweep with known V(tau) = A sin(pi (tau - tau_c) / omega_s)."""
 
     def __init__(self, store, *, amplitude=0.01, tau_c=0.52, omega_s=0.35, period=0.1,
-                 duties=tuple(np.round(np.arange(0.1, 0.901, 0.05), 3)), dwell=2.0, rate=200.0,
+                 duties=SWEEP_DUTIES, dwell=2.0, rate=200.0,
                  noise=2e-5, wobble=1e-4, seed=1, voltage=12.0):
         self.store = store
         self.true = {'A': amplitude, 'tau_c': tau_c, 'omega_s': omega_s}

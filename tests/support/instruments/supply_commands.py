@@ -7,7 +7,14 @@ import time
 from typing import TYPE_CHECKING
 
 from support.instruments.scpi_syntax import ERROR_TEXT, ScpiError, boolean, compile_pattern, no_args, nr3, number, one
-from support.instruments.supply_channel import INFINITE_COUNT, MAX_DWELL_S, MAX_LIST_COUNT, MAX_LIST_STEPS, idle, rounded_dwell
+from support.instruments.supply_channel import (
+    INFINITE_COUNT,
+    MAX_DWELL_S,
+    MAX_LIST_COUNT,
+    MAX_LIST_STEPS,
+    idle,
+    rounded_dwell,
+)
 
 if TYPE_CHECKING:
     from support.instruments.supply_instrument import Instrument

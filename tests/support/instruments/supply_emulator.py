@@ -99,7 +99,7 @@ class SupplyEmulator:
     def resource(self) -> str:
         return f'TCPIP::127.0.0.1::{self.port}::SOCKET'
 
-    def start(self, timeout: float = 10.0) -> 'SupplyEmulator':
+    def start(self, timeout: float = 10.0) -> SupplyEmulator:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._starts += 1
         log = open(self.log_dir / f'supply_emulator_{self._starts}.log', 'wb')
@@ -115,7 +115,7 @@ class SupplyEmulator:
         self.port, self.control_port = int(line.split()[2]), int(line.split()[3])
         return self
 
-    def __enter__(self) -> 'SupplyEmulator':
+    def __enter__(self) -> SupplyEmulator:
         return self.start()
 
     def __exit__(self, *exc) -> None:

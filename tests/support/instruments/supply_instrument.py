@@ -46,7 +46,7 @@ class Instrument:
         self.wdog_delay = 60
         self.last_io_ns = time.monotonic_ns()
         self.wdog_tripped_at: float | None = None
-        self.server: 'EmulatorServer | None' = None
+        self.server: EmulatorServer | None = None
         self.table = command_table(self)
 
     # -- error queue ---------------------------------------------------

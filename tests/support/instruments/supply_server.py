@@ -67,7 +67,7 @@ class EmulatorServer:
                 continue
             try:
                 sock, _ = self._listener.accept()
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             if self.instrument.fault_mode == 'DROP':
                 sock.close()
@@ -78,7 +78,7 @@ class EmulatorServer:
         while not self._stop.is_set():
             try:
                 sock, _ = self._control_listener.accept()
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             self._start_client(sock, control=True)
 

@@ -73,7 +73,7 @@ class TestClient:
         rclpy.shutdown(context=self.context)
         self._thread.join(timeout=2.0)
 
-    def __enter__(self) -> 'TestClient':
+    def __enter__(self) -> TestClient:
         return self
 
     def __exit__(self, *exc) -> None:

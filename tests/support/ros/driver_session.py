@@ -5,20 +5,18 @@ import threading
 import time
 
 import pytest
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-from support.processes import NodeProcess, wait_for
-from support.ros import client as ros_client
-from support.instruments.supply_emulator import SupplyEmulator
-
-from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from capsubot_common import names
+from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import NodeProcess, wait_for
+from support.ros import client as ros_client
 
 # The driver's latched topics, read with a deep history: a state that the next one replaces
 # 50 ms later (a rejection the command stream clears) must still reach the test.

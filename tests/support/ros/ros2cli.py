@@ -1,4 +1,5 @@
-"""The real ROS 2 command-line tools (ros2, launch, launch_ros, launch_testing) for tests, installed once per virtual environment.
+"""The real ROS 2 command-line tools (ros2, launch, launch_ros, launch_testing) for tests, installed once
+per virtual environment.
 
 PyPI has no wheels of them; the shared archive's `install.sh VENV PREFIX` (in
 `../shared/ros2cli/` next to the repository, as in CI) builds them into the

@@ -5,7 +5,7 @@ import dataclasses
 import json
 import pathlib
 import struct
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -194,7 +194,8 @@ def health_text(health: dict, max_gaps: int = 5) -> str:
         if not gaps['gap_count']:
             parts.append(line + 'no gap\n')
             continue
-        parts.append(line + f'{gaps["gap_count"]} gap{"s" if gaps["gap_count"] > 1 else ""}, {gaps["missing"]} samples missing, the largest '
+        plural = 's' if gaps['gap_count'] > 1 else ''
+        parts.append(line + f'{gaps["gap_count"]} gap{plural}, {gaps["missing"]} samples missing, the largest '
                             f'{gaps["largest_gap_s"] * 1e3:.4g} ms\n')
         for gap in sorted(gaps['gaps'], key=lambda g: -g['gap_s'])[:max_gaps]:
             parts.append(f'  - after {gap["after_s"]:.6f} s: {gap["gap_s"] * 1e3:.4g} ms, '

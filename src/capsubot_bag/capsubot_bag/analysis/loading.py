@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -36,7 +36,7 @@ class Command:
         """True when the solenoid is driven (output on, amplitude > 0, a period)."""
         return self.output_enabled and self.amplitude > 0.0 and self.period > 0.0 and 0.0 < self.duty < 1.0
 
-    def same_command(self, other: 'Command') -> bool:
+    def same_command(self, other: Command) -> bool:
         if self.driving != other.driving:
             return False
         if not self.driving:

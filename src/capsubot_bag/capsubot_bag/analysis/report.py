@@ -24,7 +24,7 @@ def analyze_sweep(sweep: Sweep, model: bool = True, params=None) -> dict:
     result: dict[str, Any] = {
         'kind': sweep.kind, 'label': sweep.label, 'fixed': sweep.fixed, 'amplitude_V': sweep.amplitude,
         'points': [{'x': float(x), 'velocity_m_s': float(v), 'uncertainty_m_s': float(u)}
-                   for x, v, u in zip(sweep.x, sweep.velocity, sweep.uncertainty)],
+                   for x, v, u in zip(sweep.x, sweep.velocity, sweep.uncertainty, strict=True)],
         'sign_changes': sign_changes(sweep.x, sweep.velocity),
         'fit': None, 'symmetry': None, 'model': None,
     }
@@ -62,7 +62,7 @@ def analyze_bag(bag, out_dir=None, settle: float = 0.0, tracking_topic: str = TR
     sweep_results = [analyze_sweep(s, model, params) for s in sweeps]
     out = pathlib.Path(out_dir) if out_dir is not None else default_output_dir(bag)
     out.mkdir(parents=True, exist_ok=True)
-    fits = [(s.fixed, Eq15Fit.from_dict(r['fit'])) for s, r in zip(sweeps, sweep_results) if r['fit']]
+    fits = [(s.fixed, Eq15Fit.from_dict(r['fit'])) for s, r in zip(sweeps, sweep_results, strict=True) if r['fit']]
     files = {'stretches_csv': str(out / 'stretches.csv'), 'stretches_md': str(out / 'stretches.md'),
              'report_json': str(out / 'report.json')}
     (out / 'stretches.csv').write_text(csv_text(rows), encoding='utf-8')
@@ -73,7 +73,7 @@ def analyze_bag(bag, out_dir=None, settle: float = 0.0, tracking_topic: str = TR
     if plots:
         plot_timeline(recording, stretches, out / 'timeline.png')
         files['timeline_png'] = str(out / 'timeline.png')
-        for index, (sweep, result) in enumerate(zip(sweeps, sweep_results)):
+        for index, (sweep, result) in enumerate(zip(sweeps, sweep_results, strict=True)):
             name = f'sweep_{index}_{sweep.kind}.png'
             fit = Eq15Fit.from_dict(result['fit']) if result['fit'] else None
             plot_sweep(sweep, out / name, fit, result['model'])

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -96,7 +96,7 @@ class Eq15Fit:
         return low <= value <= high
 
     @classmethod
-    def from_dict(cls, data: dict) -> 'Eq15Fit':
+    def from_dict(cls, data: dict) -> Eq15Fit:
         values = data['values']
         return cls(values['A'], values['tau_c'], values['omega_s'], dict(data['stderr']),
                    {k: tuple(v) for k, v in data['ci95'].items()}, data['n'], data['dof'],
@@ -150,8 +150,8 @@ def fit_eq15(tau: npt.ArrayLike, velocity: npt.ArrayLike) -> Eq15Fit:
     names = ('A', 'tau_c', 'omega_s')
     return Eq15Fit(
         amplitude=float(popt[0]), tau_c=float(popt[1]), omega_s=float(popt[2]),
-        stderr={k: float(e) for k, e in zip(names, stderr)},
-        ci95={k: (float(v - t_value * e), float(v + t_value * e)) for k, v, e in zip(names, popt, stderr)},
+        stderr={k: float(e) for k, e in zip(names, stderr, strict=True)},
+        ci95={k: (float(v - t_value * e), float(v + t_value * e)) for k, v, e in zip(names, popt, stderr, strict=True)},
         n=n, dof=dof, residual_std=residual_std, covariance=np.asarray(pcov).tolist())
 
 

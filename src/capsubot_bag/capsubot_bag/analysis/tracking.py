@@ -6,7 +6,7 @@ import dataclasses
 import json
 import math
 import pathlib
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

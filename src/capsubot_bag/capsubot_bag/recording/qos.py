@@ -2,7 +2,7 @@
 replay publisher's, and what makes an offer and a request incompatible (no rclpy)."""
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from .. import rosbag2
 

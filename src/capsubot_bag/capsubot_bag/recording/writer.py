@@ -9,7 +9,7 @@ import json
 import struct
 import threading
 import time
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 from .. import rosbag2
 from .topics import CLOCK_TOPIC
@@ -135,7 +135,7 @@ class Intake:
     - `delay` of a topic: the longest wait between DDS reception and the take.
     """
 
-    def __init__(self, writer: 'QueuedBagWriter', simulated: bool = False):
+    def __init__(self, writer: QueuedBagWriter, simulated: bool = False):
         self.writer = writer
         self.simulated = bool(simulated)
         self.now_ns: int | None = None
@@ -262,7 +262,7 @@ class QueuedBagWriter:
         self.intake: Intake | None = None
         """The Intake feeding this writer, if any (its clock goes into the report)."""
 
-    def start(self) -> 'QueuedBagWriter':
+    def start(self) -> QueuedBagWriter:
         if not self.bag.is_open:
             self.bag.open()
         self._thread.start()

@@ -42,7 +42,7 @@ use is importable from here.
 from .check import BagCheck, FileCheck, check_bag
 from .errors import BagError, DamagedFileError
 from .metadata import METADATA_FILE, TopicMetadata, read_metadata
-from .qos import duration_dict, dump_qos_profiles, parse_qos_profiles, qos_profile
+from .qos import dump_qos_profiles, duration_dict, parse_qos_profiles, qos_profile
 from .reader import BagMessage, bag_files, has_summary, message_definitions, read_messages, read_topics
 from .recover import recover
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter

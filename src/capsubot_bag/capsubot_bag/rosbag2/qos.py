@@ -1,7 +1,8 @@
 """QoS profiles in rosbag2's form (metadata version 9: policy names, durations as {sec, nsec})."""
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import yaml
 

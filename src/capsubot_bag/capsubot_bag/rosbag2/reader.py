@@ -6,7 +6,7 @@ import dataclasses
 import os
 import pathlib
 import re
-from typing import Iterable, Iterator
+from collections.abc import Iterable, Iterator
 
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema

@@ -4,14 +4,21 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
-from typing import Iterator, Mapping
+from collections.abc import Iterator, Mapping
 
 from mcap.records import Channel, Message, Schema
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError, DamagedFileError
-from .metadata import (METADATA_FILE, ROS_DISTRO, FileStats, TopicMetadata, bag_information, read_metadata,
-                       write_metadata_file)
+from .metadata import (
+    METADATA_FILE,
+    ROS_DISTRO,
+    FileStats,
+    TopicMetadata,
+    bag_information,
+    read_metadata,
+    write_metadata_file,
+)
 from .qos import dump_qos_profiles
 from .reader import FileReader, bag_files, has_summary, topic_from_channel
 from .scanner import Scanner
@@ -104,7 +111,7 @@ def recover(path: os.PathLike | str) -> dict:
             topics.setdefault(channel.topic, topic_from_channel(channel, found_schemas.get(channel.schema_id)))
     previous = read_metadata(path) if (path / METADATA_FILE).exists() else None
     custom_data = dict(previous['custom_data']) if previous and previous.get('custom_data') else {}
-    counts = {name: 0 for name in topics}
+    counts = dict.fromkeys(topics, 0)
     file_stats = []
     report = []
     for file in files:

@@ -100,7 +100,7 @@ class BagWriter:
         self._closed = False
 
     # -- lifecycle -------------------------------------------------------
-    def open(self) -> 'BagWriter':
+    def open(self) -> BagWriter:
         """Create the directory and the first file (its header and metadata record on disk)."""
         if self._writer is not None or self._closed:
             raise BagError(f'bag {self.path} already opened')
@@ -110,7 +110,7 @@ class BagWriter:
         self._start_file()
         return self
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self.open()
 
     def __exit__(self, *exc) -> None:

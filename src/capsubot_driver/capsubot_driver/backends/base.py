@@ -53,7 +53,7 @@ class OutputBackend(ABC):
     def apply(self, event: ScheduleEvent) -> None:
         """Execute `event` from its start time on; returns at once."""
 
-    def set_limits(self, max_voltage: float, max_current: float) -> None:
+    def set_limits(self, max_voltage: float, max_current: float) -> None:  # noqa: B027 - optional: a no-op
         """New (tighter) limits to program into the output device, if it has any."""
 
     @abstractmethod

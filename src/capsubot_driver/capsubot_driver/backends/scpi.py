@@ -6,8 +6,8 @@ import math
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable
 
 from ..core import ScheduleEvent
 from ..schedule import PwmSchedule
@@ -164,7 +164,7 @@ class ScpiBackend(OutputBackend):
                 self._connection_lost(str(error))
             except InstrumentError as error:
                 self._instrument_error(error)
-            except Exception as error:  # noqa: BLE001 - the worker must never die silently
+            except Exception as error:
                 self.log(f'unexpected error in the SCPI worker: {traceback.format_exc()}')
                 self._connection_lost(f'unexpected {type(error).__name__}: {error}')
         self._final_off()

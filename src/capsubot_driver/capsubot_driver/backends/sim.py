@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import re
 import threading
+from collections.abc import Mapping
 from dataclasses import replace
-from typing import Mapping
 
 from ..core import ScheduleEvent
 from ..schedule import PwmSchedule
