@@ -45,14 +45,15 @@ THIRD_PARTY = {
 """Python libraries: import name -> rosdep key."""
 
 LAYERS = {
-    'capsubot_msgs': 0, 'capsubot_common': 0,
-    'capsubot_sim': 1,
-    'capsubot_driver': 2, 'capsubot_controller': 2,
-    'capsubot_bag': 3,
-    'capsubot_calibration': 4,
-    'capsubot_bringup': 5,
+    'capsubot_msgs': 0,
+    'capsubot_common': 1,
+    'capsubot_sim': 2,
+    'capsubot_driver': 3, 'capsubot_controller': 3,
+    'capsubot_bag': 4,
+    'capsubot_calibration': 5,
+    'capsubot_bringup': 6,
 }
-"""The workspace's layers: a package imports only packages of lower layers."""
+"""The workspace's layers: a package imports only packages of lower layers (the interfaces lowest)."""
 
 TEST_HELPERS = {'support', 'controller_maps'}
 """Modules of the tests themselves (pytest.ini's pythonpath), not dependencies."""
