@@ -34,6 +34,7 @@ divided by the messages in it (idle work such as topic discovery included).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import pathlib
@@ -43,12 +44,10 @@ import sys
 import tempfile
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'bench'))
-sys.path.insert(0, str(ROOT / 'tests'))
+from _common import format_table, write_results
+from capsubot_bag.recording import SUBSCRIPTION_DEPTH
 
-from _common import format_table, write_results  # noqa: E402
-from capsubot_bag.recording import SUBSCRIPTION_DEPTH  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 RATE_HZ = 1000.0
 GOAL = 20_000
@@ -66,8 +65,9 @@ def _cpu_seconds(pid: int) -> float:
 def publish(topics: int, rate: float, seconds: float) -> None:
     """Publisher process: wait for a subscriber on every topic, then publish at `rate` per topic."""
     import rclpy
-    from capsubot_msgs.msg import Tracking
     from rclpy.qos import QoSProfile
+
+    from capsubot_msgs.msg import Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
@@ -109,9 +109,10 @@ def publish(topics: int, rate: float, seconds: float) -> None:
 def receive(topics: int, seconds: float) -> None:
     """Baseline process: raw subscriptions that only count, for `seconds`."""
     import rclpy
-    from capsubot_msgs.msg import Tracking
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile
+
+    from capsubot_msgs.msg import Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_receiver')
@@ -191,8 +192,9 @@ def receive_polled(seconds: float) -> None:
     """Suite baseline process: takes /capsubot/state and /capsubot/tracking raw every 20 ms, as
     the recorder does, and only counts; prints its message count and CPU time at the end."""
     import rclpy
-    from capsubot_msgs.msg import CapsuleState, Tracking
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from capsubot_msgs.msg import CapsuleState, Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_receive_polled')
@@ -216,9 +218,10 @@ def receive_polled(seconds: float) -> None:
     gaps = {}
     for topic, values in stamps.items():
         values.sort()
-        steps = [b - a for a, b in zip(values, values[1:])]
+        steps = [b - a for a, b in itertools.pairwise(values)]
         period = sorted(steps)[len(steps) // 2] if steps else 0
-        gaps[topic] = [[a * 1e-9, (b - a) * 1e-9] for a, b in zip(values, values[1:]) if period and b - a > 1.5 * period]
+        gaps[topic] = [[a * 1e-9, (b - a) * 1e-9] for a, b in itertools.pairwise(values)
+                       if period and b - a > 1.5 * period]
     print(json.dumps({'received': count, 'cpu_s': cpu, 'seconds': seconds, 'gaps': gaps}), flush=True)
 
 
@@ -226,8 +229,9 @@ def publish_state_like(seconds: float) -> None:
     """SIGKILL case publisher: CapsuleState at 1 kHz and Tracking at 240 Hz (best effort, as the
     simulator publishes), stamped with the wall clock, until killed or `seconds` have passed."""
     import rclpy
-    from capsubot_msgs.msg import CapsuleState, Tracking
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from capsubot_msgs.msg import CapsuleState, Tracking
 
     rclpy.init()
     node = rclpy.create_node('bench_state_publisher')
@@ -277,7 +281,8 @@ def _pid_of(log: str, name: str) -> int | None:
 
 def run_suite(seconds: float, workdir: pathlib.Path) -> dict:
     """`capsubot up --record` in real time with a driving profile; drops, gaps and CPU."""
-    from capsubot_bag import analysis, rosbag2
+    from capsubot_bag import rosbag2
+    from capsubot_bag.analysis.health import stamp_gaps
     from capsubot_bag.recording import RECORDING_REPORT_KEY
     from support.processes import NodeProcess, wait_for
 
@@ -307,7 +312,7 @@ def run_suite(seconds: float, workdir: pathlib.Path) -> dict:
             raise RuntimeError(f'capsubot drive failed: {drive.stdout}{drive.stderr}')
         up.stop(signal.SIGINT, timeout=60)
     report = json.loads(rosbag2.read_metadata(bag)['custom_data'][RECORDING_REPORT_KEY])
-    gaps = {g.topic: g for g in analysis.stamp_gaps(bag)}
+    gaps = {g.topic: g for g in stamp_gaps(bag)}
     recorder_gaps = {name: [[a, d] for a, d, _ in g.gaps] for name, g in gaps.items()}
     stamps_per_s = sum(1 / g.period_s for g in gaps.values())
     recorder_messages = stamps_per_s * window  # state + tracking dominate; others are counted below
@@ -341,6 +346,7 @@ def run_kills(kills: int, flush_interval: float, workdir: pathlib.Path) -> list[
     that was itself descheduled before the kill sent nothing meanwhile)."""
     import random
     import struct
+
     from capsubot_bag import rosbag2
     from support.processes import NodeProcess
 

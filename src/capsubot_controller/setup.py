@@ -1,6 +1,4 @@
 """Build script of capsubot_controller (ament_python)."""
-from glob import glob
-
 from setuptools import find_packages, setup
 
 PACKAGE = 'capsubot_controller'
@@ -12,14 +10,13 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='Lookup map of the steady-state velocity V(T, tau) and the controller node that steers the capsule by it.',
+    description='Lookup map of the steady-state velocity V(T, tau) and the controller node that steers the '
+                'capsule by it.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,6 +1,4 @@
 """Build script of capsubot_driver (ament_python)."""
-from glob import glob
-
 from setuptools import find_packages, setup
 
 PACKAGE = 'capsubot_driver'
@@ -12,14 +10,13 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='Driver node: PWM command to the 1 ms voltage schedule of a programmable supply, over SCPI (PyVISA) or to the simulator.',
+    description='Driver node: PWM command to the 1 ms voltage schedule of a programmable supply, over SCPI '
+                '(PyVISA) or to the simulator.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

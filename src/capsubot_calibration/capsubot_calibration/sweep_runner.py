@@ -1,0 +1,131 @@
+"""Runs a sweep plan on the live suite: PwmCommand on /capsubot/pwm, one point after the other.
+
+The node (`sweep`) waits for a subscriber (the driver), then publishes each
+point's command and re-publishes it at `keepalive_rate` (Hz, node clock) so the
+driver's command watchdog (0.5 s) never stops the output, holds it for the
+point's dwell measured on the node clock (simulated seconds when use_sim_time
+is true, so the dwell follows the simulation however fast it runs), and ends
+with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM/SIGHUP, and
+exits only once every subscriber acknowledged it (or says it did not).
+"""
+from __future__ import annotations
+
+import dataclasses
+import signal
+import time
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+
+from capsubot_common import names
+from capsubot_common.delivery import wait_for_acknowledgement
+from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
+from capsubot_msgs.msg import PwmCommand
+
+from .sweep import SweepPoint
+
+PWM_TOPIC = names.PWM  # relative: the sweep node's namespace (--namespace)
+DELIVERY_TIMEOUT_S = 5.0
+"""Longest wait (s) for every subscriber to acknowledge the final stop before exiting."""
+
+
+class SweepRunner(Node):
+    """Publishes the current command of a sweep and keeps it alive."""
+
+    def __init__(self, topic: str = PWM_TOPIC, keepalive_rate: float = 10.0, **kwargs):
+        super().__init__('sweep', **kwargs)
+        if not keepalive_rate > 0.0:
+            raise ValueError(f'keepalive rate {keepalive_rate} Hz must be > 0')
+        self.publisher = self.create_publisher(PwmCommand, topic, QoSProfile(depth=RELIABLE_HISTORY_DEPTH))
+        self.current: SweepPoint | None = None
+        self.published = 0
+        self.create_timer(1.0 / keepalive_rate, self._keep_alive)
+
+    def command(self, point: SweepPoint) -> None:
+        """Publish `point` now and keep re-publishing it."""
+        self.current = point
+        self._publish(point)
+
+    def stop(self) -> None:
+        """Publish a stop (amplitude 0, at the last period and duty) once; end the keep-alive."""
+        last = self.current or SweepPoint(0.1, 0.5, 0.0, 0.0)
+        self.current = None
+        self._publish(dataclasses.replace(last, amplitude=0.0))
+
+    def _keep_alive(self) -> None:
+        if self.current is not None:
+            self._publish(self.current)
+
+    def _publish(self, point: SweepPoint) -> None:
+        message = PwmCommand()
+        message.header.stamp = self.get_clock().now().to_msg()
+        message.period, message.duty, message.amplitude = point.period, point.duty, point.amplitude
+        self.publisher.publish(message)
+        self.published += 1
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+
+def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive_rate: float = 10.0,
+              sim_time: bool = False, wait_for_subscriber_s: float = 10.0,
+              report: Callable[[str], None] = print, namespace: str = names.ROOT) -> int:
+    """Run the plan; exit code 0 when done, 1 without a subscriber, 130 when interrupted."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopFlag()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
+    node = SweepRunner(topic, keepalive_rate, namespace=namespace,
+                       parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
+    topic = node.publisher.topic_name  # fully qualified, for the reports
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    code = 0
+    try:
+        deadline = time.monotonic() + wait_for_subscriber_s
+        while node.publisher.get_subscription_count() == 0:
+            if stop.is_set():
+                return 130
+            if time.monotonic() > deadline:
+                report(f'no subscriber on {topic} after {wait_for_subscriber_s:.0f} s: is the driver running?')
+                return 1
+            executor.spin_once(timeout_sec=0.05)
+        if sim_time:
+            deadline = time.monotonic() + wait_for_subscriber_s
+            while node.now_s() == 0.0 and not stop.is_set():
+                if time.monotonic() > deadline:
+                    report('no /clock received: is the simulation running with publish_clock?')
+                    return 1
+                executor.spin_once(timeout_sec=0.05)
+        for number, point in enumerate(points, start=1):
+            report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
+                   f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s')
+            node.command(point)
+            start = node.now_s()
+            while node.now_s() - start < point.dwell:
+                if stop.is_set():
+                    code = 130
+                    break
+                executor.spin_once(timeout_sec=0.02)
+            if code:
+                break
+        node.stop()
+        if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
+            report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
+                   f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
+            return code or 1
+        report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
+        return code
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        with limited_teardown():
+            node.destroy_node()
+            rclpy.try_shutdown()
+
