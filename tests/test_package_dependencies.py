@@ -23,6 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 SOURCES = ROOT / 'src'
 
 THIRD_PARTY = {
+    'cv2': 'python3-opencv',
     'hypothesis': 'python3-hypothesis',
     'lz4': 'python3-lz4',
     'matplotlib': 'python3-matplotlib',
@@ -50,12 +51,13 @@ LAYERS = {
     'capsubot_sim': 2,
     'capsubot_driver': 3, 'capsubot_controller': 3,
     'capsubot_bag': 4,
-    'capsubot_calibration': 5,
+    # The tracker writes bags (capsubot track) and meets the controller's velocity estimate.
+    'capsubot_calibration': 5, 'capsubot_tracker': 5,
     'capsubot_bringup': 6,
 }
 """The workspace's layers: a package imports only packages of lower layers (the interfaces lowest)."""
 
-TEST_HELPERS = {'support', 'controller_maps'}
+TEST_HELPERS = {'support', 'controller_maps', 'reference_comparisons'}
 """Modules of the tests themselves (pytest.ini's pythonpath), not dependencies."""
 
 RUNTIME_TAGS = ('depend', 'exec_depend')

@@ -10,8 +10,6 @@ Proposition (9), V(tau) = -V(1 - tau), is tested where it holds and where it
 does not.
 """
 import math
-import pathlib
-import sys
 
 import numpy as np
 import pytest
@@ -22,8 +20,7 @@ from capsubot_sim.model import _kernel
 from capsubot_sim.model.reference import reference_voltage_piece
 from capsubot_sim.simulator import ScheduleRequest, Simulator
 
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from reference_comparisons import (REFERENCE, VELOCITY_SENSITIVITY, WORK_SENSITIVITY,  # noqa: E402
+from reference_comparisons import (REFERENCE, VELOCITY_SENSITIVITY, WORK_SENSITIVITY,
                                    grid_comparisons, sensitivities, simulator_comparisons, single_comparisons)
 
 IDEAL = ModelParams()
