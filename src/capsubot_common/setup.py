@@ -15,6 +15,6 @@ setup(
     zip_safe=True,
     maintainer='capsubot developers',
     maintainer_email='capsubot@example.org',
-    description='What every capsubot node shares: strict parameter-file checks and --help.',
+    description='The one node contract: parameter tables, topics table, run_node, lifecycle.',
     license='Apache-2.0',
 )

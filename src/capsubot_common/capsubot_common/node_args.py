@@ -1,33 +1,35 @@
-"""Command-line and parameter-file checks every capsubot node runs (no rclpy import).
+"""Which parameters the command line gives a node, and the checks every node runs on them
+(no rclpy import).
 
 rclpy silently ignores a parameter override that names no declared parameter
-(`max_volts: 5.0` instead of `max_voltage`) and a parameter file whose
-sections match no node (`driver:` instead of `driver_node:`). On a rig with a
-real supply that means running against limits nobody intended, so every node
-calls `check_node_parameters(node)` after declaring its parameters: it raises
-`ParameterFileError` (a ValueError, which the nodes report before exiting)
-naming the file, the section and the unknown name, with the closest declared
-names as a hint.
+(`max_volts: 5.0` instead of `max_voltage`) and a parameter file whose sections match no
+node (`driver:` instead of `driver_node:`). On a rig with a real supply that means running
+against limits nobody intended, so every node refuses both (`check_given_parameters`), and
+a name the suite retired (`cmd_timeout`) with its new name as the hint.
 
-`exit_if_help(argv, ...)` lets `ros2 run <pkg> <node> --help` print what the
-node does and its parameters and exit 0 instead of starting the node.
+What the node was given is read from the ROS arguments themselves (`--params-file FILE`
+and `-p NAME:=VALUE` inside `--ros-args ... --`), which is what `ros2 run`, launch_ros
+(its parameter dicts become temporary files) and `capsubot up` pass, with rcl's rules:
+a file's top-level section applies when it matches the node's fully qualified name
+(`section_matches`: `*` one namespace segment, `**` any number), nested mappings under
+`ros__parameters` are dotted names (`model: {M: 0.2}` is `model.M`), `-p` applies to every
+node unless prefixed `NODE:NAME:=VALUE`. This replaces reading rclpy's private
+`Node._parameter_overrides`: the same information, from public input.
 """
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import pathlib
-import sys
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
+
+from .parameters import ParameterError, ParameterTable
 
 ROS_ARGS_BEGIN = '--ros-args'
 ROS_ARGS_END = '--'
 # ROS arguments that take a value (rcl_arguments), so the value is not mistaken for a flag.
 _WITH_VALUE = {'-r', '--remap', '-p', '--param', '--params-file', '--log-level',
                '--log-config-file', '-e', '--enclave', '--log-file-name'}
-
-
-class ParameterFileError(ValueError):
-    """A parameter file or override that would be silently ignored; the message says why."""
 
 
 def split_ros_arguments(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -82,22 +84,25 @@ def section_matches(section: str, node_fqn: str) -> bool:
     return _segments_match([s for s in key.split('/') if s], [s for s in node_fqn.split('/') if s])
 
 
-def file_sections(path: str | pathlib.Path) -> list[str]:
-    """Top-level section names of a ROS parameter file; ParameterFileError if it is not one."""
+def _read_file(path: str | pathlib.Path):
+    """The YAML content of a parameter file (a mapping or None); ParameterError if it is not one."""
     import yaml
     file = pathlib.Path(path)
     try:
         content = yaml.safe_load(file.read_text())
     except OSError as error:
-        raise ParameterFileError(f'parameter file {file}: cannot be read ({error.strerror})') from None
+        raise ParameterError(f'parameter file {file}: cannot be read ({error.strerror})') from None
     except yaml.YAMLError as error:
-        raise ParameterFileError(f'parameter file {file}: not valid YAML ({error})') from None
-    if content is None:
-        return []
-    if not isinstance(content, dict):
-        raise ParameterFileError(f'parameter file {file}: expected sections "<node name>: '
-                                 f'ros__parameters: ..." at the top, got a {type(content).__name__}')
-    return [str(key) for key in content]
+        raise ParameterError(f'parameter file {file}: not valid YAML ({error})') from None
+    if content is not None and not isinstance(content, dict):
+        raise ParameterError(f'parameter file {file}: expected sections "<node name>: '
+                             f'ros__parameters: ..." at the top, got a {type(content).__name__}')
+    return content
+
+
+def file_sections(path: str | pathlib.Path) -> list[str]:
+    """Top-level section names of a ROS parameter file; ParameterError if it is not one."""
+    return [str(key) for key in _read_file(path) or {}]
 
 
 def check_parameter_files(node_fqn: str, files: Iterable[str]) -> None:
@@ -106,7 +111,7 @@ def check_parameter_files(node_fqn: str, files: Iterable[str]) -> None:
         sections = file_sections(path)
         if not any(section_matches(s, node_fqn) for s in sections):
             name = node_fqn.rsplit('/', 1)[-1]
-            raise ParameterFileError(
+            raise ParameterError(
                 f'parameter file {path} has no section for node {node_fqn} (its sections: '
                 f'{", ".join(sections) or "none"}); start the file with "{name}:" (the root '
                 f'namespace), "/**/{name}:" (any namespace) or "/**:" (every node) followed by '
@@ -123,51 +128,101 @@ def unknown_names(given: Iterable[str], declared: Iterable[str]) -> list[str]:
     return problems
 
 
-def check_node_parameters(node, argv: Sequence[str] | None = None) -> None:
-    """Raise ParameterFileError for overrides naming no declared parameter, or a parameter
-    file (`--params-file` in `argv`, default sys.argv) with no section for this node.
 
-    `node` is an rclpy Node whose parameters are all declared; its overrides
-    (files, `-p`, launch) are those rcl matched to this node.
-    """
-    argv = sys.argv if argv is None else argv
-    check_parameter_files(node.get_fully_qualified_name(), parameter_files(argv))
-    overrides = getattr(node, '_parameter_overrides', {}) or {}
-    unknown = [name for name in overrides if not node.has_parameter(name)]
+
+@dataclasses.dataclass(frozen=True)
+class GivenParameter:
+    """A parameter value the command line gives a node, and where it comes from."""
+
+    name: str
+    value: Any
+    source: str  # 'parameter file F (section S)', '-p NAME:=VALUE' or 'the program'
+
+
+def _flatten(mapping: Mapping, prefix: str = '') -> Iterable[tuple[str, Any]]:
+    """rcl's parameter names of a `ros__parameters` mapping: nested keys joined by '.'."""
+    for key, value in mapping.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            yield from _flatten(value, name + '.')
+        else:
+            yield name, value
+
+
+def _yaml_value(text: str) -> Any:
+    """A `-p` value as rcl reads it (YAML); the text itself when it is not valid YAML."""
+    import yaml
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def given_parameters(argv: Sequence[str], node_fqn: str) -> dict[str, GivenParameter]:
+    """The parameters the ROS arguments of `argv` give the node `node_fqn`: from each
+    `--params-file` section that matches it and each `-p` that applies to it, later ones
+    overriding earlier ones, as rcl applies them. ParameterError for a file that cannot be
+    read or has no section for the node (check_parameter_files)."""
+    _, ros = split_ros_arguments(argv)
+    given: dict[str, GivenParameter] = {}
+    node_name = node_fqn.rsplit('/', 1)[-1]
+    for flag, argument in zip(ros[:-1], ros[1:]):
+        if flag == '--params-file':
+            check_parameter_files(node_fqn, [argument])
+            for section, body in (_read_file(argument) or {}).items():
+                if not section_matches(str(section), node_fqn) or not isinstance(body, dict):
+                    continue
+                for name, value in _flatten(body.get('ros__parameters') or {}):
+                    given[name] = GivenParameter(name, value,
+                                                 f'parameter file {argument} (section {section})')
+        elif flag in ('-p', '--param') and ':=' in argument:
+            target, text = argument.split(':=', 1)
+            prefix, _, name = target.rpartition(':')
+            if not prefix or prefix == node_name:
+                given[name] = GivenParameter(name, _yaml_value(text), f'-p {argument}')
+    return given
+
+
+def check_given_values(table: ParameterTable, given: Mapping[str, GivenParameter]) -> None:
+    """Before the node declares anything: ParameterError for a retired name (with its new
+    name) or a value the table refuses (naming the parameter, what it allows and where the
+    value came from)."""
+    problems = []
+    for item in given.values():
+        retired = table.retired_name(item.name)
+        if retired is not None:
+            problems.append(retired.message(where=item.source))
+            continue
+        if item.name in table:
+            problem = table[item.name].problem(_as_declared(table[item.name].type, item.value))
+            if problem:
+                problems.append(f'{problem} (from {item.source})')
+    if problems:
+        raise ParameterError('; '.join(problems) + '; nothing was started')
+
+
+def _as_declared(type_name: str, value: Any) -> Any:
+    """`value` as rcl types it where PyYAML differs: '1e3' is a double for rcl, text for
+    PyYAML (YAML 1.1 wants a decimal point)."""
+    if type_name == 'double' and isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def check_unknown_names(node_fqn: str, given: Iterable[str], declared: Iterable[str]) -> None:
+    """After the node declared its parameters: ParameterError for given names it did not
+    declare (a misspelt name would silently keep the default), with close matches."""
+    unknown = unknown_names(given, declared)
     if unknown:
-        declared = [name for name in node._parameters] if hasattr(node, '_parameters') else []
-        raise ParameterFileError(
-            f'unknown parameter(s) for {node.get_fully_qualified_name()}: '
-            f'{"; ".join(unknown_names(unknown, declared))}; nothing was started '
-            '(a misspelt name would silently keep the default)')
+        raise ParameterError(f'unknown parameter(s) for {node_fqn}: {"; ".join(unknown)}; '
+                             'nothing was started (a misspelt name would silently keep the '
+                             'default)')
 
 
 def wants_help(argv: Sequence[str]) -> bool:
     """True when -h/--help is among the arguments outside `--ros-args`."""
     plain, _ = split_ros_arguments(argv)
     return any(token in ('-h', '--help') for token in plain)
-
-
-def help_text(executable: str, summary: str,
-              parameters: Iterable[tuple[str, object, str]] = ()) -> str:
-    """Usage, what the node does, and its parameters (name, default, description)."""
-    lines = [f'usage: {executable} [--ros-args [-p NAME:=VALUE] [--params-file FILE] '
-             '[-r __node:=NAME] ...]', '', summary.strip(), '']
-    parameters = list(parameters)
-    if parameters:
-        lines.append('parameters (name, default: description):')
-        for name, default, description in parameters:
-            lines.append(f'  {name} ({default!r}): {description}')
-        lines.append('')
-    lines.append('A parameter file needs a section for this node (or /**); an unknown '
-                 'parameter name is refused.')
-    return '\n'.join(lines) + '\n'
-
-
-def exit_if_help(argv: Sequence[str], executable: str, summary: str,
-                 parameters: Iterable[tuple[str, object, str]] = ()) -> None:
-    """Print `help_text` and exit 0 when asked for help; otherwise return at once."""
-    if wants_help(argv):
-        sys.stdout.write(help_text(executable, summary, parameters))
-        sys.stdout.flush()
-        raise SystemExit(0)

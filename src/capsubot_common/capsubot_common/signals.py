@@ -8,6 +8,9 @@ exit code -2. Ignored signals are left as they are, so a node calls
 `ignore_stop_signals()` once its orderly shutdown is done.
 
 A handler only sets a `StopFlag` (no lock: see there); the node's loops poll it.
+`StopSignals` installs such handlers for SIGINT, SIGTERM and SIGHUP (a closed terminal, or
+the parent-death signal of a `capsubot up` child); capsubot_common.node_main.run_node
+enters it before rclpy.init, in every node and tool.
 
 The middleware's own teardown that follows (destroying the node, shutting
 rclpy down) runs inside `limited_teardown()`, so a stopped process ends even
@@ -17,11 +20,13 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import os
 import signal
 import time
-from typing import Iterator
+from typing import Callable, Iterator
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+STDERR_FD = 2  # the process's own stderr, whatever sys.stderr was replaced by
 
 
 class StopFlag:
@@ -59,6 +64,54 @@ class StopFlag:
         return True
 
 
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP set `requested`, and only that, while the `with` block lasts.
+
+    The first signal sets `requested`; later ones (a second Ctrl-C, a launcher's own SIGINT
+    after the terminal's, SIGTERM after SIGINT) are counted in `received` and `on_repeat` is
+    called, but nothing is interrupted: files are closed whole and the output goes off. At
+    the end of the block the signals are ignored (the process is about to exit, see the
+    module docstring), or, with `restore`, the handlers from before are put back (a tool run
+    inside a longer process: `capsubot demo` drives in its own process). Enter it before
+    rclpy.init (with rclpy's own signal handlers off), so a signal during start-up is no
+    KeyboardInterrupt either. `on_repeat` runs inside the handler: it must not take a lock
+    or write through a buffered stream (see write_to_stderr).
+    """
+
+    def __init__(self, on_repeat: Callable[[int], None] | None = None, restore: bool = False):
+        self.requested = StopFlag()
+        self.received: list[int] = []
+        self._on_repeat = on_repeat
+        self._restore = restore
+        self._previous: dict = {}
+
+    def _handle(self, signum, _frame) -> None:
+        self.received.append(signum)
+        if self.requested.is_set():
+            if self._on_repeat is not None:
+                self._on_repeat(signum)
+            return
+        self.requested.set()
+
+    def __enter__(self) -> 'StopSignals':
+        for signum in STOP_SIGNALS:
+            self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._restore:
+            for signum, handler in self._previous.items():
+                signal.signal(signum, handler)
+        else:
+            ignore_stop_signals()
+
+
+def write_to_stderr(text: str) -> None:
+    """Write `text` to the process's stderr with one system call: safe inside a signal
+    handler, which may interrupt a `print` to the same buffered stream."""
+    os.write(STDERR_FD, text.encode())
+
+
 def ignore_stop_signals() -> None:
     """Ignore SIGINT, SIGTERM and SIGHUP from now on (the process is about to exit)."""
     for signum in STOP_SIGNALS:
@@ -66,7 +119,6 @@ def ignore_stop_signals() -> None:
 
 
 TEARDOWN_LIMIT_S = 2.5  # s: destroying a node and shutting rclpy down takes well under 0.5 s
-STDERR_FD = 2  # the process's own stderr, whatever sys.stderr was replaced by
 
 
 @contextlib.contextmanager

@@ -1,0 +1,202 @@
+"""Every topic of the suite: name, message type, QoS, who publishes and who subscribes (no rclpy).
+
+The one table the nodes create their publishers and subscriptions from
+(capsubot_common.ros_topics), `capsubot up`'s plan declares to the recorder, and
+docs/topics.md is generated from. Names are those of capsubot_common.names: relative ones
+follow the node's namespace, the absolute ones are ROS's global topics.
+
+QoS is a named `QosProfile` chosen on purpose; the reason is in its `reason`. A topic has
+the profile its publishers offer (what the recorder declares) and the one its subscribers
+ask for (`subscription`, the same unless said otherwise): a reliable subscriber may queue
+less than the publisher keeps, a best-effort one takes sensor data from either kind.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from . import names
+from .history import RELIABLE_HISTORY_DEPTH
+
+RELIABILITIES = ('reliable', 'best_effort')
+DURABILITIES = ('volatile', 'transient_local')
+
+
+@dataclasses.dataclass(frozen=True)
+class QosProfile:
+    """A named QoS profile: history keep_last `depth`, reliability, durability, and why."""
+
+    name: str
+    depth: int
+    reliability: str
+    durability: str
+    reason: str
+
+    def __post_init__(self) -> None:
+        if self.reliability not in RELIABILITIES or self.durability not in DURABILITIES:
+            raise ValueError(f'QoS {self.name}: reliability {self.reliability!r} or durability '
+                             f'{self.durability!r} unknown')
+        if self.depth < 1:
+            raise ValueError(f'QoS {self.name}: depth must be >= 1, got {self.depth}')
+
+    @property
+    def history(self) -> str:
+        return 'keep_last'
+
+    def summary(self) -> str:
+        return f'{self.reliability}, {self.durability}, keep last {self.depth}'
+
+
+COMMANDS = QosProfile(
+    'commands', RELIABLE_HISTORY_DEPTH, 'reliable', 'volatile',
+    'commands and statuses at 10-50 Hz: reliable, so a recorder gets every one; deep enough '
+    'to cover 20 s of a starved reader (capsubot_common.history)')
+COMMAND_QUEUE = QosProfile(
+    'command_queue', 10, 'reliable', 'volatile',
+    'the driver takes every PWM command in order; a driver that stalled acts on the latest '
+    'ten, not on seconds of stale commands')
+LATCHED = QosProfile(
+    'latched', 1, 'reliable', 'transient_local',
+    'a state that holds until the next one: a late joiner (a simulator, `capsubot up`, a '
+    'recorder) gets the latest sample at once, and only that')
+SCHEDULE_QUEUE = QosProfile(
+    'schedule_queue', 10, 'reliable', 'transient_local',
+    'subscribers of the schedule get the latest at once (transient local) and every later '
+    'one, even when several arrive before their callback runs')
+SAMPLES = QosProfile(
+    'samples', 5000, 'reliable', 'volatile',
+    'simulated state and tracking at up to 1 kHz: reliable, so a reliable reader (the '
+    'recorder) gets what the transport lost under CPU load re-sent (best-effort readers lost '
+    '20-70 ms windows at a load of 5-11 on 2 cores, a reliable one none; bench/'
+    'bench_recorder.py); 5 s kept, longer than the 3 s between a Fast DDS writer\'s '
+    'heartbeats (with 1000 a 0.67 s window was lost at a load of 10.6); a keep-last writer '
+    'never blocks on a reader; best-effort subscribers match it too')
+SENSOR_DATA = QosProfile(
+    'sensor_data', 100, 'best_effort', 'volatile',
+    'measurements where a late sample is worth less than the next one (ROS sensor-data '
+    'QoS), deep enough for the bursts of a fast simulation; a camera tracker publishes so')
+CLOCK = QosProfile(
+    'clock', 1, 'best_effort', 'volatile',
+    'as Gazebo and rosbag2 publish /clock and rclpy\'s time source subscribes: only the '
+    'latest time matters')
+DIAGNOSTICS = QosProfile(
+    'diagnostics', 10, 'reliable', 'volatile',
+    'status arrays at about 1 Hz, as diagnostic_updater publishes them')
+ROS_DEFAULT = QosProfile(
+    'ros_default', 10, 'reliable', 'volatile',
+    "rcl's default, set by rcl_lifecycle for transition events, not by the suite")
+PARAMETER_EVENTS_QOS = QosProfile(
+    'parameter_events', 1000, 'reliable', 'volatile',
+    'set by rcl for /parameter_events, not by the suite')
+ROSOUT = QosProfile(
+    'rosout', 1000, 'reliable', 'transient_local',
+    'set by rcl for /rosout, not by the suite')
+PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CLOCK,
+            DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
+
+
+@dataclasses.dataclass(frozen=True)
+class Topic:
+    """One topic of the suite (see the module docstring)."""
+
+    name: str
+    type: str
+    qos: QosProfile
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+    description: str
+    subscription: QosProfile | None = None
+
+    @property
+    def subscription_qos(self) -> QosProfile:
+        return self.subscription or self.qos
+
+    def qualified(self, namespace: str) -> str:
+        """The topic's fully qualified name for nodes in `namespace`."""
+        return names.qualify(self.name, namespace)
+
+
+CMD_VEL = Topic(
+    names.CMD_VEL, 'geometry_msgs/msg/Twist', COMMANDS,
+    ('capsubot drive', 'a user'), ('controller_node', 'recorder'),
+    'the velocity command: linear.x in m/s, its sign the direction')
+PWM = Topic(
+    names.PWM, 'capsubot_msgs/msg/PwmCommand', COMMANDS,
+    ('controller_node', 'capsubot pwm', 'capsubot sweep'), ('driver_node', 'recorder'),
+    'the PWM point to drive: period (s), duty (-), amplitude (V; 0 stops), re-sent while '
+    "driving (the driver's command_timeout)", subscription=COMMAND_QUEUE)
+SCHEDULE = Topic(
+    names.SCHEDULE, 'capsubot_msgs/msg/VoltageSchedule', LATCHED,
+    ('driver_node', 'capsubot up'), ('sim_node', 'controller_node', 'capsubot up', 'recorder'),
+    'the voltage list the output runs (V per step of s) and from when; capsubot up latches '
+    'an output-off one when the driver died', subscription=SCHEDULE_QUEUE)
+SUPPLY_STATE = Topic(
+    names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', LATCHED,
+    ('driver_node',), ('capsubot up', 'capsubot pwm', 'recorder'),
+    'what the output does: lifecycle state, connection, measured voltage (V) and current '
+    '(A), the last rejection and stop reason')
+STATE = Topic(
+    names.STATE, 'capsubot_msgs/msg/CapsuleState', SAMPLES,
+    ('sim_node',), ('recorder',),
+    'the simulated robot: positions (m), velocities (m/s), force and friction (N), voltage '
+    '(V), at state_rate (Hz) of simulated time')
+TRACKING = Topic(
+    names.TRACKING, 'capsubot_msgs/msg/Tracking', SAMPLES,
+    ('sim_node', 'a camera tracker'), ('controller_node', 'recorder'),
+    'marker positions of housing and core (m) at the camera rate; a camera tracker '
+    'publishes it with sensor_data QoS', subscription=SENSOR_DATA)
+CONTROLLER_STATUS = Topic(
+    names.CONTROLLER_STATUS, 'capsubot_msgs/msg/ControllerStatus', COMMANDS,
+    ('controller_node',), ('capsubot up', 'recorder'),
+    'commanded, target, predicted and measured velocity (m/s) and the chosen point, at '
+    'publish_rate (Hz)')
+CLOCK_TOPIC = Topic(
+    names.CLOCK, 'rosgraph_msgs/msg/Clock', CLOCK,
+    ('sim_node', 'player'), ('sim_node', 'every node with use_sim_time', 'recorder'),
+    'simulated time (publish_clock true), or the bag time being replayed (player clock true)')
+DIAGNOSTICS_TOPIC = Topic(
+    names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
+    ('sim_node', 'driver_node', 'recorder', 'capsubot up'),
+    ('driver_node', 'capsubot up', 'recorder'),
+    "each node's status (hardware_id: whose); the driver reads the simulator's, capsubot up "
+    'the simulator\'s for its keep-up check')
+TRANSITION_EVENT = Topic(
+    names.DRIVER_NODE + '/transition_event', 'lifecycle_msgs/msg/TransitionEvent', ROS_DEFAULT,
+    ('driver_node',), ('recorder',),
+    "the driver's lifecycle transitions (published by rclpy's lifecycle node)")
+ROSOUT_TOPIC = Topic(
+    names.ROSOUT, 'rcl_interfaces/msg/Log', ROSOUT, ('every node',), ('recorder',),
+    'log messages (rcl)')
+PARAMETER_EVENTS = Topic(
+    names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', PARAMETER_EVENTS_QOS, ('every node',),
+    ('recorder',), 'parameter changes (rclpy)')
+
+TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, CONTROLLER_STATUS,
+          CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)
+
+
+def topic(name: str) -> Topic:
+    """The table's entry for `name` (relative or global, as in the table)."""
+    for entry in TOPICS:
+        if entry.name == name:
+            return entry
+    raise KeyError(f'{name} is not a topic of the suite')
+
+
+def _escape(text: str) -> str:
+    return text.replace('|', '\\|')
+
+
+def markdown() -> str:
+    """The topics and the QoS profiles as Markdown tables (the generated docs/topics.md)."""
+    lines = ['| Topic | Type | QoS (publishers) | QoS (subscribers) | Published by | '
+             'Subscribed by | Description |', '|---|---|---|---|---|---|---|']
+    for entry in TOPICS:
+        lines.append(f'| `{entry.name}` | `{entry.type}` | {entry.qos.name} | '
+                     f'{entry.subscription_qos.name} | {", ".join(entry.publishers)} | '
+                     f'{", ".join(entry.subscribers)} | {_escape(entry.description)} |')
+    lines += ['', '| QoS profile | History | Depth | Reliability | Durability | Why |',
+              '|---|---|---|---|---|---|']
+    for profile in PROFILES:
+        lines.append(f'| {profile.name} | {profile.history} | {profile.depth} | '
+                     f'{profile.reliability} | {profile.durability} | {_escape(profile.reason)} |')
+    return '\n'.join(lines) + '\n'
