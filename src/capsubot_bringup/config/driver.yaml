@@ -11,7 +11,7 @@
     # TCPIP::<host>::inst0::INSTR, ASRL/dev/ttyUSB0::INSTR, USB0::...::INSTR.
     resource: "TCPIP::127.0.0.1::5025::SOCKET"
     # Instrument profile (Keysight N6700 family LIST mode) and its output channel.
-    profile: keysight_n6700
+    instrument_profile: keysight_n6700
     channel: 1
     # true when other drivers drive other channels of the same instrument (one
     # channel and one VISA session each): the list runs out within

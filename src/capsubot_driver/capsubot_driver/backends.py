@@ -5,7 +5,7 @@
   diagnostics: a schedule rejected, late) is fed in with `observe_simulator`,
   so a schedule the simulator refused is never reported as running.
 - `ScpiBackend`: a programmable supply over SCPI runs each schedule as a
-  list (see scpi/profiles.py); the schedule is still published for
+  list (see scpi/instrument_profiles.py); the schedule is still published for
   recording. The first connection is made by `start()` in the caller's
   thread, so a supply that cannot be reached or does not fit the limits
   fails the driver's configure; afterwards all instrument I/O happens on a
@@ -33,7 +33,7 @@ from typing import Callable, Mapping
 
 from .core import ScheduleEvent
 from .schedule import PwmSchedule
-from .scpi.profiles import InstrumentError, SupplyProfile, SupplySetup
+from .scpi.instrument_profiles import InstrumentError, SupplyProfile, SupplySetup
 from .scpi.transport import ConnectionFault
 
 # No read-back is started closer than this to a timed list change or trigger

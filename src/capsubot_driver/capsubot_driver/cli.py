@@ -5,14 +5,10 @@ Heavy imports (rclpy, pyvisa) happen inside the subcommands so that
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 
 from capsubot_common import names
-from capsubot_common.history import RELIABLE_HISTORY_DEPTH
-from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import limited_teardown
 
 
 def add_subcommands(subparsers) -> None:
@@ -68,10 +64,12 @@ def _check_pwm_arguments(args) -> str:
 
 
 VERDICT_TIMEOUT = 3.0  # s to wait for driver_node's supply_state about a command
+INTERRUPTED_EXIT = 130  # stopped by a signal, as a shell reports Ctrl-C
 
 
 def run_pwm(args) -> int:
-    """Publish the command (repeatedly for --duration), then report the driver's verdict.
+    """Publish the command (repeatedly for --duration), then report the driver's verdict;
+    Ctrl-C, SIGTERM or SIGHUP end it with a stop (exit 130; capsubot_common.node_main).
 
     driver_node echoes the header stamp of the latest command it received in
     supply_state.last_command_stamp, with last_rejection empty when accepted.
@@ -80,49 +78,53 @@ def run_pwm(args) -> int:
     if problem:
         print(f'capsubot pwm: {problem}', file=sys.stderr)
         return 2
-    import time
+    from rclpy.node import Node
 
-    import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
+    from capsubot_common.node_main import run_node
 
-    from capsubot_msgs.msg import PwmCommand, SupplyState
+    def create(start):
+        return Node('capsubot_pwm', namespace=getattr(args, 'namespace', names.ROOT))
 
-    # Python's own SIGINT (KeyboardInterrupt) keeps the context alive for the final stop.
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('capsubot_pwm', namespace=getattr(args, 'namespace', names.ROOT))
-    qos = QoSProfile(depth=RELIABLE_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = node.create_publisher(PwmCommand, names.PWM, qos)
-    states: list = []
-    node.create_subscription(SupplyState, names.SUPPLY_STATE, states.append, latched)
-    sent: set = set()
+    return run_node('capsubot pwm', create, spin=lambda node, executor, stop: PwmSession(
+        node, executor, stop).run(args), restore_signals=True)
 
-    def publish(amplitude: float):
+
+class PwmSession:
+    """`capsubot pwm` on its node: publishes capsubot/pwm, hears capsubot/supply_state."""
+
+    def __init__(self, node, executor, stop):
+        from capsubot_common import ros_topics, topics
+        self.node, self.executor, self.stop = node, executor, stop
+        self.publisher = ros_topics.publisher(node, topics.PWM)
+        self.states: list = []
+        ros_topics.subscription(node, topics.SUPPLY_STATE, self.states.append)
+        self.sent: set = set()
+
+    def publish(self, args, amplitude: float):
+        from capsubot_msgs.msg import PwmCommand
         msg = PwmCommand(period=args.period, duty=args.duty, amplitude=amplitude)
-        msg.header.stamp = node.get_clock().now().to_msg()
-        publisher.publish(msg)
-        sent.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(msg)
+        self.sent.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
         return msg.header.stamp
 
-    def verdict(stamp, timeout: float = VERDICT_TIMEOUT):
+    def verdict(self, stamp, timeout: float = VERDICT_TIMEOUT):
         """driver_node's last_rejection for the command stamped `stamp` ('' accepted), None: no word."""
+        import time
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for state in reversed(states):
+            for state in reversed(self.states):
                 if state.last_command_stamp == stamp:
                     return state.last_rejection
-            rclpy.spin_once(node, timeout_sec=0.02)
+            self.executor.spin_once(timeout_sec=0.02)
         return None
 
-    def rejected(stamp) -> bool:
+    def rejected(self, stamp) -> bool:
         """Report a rejection (or silence) of the command stamped `stamp`; True if not accepted."""
-        reason = verdict(stamp)
+        reason = self.verdict(stamp)
         if reason is None:
             print(f'capsubot pwm: driver_node did not report on the command within '
-                  f'{VERDICT_TIMEOUT:g} s (no {names.qualify(names.SUPPLY_STATE, node.get_namespace())} '
+                  f'{VERDICT_TIMEOUT:g} s (no {names.qualify(names.SUPPLY_STATE, self.node.get_namespace())} '
                   'from it)', file=sys.stderr)
             return True
         if reason:
@@ -130,62 +132,61 @@ def run_pwm(args) -> int:
             return True
         return False
 
-    def delivered(timeout_s: float) -> None:
+    def delivered(self, timeout_s: float) -> None:
         """Wait until every matched subscriber acknowledged the last command; say so if not
         (the driver's verdict, checked apart, says whether the driver has it)."""
-        if not wait_for_acknowledgement(publisher, timeout_s):
+        from capsubot_common.delivery import wait_for_acknowledgement
+        if not wait_for_acknowledgement(self.publisher, timeout_s):
             print(f'capsubot pwm: warning: the last command was not acknowledged by every '
                   f'subscriber of /capsubot/pwm within {timeout_s:g} s (a recorder may lack it)',
                   file=sys.stderr)
 
-    try:
+    def run(self, args) -> int:
+        """The command, its verdict, the --duration run and its final stop; the exit code."""
+        import time
         deadline = time.monotonic() + args.wait
-        while publisher.get_subscription_count() == 0:
+        while self.publisher.get_subscription_count() == 0:
+            if self.stop.is_set():
+                return INTERRUPTED_EXIT
             if time.monotonic() > deadline:
-                print(f'capsubot pwm: no subscriber on {publisher.topic_name} after {args.wait:g} s '
-                      '(is driver_node running?)', file=sys.stderr)
+                print(f'capsubot pwm: no subscriber on {self.publisher.topic_name} after '
+                      f'{args.wait:g} s (is driver_node running?)', file=sys.stderr)
                 return 1
             time.sleep(0.05)
-        first = publish(args.amplitude)
-        if rejected(first):
+        first = self.publish(args, args.amplitude)
+        if self.rejected(first):
             if args.amplitude > 0.0:
-                publish(0.0)
-            delivered(2.0)
+                self.publish(args, 0.0)
+            self.delivered(2.0)
             return 1
         if args.duration > 0.0:
             end = time.monotonic() + args.duration
-            try:
-                while time.monotonic() < end:
-                    time.sleep(min(1.0 / args.rate, max(0.0, end - time.monotonic())))
-                    rclpy.spin_once(node, timeout_sec=0.0)
-                    publish(args.amplitude)
-            finally:
-                last = publish(0.0)
-            if rejected(last):
+            while time.monotonic() < end and not self.stop.is_set():
+                time.sleep(min(1.0 / args.rate, max(0.0, end - time.monotonic())))
+                self.executor.spin_once(timeout_sec=0.0)
+                self.publish(args, args.amplitude)
+            last = self.publish(args, 0.0)
+            if self.stop.is_set():
+                self.delivered(1.0)
+                return INTERRUPTED_EXIT
+            if self.rejected(last):
                 return 1
-            refused = next((s.last_rejection for s in states if s.last_rejection and
-                            (s.last_command_stamp.sec, s.last_command_stamp.nanosec) in sent), '')
+            refused = next((s.last_rejection for s in self.states if s.last_rejection and
+                            (s.last_command_stamp.sec, s.last_command_stamp.nanosec) in self.sent), '')
             if refused:
                 print(f'capsubot pwm: driver_node rejected commands during the run: {refused}',
                       file=sys.stderr)
                 return 1
-        delivered(2.0)
+        self.delivered(2.0)
         print(f'accepted by driver_node: period={args.period:g} s duty={args.duty:g} '
               f'amplitude={args.amplitude:g} V'
               + (f' for {args.duration:g} s, then a stop' if args.duration > 0.0 else ''))
         return 0
-    except KeyboardInterrupt:
-        delivered(1.0)
-        return 130
-    finally:
-        with limited_teardown():
-            node.destroy_node()
-            rclpy.try_shutdown()
 
 
 def run_supply_idn(args) -> int:
     """Open the resource, print *IDN? and the error queue; exit 1 on a connection fault."""
-    from .scpi.profiles import InstrumentError, drain_errors
+    from .scpi.instrument_profiles import InstrumentError, drain_errors
     from .scpi.transport import ConnectionFault, VisaSettings, VisaTransport, decode_escapes
 
     try:

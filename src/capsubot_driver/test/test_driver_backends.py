@@ -6,7 +6,7 @@ import pytest
 
 from capsubot_driver.backends import WATCHDOG_QUIET_MARGIN_S, ScpiBackend, SimBackend
 from capsubot_driver.core import DriverCore, Limits
-from capsubot_driver.scpi.profiles import InstrumentError, Readback, SupplySetup
+from capsubot_driver.scpi.instrument_profiles import InstrumentError, Readback, SupplySetup
 from capsubot_driver.scpi.transport import ConnectionFault
 
 

@@ -1,6 +1,6 @@
 """SCPI instrument access: PyVISA transport and instrument profiles (no rclpy)."""
-from .profiles import (PROFILES, InstrumentError, KeysightN6700, Readback, SupplyProfile,
-                       SupplySetup, make_profile, profile_names)
+from .instrument_profiles import (PROFILES, InstrumentError, KeysightN6700, Readback,
+                                  SupplyProfile, SupplySetup, make_profile, profile_names)
 from .transport import ConnectionFault, VisaSettings, VisaTransport, decode_escapes
 
 __all__ = ['PROFILES', 'ConnectionFault', 'InstrumentError', 'KeysightN6700', 'Readback',

@@ -3,11 +3,11 @@
 `capsubot up` uses it at stop, when driver_node has released the instrument
 (to verify on the supply itself that the output is off) or died (to turn the
 output off instead of trusting that it is). `parameters` are driver_node's
-(resource, profile, channel, VISA timeouts and terminations).
+(resource, instrument_profile, channel, VISA timeouts and terminations).
 """
 from __future__ import annotations
 
-from .profiles import InstrumentError, make_profile
+from .instrument_profiles import InstrumentError, make_profile
 from .transport import ConnectionFault, VisaSettings, VisaTransport, decode_escapes
 
 
@@ -31,7 +31,7 @@ def output_off_directly(parameters: dict, turn_off: bool) -> tuple[bool, str]:
     try:
         settings = settings_from_parameters(parameters)
         transport = VisaTransport(settings)
-        profile = make_profile(str(parameters.get('profile', 'keysight_n6700')), transport,
+        profile = make_profile(str(parameters.get('instrument_profile', 'keysight_n6700')), transport,
                                int(parameters.get('channel', 1)))
     except (KeyError, ValueError) as error:
         return False, f'cannot address the supply: {error}'
