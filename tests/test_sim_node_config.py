@@ -6,7 +6,7 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
 
 from capsubot_sim.model import ModelParams, save_model_file
-from capsubot_sim.sim_node import PARAMETERS
+from capsubot_sim.sim_parameters import PARAMETERS
 from test_sim_node_helpers import SimLink, pwm, schedule_msg
 from support.processes import NodeProcess
 
@@ -19,9 +19,10 @@ def config_values() -> dict:
 
 def test_the_file_lists_every_parameter_with_its_default_and_type():
     values = config_values()
-    assert set(values) == set(PARAMETERS)
-    for name, (default, *_rest) in PARAMETERS.items():
-        assert values[name] == default and type(values[name]) is type(default), name
+    assert set(values) == {spec.name for spec in PARAMETERS if not spec.default_from}
+    for name, value in values.items():
+        default = PARAMETERS[name].default
+        assert value == default and type(value) is type(default), name
     # The model.* parameters are left out so that a model_file is not overridden: the node's
     # own defaults are Table 1 and the ideal solenoid.
     assert values['model_file'] == '' and not any(name.startswith('model.') for name in values)
@@ -48,7 +49,7 @@ def test_simulated_time_parameters_on_the_wall_clock_are_refused_with_a_reason()
     result = subprocess.run([str(executable('capsubot_sim', 'sim_node')),
                              *ros_args({'publish_clock': False, 'end_time': 5.0})],
                             capture_output=True, text=True, timeout=60)
-    assert result.returncode == 1
+    assert result.returncode == 2  # the one exit code of refused parameters
     assert 'end_time apply only with publish_clock true' in result.stderr
 
 
@@ -79,5 +80,5 @@ def test_a_bad_model_file_stops_the_node_with_the_field_named(tmp_path):
     result = subprocess.run([str(executable('capsubot_sim', 'sim_node')),
                              *ros_args({'model_file': str(bad)})],
                             capture_output=True, text=True, timeout=60)
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert f'{bad}: model.mu must be finite and >= 0' in result.stderr

@@ -5,7 +5,7 @@ from capsubot_msgs.msg import CapsuleState, Tracking
 from rclpy.serialization import deserialize_message, serialize_message
 
 from capsubot_sim.simulator import StateSamples, TrackingSamples
-from capsubot_sim.sim_node import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
+from capsubot_sim.sample_encoding import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
 
 NS = 1_000_000_000
 

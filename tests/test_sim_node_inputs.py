@@ -71,8 +71,8 @@ def test_bad_schedules_are_rejected_with_a_reason_and_the_run_goes_on(ros_client
 def test_invalid_parameters_at_start_fail_with_the_range(tmp_path):
     sim = start_sim(tmp_path, **{'model.M': -1.0})
     sim.wait(timeout=30)
-    assert sim.returncode == 1
-    assert 'Parameter model.M out of range' in sim.output()
+    assert sim.returncode == 2
+    assert 'parameter model.M = -1.0: must be a double in 0.0001 .. 100 kg' in sim.output()
 
 
 def test_sighup_from_a_closed_terminal_ends_a_running_simulation_cleanly(ros_client, tmp_path):
