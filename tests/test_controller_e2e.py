@@ -74,7 +74,7 @@ class Suite:
                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,
                 'command_timeout': 2.0, 'schedule_lead_time': sim_time_schedule_lead(RTF)}),
             NodeProcess.node('capsubot_controller', 'controller_node', tmp_path, parameters={
-                'use_sim_time': True, 'map_file': str(map_file), 'cmd_timeout': 0.0}),
+                'use_sim_time': True, 'map_file': str(map_file), 'command_timeout': 0.0}),
         ]
         for process in self.processes:
             process.start()

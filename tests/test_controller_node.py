@@ -60,7 +60,7 @@ class Driving:
 
 def start_controller(tmp_path, **parameters):
     node = NodeProcess.node('capsubot_controller', 'controller_node', tmp_path,
-                            parameters={'cmd_timeout': 0.5, **parameters},
+                            parameters={'command_timeout': 0.5, **parameters},
                             env={'CAPSUBOT_CACHE_DIR': str(tmp_path / 'cache')})
     node.start()
     return node
@@ -164,7 +164,7 @@ def test_default_map_commands_status_saturation_rejection_timeout(tmp_path, ros_
         wait_pwm(ros_client, lambda m: m.amplitude > 0, 'driving again', since)
         since = mark(ros_client)
         driving.velocity = None
-        wait_pwm(ros_client, lambda m: m.amplitude == 0.0, 'stop after cmd_timeout', since)
+        wait_pwm(ros_client, lambda m: m.amplitude == 0.0, 'stop after command_timeout', since)
         status = wait_status(ros_client, lambda s: s.stopped, 'timeout status', since)
         assert 'no /cmd_vel for 0.50 s' in status.message
     finally:
@@ -181,7 +181,7 @@ def test_default_map_commands_status_saturation_rejection_timeout(tmp_path, ros_
 def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
     ros_client.collect(PwmCommand, PWM)
     ros_client.collect(ControllerStatus, STATUS)
-    node = start_controller(tmp_path, map_file=str(maps['small']), cmd_timeout=0.0)
+    node = start_controller(tmp_path, map_file=str(maps['small']), command_timeout=0.0)
     driving = Driving(ros_client)
     try:
         small = vm.load(maps['small'])
@@ -198,7 +198,7 @@ def test_parameters_reload_and_stop_on_shutdown(tmp_path, ros_client, maps):
         wait_status(ros_client, lambda s: s.policy == 'fixed_period', 'policy in status', since)
 
         result = set_parameter(ros_client, 'policy', 'fastest')
-        assert not result.successful and 'policy must be one of' in result.reason
+        assert not result.successful and 'must be one of nearest, fixed_period' in result.reason
         result = set_parameter(ros_client, 'map_file', str(maps['garbage']))
         assert not result.successful and 'not a velocity map file' in result.reason
         result = set_parameter(ros_client, 'map_file', str(maps['wrong']))
@@ -239,7 +239,7 @@ def test_a_stop_signal_while_driving_sends_the_stop_and_exits_cleanly(tmp_path, 
     """SIGTERM (a supervisor) and SIGHUP (the terminal of `ros2 run` closed) stop the output
     as Ctrl-C does: the last command is amplitude 0, and the controller exits 0."""
     ros_client.collect(PwmCommand, PWM)
-    node = start_controller(tmp_path, map_file=str(maps['small']), cmd_timeout=0.0)
+    node = start_controller(tmp_path, map_file=str(maps['small']), command_timeout=0.0)
     driving = Driving(ros_client)
     try:
         driving.velocity = 0.01
@@ -266,7 +266,7 @@ def test_an_identified_model_file_and_a_measured_map(tmp_path, ros_client, maps)
                             tuple(f'row {k}' for k in range(9)))
     measured = vm.build_measured(points, OTHER_GRID, sources=['bench.csv']).save(tmp_path / 'measured.npz')
     ros_client.collect(PwmCommand, PWM)
-    node = start_controller(tmp_path, model_file=str(model_file), map_file=str(own), cmd_timeout=0.0)
+    node = start_controller(tmp_path, model_file=str(model_file), map_file=str(own), command_timeout=0.0)
     driving = Driving(ros_client)
     try:
         wait_for(lambda: 'map ' in node.output() and 'points, built' in node.output(), 30,

@@ -25,7 +25,7 @@ def test_a_misspelt_parameter_is_refused_by_every_node(tmp_path, package, execut
 
 def test_a_file_without_the_node_section_is_refused(tmp_path):
     params = tmp_path / 'other.yaml'
-    params.write_text('controller:\n  ros__parameters:\n    cmd_timeout: 2.0\n')
+    params.write_text('controller:\n  ros__parameters:\n    command_timeout: 2.0\n')
     process = NodeProcess.node('capsubot_controller', 'controller_node', tmp_path, params_file=params)
     with process:
         assert process.wait(timeout=120) != 0

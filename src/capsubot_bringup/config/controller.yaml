@@ -40,7 +40,7 @@
     # s: the measured velocity averages over the whole PWM periods spanning at least this.
     velocity_window: 1.0
     # s: no /cmd_vel for this long stops the output (0 = never).
-    cmd_timeout: 1.0
+    command_timeout: 1.0
     # Hz: the PWM command is re-sent (the driver's watchdog stops the output
     # after its command_timeout, 0.5 s by default) and the status published.
     publish_rate: 20.0

@@ -5,7 +5,7 @@ Subscribes /cmd_vel (geometry_msgs/Twist, linear.x in m/s, sign = direction),
 /capsubot/schedule (transient local) for the period and phase actually
 running. Publishes the chosen PWM on /capsubot/pwm, re-sent at
 `publish_rate` while driving (the driver's watchdog stops the output without
-it), and /capsubot/controller_status at the same rate.
+it), and /capsubot/controller_status at the same rate. QoS: capsubot_common.topics.
 
 The model: `model_file` (a model file, e.g. from `capsubot identify --out`)
 gives the defaults of the `model.*` parameters, Table 1 and the ideal
@@ -20,47 +20,36 @@ accepted at its amplitude. The service ~/reload_map (std_srvs/Trigger) and
 a change of `map_file` reload it.
 
 All timing (publish timer, command timeout, integration) runs on the node's
-ROS clock, so `use_sim_time:=true` works with the simulator's /clock.
+ROS clock, so `use_sim_time:=true` works with the simulator's /clock. The
+parameters are in controller_parameters.py; capsubot_common.node_main runs the
+node, and on the way out it sends a stop and waits for it to be acknowledged.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 import os
-import signal
-import sys
 
-import rclpy
 from capsubot_msgs.msg import ControllerStatus, PwmCommand, Tracking, VoltageSchedule
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from capsubot_common import names
+from capsubot_common import ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.history import RELIABLE_HISTORY_DEPTH
-from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import STOP_SIGNALS, StopFlag, ignore_stop_signals, limited_teardown
+from capsubot_common.node_main import run_node
+from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
-from capsubot_controller import closed_loop, defaults
+from capsubot_controller import closed_loop
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import Choice, VelocityChooser
-from capsubot_sim.model import ModelParams, load_model_file
-from capsubot_sim.model.params import DESCRIPTIONS, FIELDS as MODEL_FIELDS
-
-
-# Sensor data (best effort, volatile), deep enough for the bursts of a fast simulation: a
-# dropped sample only thins the average, but a deep queue keeps the window covered.
-TRACKING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.VOLATILE)
+from capsubot_controller.controller_parameters import PARAMETERS
+from capsubot_sim.model import ModelParams
+from capsubot_sim.model.params import FIELDS as MODEL_FIELDS
+from capsubot_sim.sim_parameters import model_defaults, model_override_note
 
 
 # Share of a PWM period after each boundary during which the closed loop's dither keeps
@@ -69,10 +58,6 @@ DITHER_GUARD = 0.3
 
 # s the final stop on shutdown may take to be acknowledged (a subscriber that died never does).
 STOP_DELIVERY_TIMEOUT_S = 1.0
-
-
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
 
 
 def _seconds(time: Time) -> float:
@@ -113,30 +98,28 @@ def _progress_logger(log, total: int, every: float = 0.1):
 class ControllerNode(Node):
     """Velocity command -> PWM point of the map, open or closed loop."""
 
-    def __init__(self) -> None:
+    def __init__(self, argv: list[str]) -> None:
         super().__init__('controller_node')
-        self._declare_parameters()
-        check_node_parameters(self)  # a misspelt parameter or a file without our section
-        problem = self._validate({name: self.get_parameter(name).value
-                                  for name in self._checked_names})
-        if problem:
-            raise ValueError(problem)
-        self.policy = self.get_parameter('policy').value
-        self.tolerance = self.get_parameter('tolerance').value
-        self.hysteresis = self.get_parameter('hysteresis').value
-        self.closed_loop = self.get_parameter('closed_loop').value
-        self.cmd_timeout = self.get_parameter('cmd_timeout').value
-        self.amplitude = self.get_parameter('amplitude').value
-        self.model_params = ModelParams(**{name: self.get_parameter(f'model.{name}').value
-                                           for name in MODEL_FIELDS})
-        self.estimator = closed_loop.VelocityEstimator(self.get_parameter('velocity_window').value)
-        self.correction = closed_loop.IntegralCorrection(self.get_parameter('integral_gain').value)
+        values = declare_parameters(self, PARAMETERS, argv=argv,
+                                    dynamic_defaults=lambda v: model_defaults(v['model_file']))
+        note = model_override_note(values['model_file'], values)
+        if note:
+            self.get_logger().info(note)
+        self.policy = values['policy']
+        self.tolerance = values['tolerance']
+        self.hysteresis = values['hysteresis']
+        self.closed_loop = values['closed_loop']
+        self.command_timeout = values['command_timeout']
+        self.amplitude = values['amplitude']
+        self.model_params = ModelParams(**{name: values[f'model.{name}'] for name in MODEL_FIELDS})
+        self.estimator = closed_loop.VelocityEstimator(values['velocity_window'])
+        self.correction = closed_loop.IntegralCorrection(values['integral_gain'])
 
         self.velocity_map = None
         self.chooser: VelocityChooser | None = None
         self.map_problem = ''
         try:
-            self._install_map(self._load_map(self.get_parameter('map_file').value))
+            self._install_map(self._load_map(values['map_file']))
         except (vm.MapFileError, ValueError, OSError) as error:
             self.map_problem = f'no usable map: {error}'
             self.get_logger().error(self.map_problem + ' (fix map_file or call ~/reload_map)')
@@ -155,88 +138,18 @@ class ControllerNode(Node):
         self.running_schedule: tuple[float, float] | None = None  # (start s, period s)
         self.dither = closed_loop.PeriodDither()
 
-        reliable = QoSProfile(depth=RELIABLE_HISTORY_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pwm_publisher = self.create_publisher(PwmCommand, names.PWM, reliable)
-        self.status_publisher = self.create_publisher(ControllerStatus,
-                                                      names.CONTROLLER_STATUS, reliable)
-        self.create_subscription(Twist, names.CMD_VEL, self._on_cmd_vel, reliable)
-        self.create_subscription(Tracking, names.TRACKING, self._on_tracking,
-                                 TRACKING_QOS)
-        self.create_subscription(VoltageSchedule, names.SCHEDULE, self._on_schedule, latched)
+        self.pwm_publisher = ros_topics.publisher(self, topics.PWM)
+        self.status_publisher = ros_topics.publisher(self, topics.CONTROLLER_STATUS)
+        ros_topics.subscription(self, topics.CMD_VEL, self._on_cmd_vel)
+        ros_topics.subscription(self, topics.TRACKING, self._on_tracking)
+        ros_topics.subscription(self, topics.SCHEDULE, self._on_schedule)
         self.create_service(Trigger, '~/reload_map', self._on_reload_map)
-        self.timer = self.create_timer(1.0 / self.get_parameter('publish_rate').value, self._tick)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.timer = self.create_timer(1.0 / values['publish_rate'], self._tick)
+        on_parameter_change(self, PARAMETERS, self._on_set_parameters)
 
     # -- parameters --------------------------------------------------------
-    def _declare_parameters(self) -> None:
-        def declare(name, default, description, ranges=None, read_only=False):
-            descriptor = ParameterDescriptor(description=description, read_only=read_only)
-            if ranges:
-                descriptor.floating_point_range = ranges
-            self.declare_parameter(name, default, descriptor)
-
-        declare('map_file', '', 'Velocity map file (capsubot map build); empty: the default map '
-                'for model.* and amplitude, built on first use into the cache')
-        declare('policy', 'nearest', 'nearest: any (T, tau) of the map; fixed_period: T where '
-                '|V| is largest, only the duty varied (paper sect. 8)')
-        declare('tolerance', defaults.DEFAULT_TOLERANCE,
-                'm/s, open loop: points this close to the best match count as equal; the '
-                'lowest energy per metre among them wins', _range(0.0, 1.0))
-        declare('hysteresis', defaults.DEFAULT_HYSTERESIS,
-                'm/s, open loop: the current point is kept while its V is within this of the '
-                'command', _range(0.0, 1.0))
-        declare('closed_loop', False, 'Correct the map target by the velocity measured from '
-                'tracking (integral action) along the flank of V(tau) at the fastest period, '
-                'alternating two neighbouring duties period by period; false: open loop')
-        declare('integral_gain', closed_loop.DEFAULT_INTEGRAL_GAIN,
-                '1/s: Ki of target = v + Ki * integral(v - v_measured)', _range(1e-6, 100.0))
-        declare('velocity_window', closed_loop.DEFAULT_WINDOW,
-                's: the measured velocity averages over the whole PWM periods spanning at '
-                'least this long', _range(1e-3, 60.0))
-        declare('cmd_timeout', 1.0, 's: no /cmd_vel for this long stops the output '
-                '(0 = never)', _range(0.0, 3600.0))
-        declare('publish_rate', 20.0, 'Hz: the PWM command is re-sent and the status published '
-                'at this rate (faster than 1 / the driver\'s command_timeout)',
-                _range(0.1, 1000.0))
-        declare('amplitude', defaults.DEFAULT_AMPLITUDE, 'V: on-voltage of the PWM; the map '
-                'must have been built for it', _range(1e-3, 1000.0), read_only=True)
-        declare('model_file', '', 'Model file (YAML, a model: mapping in SI units, e.g. from capsubot '
-                'identify --out): the defaults of the model.* parameters; empty: Table 1 and the ideal '
-                'solenoid. A model.* parameter given explicitly overrides the file', read_only=True)
-        model_file = self.get_parameter('model_file').value
-        base = load_model_file(model_file) if model_file else ModelParams()
-        for name in MODEL_FIELDS:
-            declare(f'model.{name}', getattr(base, name), f'Robot the map is for: {DESCRIPTIONS[name]} '
-                    '(a model map_file built for other values is refused)', read_only=True)
-        if model_file:
-            overridden = [f'model.{name} = {self.get_parameter(f"model.{name}").value!r} (file: '
-                          f'{getattr(base, name)!r})' for name in MODEL_FIELDS
-                          if self.get_parameter(f'model.{name}').value != getattr(base, name)]
-            self.get_logger().info(f'model from {model_file}' + (
-                '; given explicitly, overriding the file: ' + ', '.join(overridden) if overridden else ''))
-        self._checked_names = ('map_file', 'policy', 'tolerance', 'hysteresis', 'closed_loop',
-                               'integral_gain', 'velocity_window', 'cmd_timeout',
-                               'publish_rate', 'amplitude')
-
-    @staticmethod
-    def _validate(values: dict) -> str:
-        """Why these parameter values are invalid, '' when they are fine (ranges: descriptors)."""
-        if 'policy' in values and values['policy'] not in defaults.POLICIES:
-            return f'policy must be one of {", ".join(defaults.POLICIES)}, got {values["policy"]!r}'
-        for name, unit in (('integral_gain', '1/s'), ('velocity_window', 's'),
-                           ('publish_rate', 'Hz'), ('amplitude', 'V')):
-            if name in values and not values[name] > 0.0:
-                return f'{name} must be > 0 {unit}, got {values[name]!r}'
-        return ''
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         values = {p.name: p.value for p in parameters}
-        problem = self._validate(values)
-        if problem:
-            return SetParametersResult(successful=False, reason=problem)
         if 'policy' in values or 'tolerance' in values or 'hysteresis' in values:
             if self.velocity_map is not None:
                 try:
@@ -254,7 +167,7 @@ class ControllerNode(Node):
         self.policy = values.get('policy', self.policy)
         self.tolerance = values.get('tolerance', self.tolerance)
         self.hysteresis = values.get('hysteresis', self.hysteresis)
-        self.cmd_timeout = values.get('cmd_timeout', self.cmd_timeout)
+        self.command_timeout = values.get('command_timeout', self.command_timeout)
         if 'closed_loop' in values and values['closed_loop'] != self.closed_loop:
             self.closed_loop = values['closed_loop']
             self.correction.reset()
@@ -372,11 +285,11 @@ class ControllerNode(Node):
     # -- control -------------------------------------------------------------
     def _tick(self) -> None:
         now = self.get_clock().now()
-        if (self.commanded is not None and not self.timed_out and self.cmd_timeout > 0
+        if (self.commanded is not None and not self.timed_out and self.command_timeout > 0
                 and self.last_command_time is not None
-                and _seconds(now) - _seconds(self.last_command_time) > self.cmd_timeout):
+                and _seconds(now) - _seconds(self.last_command_time) > self.command_timeout):
             self.timed_out = True
-            self.get_logger().info(f'no /cmd_vel for {self.cmd_timeout:.2f} s: stopping')
+            self.get_logger().info(f'no /cmd_vel for {self.command_timeout:.2f} s: stopping')
             self._set_command(0.0)
         self._control(now)
 
@@ -415,7 +328,7 @@ class ControllerNode(Node):
         if only_changes:
             return
         if self.timed_out:
-            text = f'no /cmd_vel for {self.cmd_timeout:.2f} s: stopped'
+            text = f'no /cmd_vel for {self.command_timeout:.2f} s: stopped'
         else:
             text = self.rejection or decision.message
         self._publish(now, decision, message=text)
@@ -502,42 +415,17 @@ class ControllerNode(Node):
                     'command watchdog turns the output off')
 
 
-def main(args: list[str] | None = None) -> int:
-    """Run the node; SIGINT, SIGTERM and SIGHUP (a closed terminal) send a stop to the driver,
-    then shut the node down cleanly.
+def _finish(node: ControllerNode, code: int) -> None:
+    if node.context.ok():
+        node.stop_output()
 
-    The signal handlers only set a flag that the spin loop checks: raising
-    from a handler could interrupt rclpy in the middle of taking a message.
-    """
-    exit_if_help(sys.argv if args is None else ['controller_node', *args], 'controller_node',
-                 __doc__)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop_requested = StopFlag()
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, lambda *_: stop_requested.set())
-    try:
-        node = ControllerNode()
-    except (ValueError, ParameterException) as error:  # invalid parameters
-        print(f'controller_node: {error}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while not stop_requested.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
-    finally:
-        if rclpy.ok():
-            node.stop_output()
-        with limited_teardown():
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown()
-        ignore_stop_signals()  # a repeated Ctrl-C while the interpreter exits changes nothing
-    return 0
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT, SIGTERM or SIGHUP (a closed terminal); then send a stop to
+    the driver and shut the node down cleanly (capsubot_common.node_main)."""
+    return run_node('controller_node', lambda start: ControllerNode(start.argv), args=args,
+                    summary=__doc__, parameters=PARAMETERS, finish=_finish)
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    raise SystemExit(main())
