@@ -72,7 +72,7 @@ def test_record_on_simulated_time_stamps_with_it_and_keeps_clock(tmp_path, ros_c
 def test_record_refuses_bad_settings_and_names_them(tmp_path):
     result = subprocess.run([CAPSUBOT, 'record', '-o', str(tmp_path / 'bag'), '--max-bag-size', '10'],
                             capture_output=True, text=True, timeout=60)
-    assert result.returncode == 1 and 'max_bag_size' in result.stderr
+    assert result.returncode == 2 and 'max_bag_size' in result.stderr
     assert not (tmp_path / 'bag').exists()
 
 
@@ -84,7 +84,7 @@ def test_play_replays_a_recording(tmp_path, ros_client):
             writer.write('/cli/played', bytes(serialize_message(String(data=f'p{i}'))), 10 ** 18 + i * 10 ** 8)
     subscription = ros_client.collect(String, '/cli/played', 10)
     resume = ros_client.node.create_client(Trigger, '/player/resume')
-    with NodeProcess([CAPSUBOT, 'play', str(bag), '--rate', '4', '--start-paused'], tmp_path / 'play.log') as play:
+    with NodeProcess([CAPSUBOT, 'play', str(bag), '--playback-rate', '4', '--start-paused'], tmp_path / 'play.log') as play:
         wait_for(lambda: subscription.get_publisher_count() > 0, 30.0, what='the player')
         assert resume.wait_for_service(timeout_sec=30.0)
         future = resume.call_async(Trigger.Request())

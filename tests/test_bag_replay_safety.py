@@ -61,7 +61,7 @@ def test_play_does_not_replay_commands_or_driver_topics_by_default(bag, ros_clie
 
 def test_asking_for_a_command_topic_needs_the_explicit_option(bag):
     result = play(str(bag), '--topics', '/capsubot/pwm')
-    assert result.returncode == 1
+    assert result.returncode == 2  # refused parameters
     assert '/capsubot/pwm: command or driver topics are replayed only with' in result.stderr
 
 
@@ -79,7 +79,7 @@ def test_with_commands_is_refused_while_a_driver_runs(bag, ros_client, tmp_path)
     try:
         wait_for(lambda: 'driver_node' in ros_client.node.get_node_names(), 30, what='the driver')
         result = play(str(bag), '--with-commands')
-        assert result.returncode == 1
+        assert result.returncode == 2
         assert 'replay_commands refused: driver_node is running' in result.stderr
         time.sleep(0.2)
         assert ros_client.messages('/capsubot/pwm') == []

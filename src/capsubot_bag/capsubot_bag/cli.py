@@ -15,6 +15,7 @@ import argparse
 import sys
 
 from capsubot_common import names
+from capsubot_common.parameters import RetiredName, add_retired_option
 from capsubot_sim.cli import add_model_argument, bounded_float, load_model_argument
 
 
@@ -43,7 +44,9 @@ def add_subcommands(subparsers) -> None:
                     'Services ~/pause and ~/resume (std_srvs/Trigger) of node /player pause it. '
                     'The command topics and the driver\'s are not replayed unless --with-commands.')
     play.add_argument('bag', help='bag directory or .mcap file')
-    play.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
+    play.add_argument('--playback-rate', type=float, default=1.0, metavar='FACTOR',
+                      help='speed factor: recorded intervals are divided by it (default 1)')
+    add_retired_option(play, RetiredName('--rate', '--playback-rate', 'a speed factor, not Hz'))
     play.add_argument('--loop', action='store_true', help='replay again and again')
     play.add_argument('--topics', nargs='+', default=[], metavar='TOPIC', help='topics to replay (default all)')
     play.add_argument('--start-offset', type=float, default=0.0, metavar='S',
@@ -144,7 +147,7 @@ def _play(args: argparse.Namespace) -> int:
     from . import player_node
     overrides = [
         Parameter('bag', value=args.bag),
-        Parameter('rate', value=float(args.rate)),
+        Parameter('playback_rate', value=float(args.playback_rate)),
         Parameter('loop', value=bool(args.loop)),
         *_string_array('topics', args.topics),
         Parameter('start_offset', value=float(args.start_offset)),

@@ -1,7 +1,7 @@
 """The `player` node: replays a rosbag2 MCAP bag (or a bare .mcap file), as `ros2 bag play`.
 
 Messages are published as recorded (CDR bytes, no deserialisation) with their
-recorded types, at the recorded intervals divided by `rate`, from `start_offset`
+recorded types, at the recorded intervals divided by `playback_rate`, from `start_offset`
 seconds after the first message, for the chosen `topics` (all if empty), once or
 in a `loop`. Each topic's publisher gets a QoS the recorded publishers offered
 (reliable unless all were best effort, transient local if all were).
@@ -24,6 +24,8 @@ publishes the command topics (/cmd_vel, /capsubot/pwm) nor the driver-owned
 ones (/capsubot/schedule, /capsubot/supply_state, /diagnostics,
 /driver_node/...): `replay_commands` true replays them too, and is refused
 while a driver_node runs (it is looked for on the graph first).
+
+Parameters: player_parameters.py, read at start; capsubot_common.node_main runs the node.
 """
 from __future__ import annotations
 
@@ -32,25 +34,19 @@ import sys
 import threading
 import time
 
-import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor,
-                                SetParametersResult)
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from capsubot_common import names
+from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import limited_teardown
+from capsubot_common.node_main import run_node, spin_until_stopped
+from capsubot_common.ros_parameters import declare_parameters, on_parameter_change, read_at_start
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from . import playback, recording, rosbag2
-from .ros_interop import StopSignals, message_class, parameter_value, qos_from_dict, spin_until_stopped
+from .player_parameters import PARAMETERS
+from .ros_interop import message_class, qos_from_dict
 
 CLOCK_TOPIC = names.CLOCK
 # Relative: a recording made in a namespace (/a/cmd_vel) is protected as one made in the root.
@@ -66,58 +62,28 @@ LINGER_S = 0.3
 """Seconds the node then stays up: best-effort samples have no acknowledgement to wait
 for, and the writer may still be sending the last ones."""
 
-PARAMETERS = {
-    'bag': ('', 'Bag directory or .mcap file to replay.'),
-    'rate': (1.0, 'Replay speed factor: recorded intervals are divided by it.'),
-    'loop': (False, 'Start again from the beginning (and start_offset) after the last message.'),
-    'topics': ([], 'Topics to replay (empty list: all).'),
-    'start_offset': (0.0, 'Seconds after the first message of the bag to start replay at.'),
-    'clock': (False, 'Publish /clock with the bag time being replayed.'),
-    'clock_frequency': (100.0, 'Hz at which /clock is published when clock is true.'),
-    'start_paused': (False, 'Start paused; call ~/resume to begin.'),
-    'delay': (0.0, 'Seconds to wait after creating the publishers before replay, '
-                   'so that subscribers can be discovered.'),
-    'replay_commands': (False, 'Also replay the command topics (/cmd_vel, /capsubot/pwm) and the '
-                               "driver's (/capsubot/schedule, /capsubot/supply_state, "
-                               '/diagnostics, /driver_node/...); refused while a driver_node runs.'),
-}
-
 
 def protected(topic: str) -> bool:
     """A topic that drives the robot or belongs to the driver (see the module docstring)."""
     return (any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS + DRIVER_TOPICS)
             or topic == names.DIAGNOSTICS or f'/{DRIVER_NODE}/' in topic + '/')
-_RANGES = {
-    'rate': FloatingPointRange(from_value=1e-3, to_value=1e3),
-    'start_offset': FloatingPointRange(from_value=0.0, to_value=1e9),
-    'clock_frequency': FloatingPointRange(from_value=0.1, to_value=1e4),
-    'delay': FloatingPointRange(from_value=0.0, to_value=3600.0),
-}
 
 
 class Player(Node):
     """Publishes the messages of a bag on a thread timed by a PlaybackClock."""
 
-    def __init__(self, **kwargs):
-        super().__init__('player', **kwargs)
-        for name, (default, description) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=description)
-            if name in _RANGES:
-                descriptor.floating_point_range = [_RANGES[name]]
-            # A list parameter is declared by type (an empty default would be typed byte[]).
-            self.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, list)
-                                   else default, descriptor)
-        check_node_parameters(self)  # a misspelt parameter or a file without our section
-        self.add_on_set_parameters_callback(self._reject_changes)
-        value = {name: parameter_value(self, name, default)
-                 for name, (default, _) in PARAMETERS.items()}
+    def __init__(self, argv: list[str], parameter_overrides: list[Parameter] = ()):
+        super().__init__('player', parameter_overrides=list(parameter_overrides))
+        value = declare_parameters(self, PARAMETERS, argv=argv, overrides=parameter_overrides)
+        on_parameter_change(self, PARAMETERS, read_at_start(
+            PARAMETERS, 'use ~/pause and ~/resume, or restart the player'))
         if not value['bag']:
             raise ValueError('parameter bag is empty: give a bag directory or an .mcap file')
         self.bag = value['bag']
         self.loop = bool(value['loop'])
         self.start_offset = float(value['start_offset'])
         self.delay = float(value['delay'])
-        self.clock = playback.PlaybackClock(value['rate'])
+        self.clock = playback.PlaybackClock(value['playback_rate'])
         if value['start_paused']:
             self.clock.pause()
 
@@ -155,8 +121,7 @@ class Player(Node):
         self.published = collections.Counter()
         self._clock_publisher = None
         if value['clock']:
-            self._clock_publisher = self.create_publisher(
-                Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self._clock_publisher = ros_topics.publisher(self, topics.CLOCK_TOPIC)
             self.create_timer(1.0 / value['clock_frequency'], self._publish_clock)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
@@ -178,14 +143,6 @@ class Player(Node):
                 raise ValueError(f'replay_commands refused: {DRIVER_NODE} is running, the '
                                  'recorded commands would drive its output; stop it first')
             time.sleep(0.05)
-
-    def _reject_changes(self, parameters: list[Parameter]) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name in PARAMETERS:
-                return SetParametersResult(
-                    successful=False, reason=f'{parameter.name} is read at start; use ~/pause and '
-                                             '~/resume, or restart the player')
-        return SetParametersResult(successful=True)
 
     def _play(self) -> None:
         try:
@@ -249,40 +206,31 @@ class Player(Node):
         self.get_logger().info(f'published {total} messages: {dict(self.published)}')
 
 
+def _spin(node: Player, executor, stop) -> int:
+    """Replay until done or a stop request; once done, wait for the last messages to be
+    acknowledged and linger for the best-effort ones; exit 1 when replay failed."""
+    spin_until_stopped(node, executor, stop, done=node.done.is_set)
+    if node.done.is_set() and node.error is None:
+        node.wait_for_delivery(DELIVERY_TIMEOUT_S)
+        deadline = time.monotonic() + LINGER_S
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    if node.error is not None:
+        print(f'player: replay stopped: {node.error}', file=sys.stderr)
+        return 1
+    return 0
+
+
+def _finish(node: Player, code: int) -> None:
+    node.stop()
+
+
 def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
-    """Replay until done or SIGINT/SIGTERM; exit code 0, 1 on bad parameters or a damaged bag."""
-    node = None
-    code = 0
-    exit_if_help(sys.argv if args is None else ['player', *args], 'player', __doc__,
-                 ((name, default, text) for name, (default, text) in PARAMETERS.items()))
-    with StopSignals() as stop:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = Player(parameter_overrides=parameter_overrides or [])
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            spin_until_stopped(executor, node.context, stop.requested, done=node.done.is_set)
-            if node.done.is_set() and node.error is None:
-                node.wait_for_delivery(DELIVERY_TIMEOUT_S)
-                deadline = time.monotonic() + LINGER_S
-                while time.monotonic() < deadline:
-                    executor.spin_once(timeout_sec=0.05)
-            if node.error is not None:
-                print(f'player: replay stopped: {node.error}', file=sys.stderr)
-                code = 1
-        except ExternalShutdownException:
-            pass
-        except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
-            print(f'player: {error}', file=sys.stderr)
-            code = 1
-        finally:
-            if node is not None:
-                node.stop()
-            with limited_teardown():
-                if node is not None:
-                    node.destroy_node()
-                rclpy.try_shutdown()
-    return code
+    """Replay until done or SIGINT/SIGTERM/SIGHUP; exit code 0, 2 for refused parameters, 1
+    for a damaged bag (capsubot_common.node_main)."""
+    return run_node('player', lambda start: Player(start.argv, parameter_overrides or []),
+                    args=args, summary=__doc__, parameters=PARAMETERS, spin=_spin,
+                    finish=_finish, start_errors=(rosbag2.BagError, OSError))
 
 
 def main(args: list[str] | None = None) -> None:

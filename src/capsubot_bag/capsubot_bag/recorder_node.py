@@ -38,7 +38,8 @@ log (as they happen and at the end), on /diagnostics (every second, status
 On SIGINT/SIGTERM it takes what DDS still holds, stops subscribing, writes what is
 queued, closes the bag whole (summary, metadata.yaml) and logs what each topic received,
 wrote and dropped; further signals (a second Ctrl-C, a launcher's SIGINT after the
-terminal's, SIGTERM) are ignored while it closes. Parameters are read at start.
+terminal's, SIGTERM) are ignored while it closes. Parameters (recorder_parameters.py) are
+read at start; capsubot_common.node_main runs the node.
 """
 from __future__ import annotations
 
@@ -46,25 +47,19 @@ import datetime
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 from rclpy.callback_groups import CallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from capsubot_common import names
-from capsubot_common.node_args import check_node_parameters, exit_if_help
-from capsubot_common.signals import limited_teardown
+from capsubot_common import ros_topics, topics
+from capsubot_common.node_main import run_node
+from capsubot_common.ros_parameters import declare_parameters, on_parameter_change, read_at_start
+from capsubot_common.signals import write_to_stderr
 
 from . import recording, rosbag2, schemas
-from .ros_interop import (StopSignals, message_class, parameter_value, qos_from_dict, qos_to_dict,
-                          spin_until_stopped, type_hash_text)
+from .recorder_parameters import PARAMETERS
+from .ros_interop import message_class, qos_from_dict, qos_to_dict, type_hash_text
 
 POLL_INTERVAL_S = 0.02
 """Seconds between takes from the subscriptions (DDS holds the messages meanwhile, and their
@@ -73,34 +68,6 @@ SERVICE_INTERVAL_S = 0.1
 """Seconds between turns of the executor, which serves the node's parameter services."""
 DIAGNOSTICS_PERIOD_S = 1.0
 DIAGNOSTIC_NAME = 'capsubot_bag: recorder'
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-
-PARAMETERS = {
-    'output': ('', 'Bag directory to create; empty: rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory.'),
-    'topics': ([], 'Topics to record (empty list: all, unless regex is set).'),
-    'regex': ('', 'Also record topics whose name matches this regular expression (re.search).'),
-    'exclude': ('', 'Do not record topics whose name matches this regular expression.'),
-    'declared_topics': ([], "Topics subscribed to at start, before they have a publisher: "
-                            "'NAME TYPE RELIABILITY DURABILITY' each (reliable|best_effort, "
-                            "volatile|transient_local: the QoS their publishers offer)."),
-    'discovery_interval': (0.1, 'Seconds between looks for new topics.'),
-    'max_bag_size': (0, 'Bytes per .mcap file before a new one is started (0: no split; else >= 1024).'),
-    'max_bag_duration': (0.0, 'Seconds of recording per .mcap file before a new one (0: no split).'),
-    'storage_chunk_size': (rosbag2.DEFAULT_CHUNK_SIZE, 'Bytes of messages per zstd chunk of the MCAP file.'),
-    'flush_interval': (recording.DEFAULT_FLUSH_INTERVAL,
-                       'Seconds after which the chunk in progress is written and fsynced even if not '
-                       'full, bounding what a hard kill or a power loss can take (0: only full chunks).'),
-    'max_queue': (200_000, 'Messages waiting for the writer thread before new ones are dropped.'),
-}
-_RANGES = {
-    'discovery_interval': FloatingPointRange(from_value=0.01, to_value=60.0),
-    'max_bag_size': IntegerRange(from_value=0, to_value=2 ** 62, step=1),
-    'max_bag_duration': FloatingPointRange(from_value=0.0, to_value=1e9),
-    'storage_chunk_size': IntegerRange(from_value=1, to_value=2 ** 31, step=1),
-    'flush_interval': FloatingPointRange(from_value=0.0, to_value=3600.0),
-    'max_queue': IntegerRange(from_value=1, to_value=100_000_000, step=1),
-}
 
 
 def default_bag_name(now: datetime.datetime | None = None) -> str:
@@ -128,30 +95,18 @@ def _taken_by_poll(_message) -> None:
 class Recorder(Node):
     """Subscribes to the declared and the discovered topics and writes every message to the bag."""
 
-    def __init__(self, **kwargs):
-        super().__init__('recorder', **kwargs)
-        for name, (default, description) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=description)
-            limits = _RANGES.get(name)
-            if isinstance(limits, FloatingPointRange):
-                descriptor.floating_point_range = [limits]
-            elif isinstance(limits, IntegerRange):
-                descriptor.integer_range = [limits]
-            # A list parameter is declared by type (an empty default would be typed byte[]).
-            self.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, list)
-                                   else default, descriptor)
-        check_node_parameters(self)  # a misspelt parameter or a file without our section
-        self.add_on_set_parameters_callback(self._reject_changes)
-
-        value = {name: parameter_value(self, name, default)
-                 for name, (default, _) in PARAMETERS.items()}
-        topics = [t for t in (value['topics'] or []) if t.strip()]
+    def __init__(self, argv: list[str], parameter_overrides: list[Parameter] = ()):
+        super().__init__('recorder', parameter_overrides=list(parameter_overrides))
+        value = declare_parameters(self, PARAMETERS, argv=argv, overrides=parameter_overrides)
+        on_parameter_change(self, PARAMETERS, read_at_start(
+            PARAMETERS, 'restart the recorder to change it', also=('use_sim_time',)))
+        selected = [t for t in (value['topics'] or []) if t.strip()]
         declared = recording.parse_declared_topics(value['declared_topics'] or [], self.get_namespace())
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         if use_sim_time and recording.CLOCK_TOPIC not in {d.name for d in declared}:
             declared.append(recording.CLOCK_DECLARATION)
         self.selection = recording.TopicSelection(
-            topics, value['regex'], value['exclude'],
+            selected, value['regex'], value['exclude'],
             always=[recording.CLOCK_TOPIC] if use_sim_time else [], namespace=self.get_namespace())
         output = value['output'] or default_bag_name()
         bag = rosbag2.BagWriter(output, chunk_size=value['storage_chunk_size'],
@@ -175,7 +130,7 @@ class Recorder(Node):
         self._incompatible: set[tuple] = set()
         self._logged_drops: dict[str, int] = {}
         self._closed = False
-        self._diagnostics = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self._diagnostics = ros_topics.publisher(self, topics.DIAGNOSTICS_TOPIC)
         self.get_logger().info(
             f'recording to {bag.path} ({"all topics" if self.selection.records_all else "selected topics"}'
             f'{", log time = simulated time (held until the first /clock)" if use_sim_time else ""}'
@@ -183,14 +138,6 @@ class Recorder(Node):
         for topic in declared:
             self._subscribe_declared(topic)
         self._discover()
-
-    def _reject_changes(self, parameters: list[Parameter]) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name in PARAMETERS or parameter.name == 'use_sim_time':
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'{parameter.name} is read when the recorder starts; restart it to change it')
-        return SetParametersResult(successful=True)
 
     # -- subscriptions ----------------------------------------------------------
     def _subscribe_declared(self, topic: recording.DeclaredTopic) -> None:
@@ -387,37 +334,32 @@ class Recorder(Node):
         }
 
 
-def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; exit code 0, 1 for bad parameters or a failed write."""
-    def repeated(_signum: int) -> None:
-        print('recorder: still closing the bag; signal ignored', file=sys.stderr, flush=True)
+def _spin(node: Recorder, executor, stop) -> int:
+    """Record until a stop request; exit 1 with one line when writing the bag failed."""
+    try:
+        node.spin(executor, stop)
+    except (rosbag2.BagError, OSError) as error:
+        print(f'recorder: {error}', file=sys.stderr)
+        return 1
+    return 0
 
-    node = None
-    code = 0
-    exit_if_help(sys.argv if args is None else ['recorder', *args], 'recorder', __doc__,
-                 ((name, default, text) for name, (default, text) in PARAMETERS.items()))
-    with StopSignals(on_repeat=repeated) as stop:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = Recorder(parameter_overrides=parameter_overrides or [])
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            node.spin(executor, stop.requested)
-        except ExternalShutdownException:
-            pass
-        except (ValueError, rosbag2.BagError, OSError, ParameterException) as error:
-            print(f'recorder: {error}', file=sys.stderr)
-            code = 1
-        finally:
-            if node is not None:
-                report = node.close()
-                if report['error']:
-                    code = 1
-            with limited_teardown():
-                if node is not None:
-                    node.destroy_node()
-                rclpy.try_shutdown()
-    return code
+
+def _finish(node: Recorder, code: int) -> int:
+    """Take what DDS still holds, close the bag whole; exit 1 if it is incomplete."""
+    return 1 if node.close()['error'] else code
+
+
+def _still_closing(_signum: int) -> None:
+    write_to_stderr('recorder: still closing the bag; signal ignored\n')
+
+
+def run(args: list[str] | None = None, parameter_overrides: list[Parameter] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM/SIGHUP; exit code 0, 2 for refused parameters,
+    1 for a bag that could not be written (capsubot_common.node_main)."""
+    return run_node('recorder', lambda start: Recorder(start.argv, parameter_overrides or []),
+                    args=args, summary=__doc__, parameters=PARAMETERS, spin=_spin,
+                    finish=_finish, on_repeated_signal=_still_closing,
+                    start_errors=(rosbag2.BagError, OSError))
 
 
 def main(args: list[str] | None = None) -> None:

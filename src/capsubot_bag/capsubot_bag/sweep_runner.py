@@ -11,21 +11,16 @@ exits only once every subscriber acknowledged it (or says it did not).
 from __future__ import annotations
 
 import dataclasses
-import signal
 import time
 from typing import Callable, Sequence
 
-import rclpy
-from capsubot_common.history import RELIABLE_HISTORY_DEPTH
 from capsubot_msgs.msg import PwmCommand
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 
-from capsubot_common import names
+from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
+from capsubot_common.node_main import run_node
 
 from .sweep import SweepPoint
 
@@ -41,7 +36,7 @@ class SweepRunner(Node):
         super().__init__('sweep', **kwargs)
         if not keepalive_rate > 0.0:
             raise ValueError(f'keepalive rate {keepalive_rate} Hz must be > 0')
-        self.publisher = self.create_publisher(PwmCommand, topic, QoSProfile(depth=RELIABLE_HISTORY_DEPTH))
+        self.publisher = ros_topics.publisher(self, topics.PWM, name=topic)
         self.current: SweepPoint | None = None
         self.published = 0
         self.create_timer(1.0 / keepalive_rate, self._keep_alive)
@@ -75,57 +70,53 @@ class SweepRunner(Node):
 def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive_rate: float = 10.0,
               sim_time: bool = False, wait_for_subscriber_s: float = 10.0,
               report: Callable[[str], None] = print, namespace: str = names.ROOT) -> int:
-    """Run the plan; exit code 0 when done, 1 without a subscriber, 130 when interrupted."""
-    from rclpy.executors import SingleThreadedExecutor
+    """Run the plan; exit code 0 when done, 1 without a subscriber, 130 when interrupted
+    (SIGINT/SIGTERM/SIGHUP; capsubot_common.node_main, the handlers from before restored)."""
+    def create(start) -> SweepRunner:
+        return SweepRunner(topic, keepalive_rate, namespace=namespace,
+                           parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
 
-    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
-    node = SweepRunner(topic, keepalive_rate, namespace=namespace,
-                       parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
+    def sweep(node: SweepRunner, executor, stop) -> int:
+        return _sweep(node, executor, stop, points, sim_time, wait_for_subscriber_s, report)
+
+    return run_node('capsubot sweep', create, args=[], spin=sweep, restore_signals=True)
+
+
+def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_time: bool,
+           wait_for_subscriber_s: float, report: Callable[[str], None]) -> int:
     topic = node.publisher.topic_name  # fully qualified, for the reports
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     code = 0
-    try:
+    deadline = time.monotonic() + wait_for_subscriber_s
+    while node.publisher.get_subscription_count() == 0:
+        if stop.is_set():
+            return 130
+        if time.monotonic() > deadline:
+            report(f'no subscriber on {topic} after {wait_for_subscriber_s:.0f} s: is the driver running?')
+            return 1
+        executor.spin_once(timeout_sec=0.05)
+    if sim_time:
         deadline = time.monotonic() + wait_for_subscriber_s
-        while node.publisher.get_subscription_count() == 0:
-            if stop.is_set():
-                return 130
+        while node.now_s() == 0.0 and not stop.is_set():
             if time.monotonic() > deadline:
-                report(f'no subscriber on {topic} after {wait_for_subscriber_s:.0f} s: is the driver running?')
+                report('no /clock received: is the simulation running with publish_clock?')
                 return 1
             executor.spin_once(timeout_sec=0.05)
-        if sim_time:
-            deadline = time.monotonic() + wait_for_subscriber_s
-            while node.now_s() == 0.0 and not stop.is_set():
-                if time.monotonic() > deadline:
-                    report('no /clock received: is the simulation running with publish_clock?')
-                    return 1
-                executor.spin_once(timeout_sec=0.05)
-        for number, point in enumerate(points, start=1):
-            report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
-                   f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s')
-            node.command(point)
-            start = node.now_s()
-            while node.now_s() - start < point.dwell:
-                if stop.is_set():
-                    code = 130
-                    break
-                executor.spin_once(timeout_sec=0.02)
-            if code:
+    for number, point in enumerate(points, start=1):
+        report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
+               f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s')
+        node.command(point)
+        start = node.now_s()
+        while node.now_s() - start < point.dwell:
+            if stop.is_set():
+                code = 130
                 break
-        node.stop()
-        if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
-            report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
-                   f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
-            return code or 1
-        report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
-        return code
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        with limited_teardown():
-            node.destroy_node()
-            rclpy.try_shutdown()
-
+            executor.spin_once(timeout_sec=0.02)
+        if code:
+            break
+    node.stop()
+    if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
+        report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
+               f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
+        return code or 1
+    report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
+    return code
