@@ -9,7 +9,7 @@ import pytest
 from support.bag_reading import commanded_stretches, housing_velocity, read_bag
 from support.processes import NodeProcess, wait_for
 
-from capsubot_bringup.plan import sim_time_command_timeout
+from capsubot_bringup.plan import sim_time_driver_command_timeout
 
 pytestmark = pytest.mark.e2e
 
@@ -89,7 +89,7 @@ def test_killing_the_controller_stops_the_output_and_is_reported(suite, ros_clie
     off = [(t * 1e-9, s) for t, s in messages['/capsubot/schedule']
            if t * 1e-9 >= last_command and not s.output_enabled]
     assert off, 'no output-off schedule after the last command'
-    command_timeout = sim_time_command_timeout(RTF)  # what capsubot up gives the driver
+    command_timeout = sim_time_driver_command_timeout(RTF)  # what capsubot up gives the driver
     assert off[0][0] - last_command <= command_timeout + 0.1
     assert not messages['/capsubot/supply_state'][-1][1].output_enabled
 

@@ -26,7 +26,7 @@ def test_help_prints_usage_and_starts_no_node(tmp_path, package, executable):
                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith(f'usage: {executable}'), result.stdout[:300]
-    assert 'parameters' in result.stdout or executable == 'controller_node'
+    assert 'parameters (name (default)' in result.stdout
     assert list(tmp_path.iterdir()) == []  # the recorder did not start a bag
 
 

@@ -132,7 +132,7 @@ def _run_up(args: argparse.Namespace) -> int:
 
 def _run_drive(args: argparse.Namespace) -> int:
     from capsubot_bringup import drive
-    from capsubot_bringup.profile import parse_profile
+    from capsubot_bringup.velocity_profile import parse_profile
     _positive(args.rate, '--rate')
     if args.keys:
         _positive(args.step, '--step')

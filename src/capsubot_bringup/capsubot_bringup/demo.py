@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 
-from capsubot_bringup.profile import parse_profile
+from capsubot_bringup.velocity_profile import parse_profile
 
 DEFAULT_PROFILE = '+0.015:12,0:4,-0.015:12'
 

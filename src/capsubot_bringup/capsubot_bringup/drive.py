@@ -2,10 +2,12 @@
 
 Publishes geometry_msgs/Twist (linear.x in m/s) at a steady rate, so the
 controller's command timeout never fires while driving; at the end (or on
-Ctrl-C) it sends zero velocity and exits only once every matched subscriber
-(controller, recorder) has acknowledged it, or says that one did not. With --sim-time the profile's durations are
-simulated seconds (the node follows /clock). With --namespace NS it drives the
-robot of the suite under NS (NS/cmd_vel).
+Ctrl-C, SIGTERM, SIGHUP) it sends zero velocity and exits only once every
+matched subscriber (controller, recorder) has acknowledged it, or says that one
+did not. With --sim-time the profile's durations are simulated seconds (the
+node follows /clock). With --namespace NS it drives the robot of the suite
+under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
+when stopped by a signal).
 """
 from __future__ import annotations
 
@@ -15,49 +17,40 @@ import termios
 import time
 import tty
 
-from capsubot_bringup.profile import Stretch, profile_duration, velocity_at
-from capsubot_common import names
-from capsubot_common.history import RELIABLE_HISTORY_DEPTH
+from capsubot_bringup.velocity_profile import Stretch, profile_duration, velocity_at
+from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import limited_teardown
+from capsubot_common.node_main import run_node
 
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
 KEY_HELP = ('keys: w/up faster forward, s/down faster backward, space or 0 stop, '
             'q quit (Ctrl-C too)')
+INTERRUPTED_EXIT = 130  # stopped by a signal, as a shell reports Ctrl-C
 
 
 class CmdVelPublisher:
-    """A small rclpy node publishing cmd_vel (in `namespace`) on the ROS clock."""
+    """cmd_vel (in the node's namespace) from a small rclpy node, on its ROS clock."""
 
-    def __init__(self, sim_time: bool, namespace: str = names.ROOT):
-        import rclpy
+    def __init__(self, node, executor, stop):
         from geometry_msgs.msg import Twist
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        from rclpy.signals import SignalHandlerOptions
-        self._rclpy = rclpy
+        self.node, self.executor, self.stop = node, executor, stop
         self._twist = Twist
-        # Python's own SIGINT handling (KeyboardInterrupt) keeps the context
-        # alive, so the final 0 m/s still goes out after Ctrl-C.
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node('capsubot_drive', namespace=namespace,
-                         parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
-        self.topic = names.qualify(names.CMD_VEL, namespace)
-        self.publisher = self.node.create_publisher(Twist, names.CMD_VEL, RELIABLE_HISTORY_DEPTH)
-        self.sim_time = sim_time
+        self.publisher = ros_topics.publisher(node, topics.CMD_VEL)
+        self.topic = self.publisher.topic_name
+        self.sim_time = bool(node.get_parameter('use_sim_time').value)
 
     def now(self) -> float:
         """Seconds on the node's clock (simulated time with --sim-time)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def spin_for(self, seconds: float) -> None:
-        self._rclpy.spin_once(self.node, timeout_sec=seconds)
+        self.executor.spin_once(timeout_sec=seconds)
 
     def wait_for_clock(self, timeout: float) -> bool:
-        """With simulated time, wait until /clock has started."""
+        """With simulated time, wait until /clock has started (or a stop is asked for)."""
         deadline = time.monotonic() + timeout
-        while self.sim_time and self.now() == 0.0:
+        while self.sim_time and self.now() == 0.0 and not self.stop.is_set():
             if time.monotonic() > deadline:
                 return False
             self.spin_for(0.05)
@@ -71,7 +64,7 @@ class CmdVelPublisher:
                        self.node.get_subscriptions_info_by_topic(self.topic)}
             missing = [n for n in nodes if n not in present] if nodes else (
                 [] if present else ['any subscriber'])
-            if not missing or time.monotonic() > deadline:
+            if not missing or time.monotonic() > deadline or self.stop.is_set():
                 return missing
             self.spin_for(0.05)
 
@@ -80,18 +73,37 @@ class CmdVelPublisher:
         message.linear.x = float(velocity)
         self.publisher.publish(message)
 
-    def stop_and_close(self, timeout: float = DELIVERY_TIMEOUT_S) -> bool:
-        """Send 0 m/s, wait until every matched subscriber acknowledged it, shut down.
+    def stop_and_wait(self, timeout: float = DELIVERY_TIMEOUT_S) -> bool:
+        """Send 0 m/s; True once every matched subscriber acknowledged it within `timeout` s
+        (a recorder then holds the final stop)."""
+        self.send(0.0)
+        return wait_for_acknowledgement(self.publisher, timeout)
 
-        True when all did within `timeout` s (a recorder then holds the final stop).
-        """
-        try:
-            self.send(0.0)
-            return wait_for_acknowledgement(self.publisher, timeout)
-        finally:
-            with limited_teardown():
-                self.node.destroy_node()
-                self._rclpy.try_shutdown()
+
+def _run_driver(drive, sim_time: bool, namespace: str, out) -> int:
+    """Run `drive(driver) -> exit code` with a `capsubot_drive` node; send 0 m/s at the end
+    and say when it was not acknowledged (run_node: the handlers from before are restored,
+    `capsubot demo` drives inside its own process)."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    def create(start):
+        return Node('capsubot_drive', namespace=namespace,
+                    parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
+
+    drivers = []
+
+    def spin(node, executor, stop) -> int:
+        drivers.append(CmdVelPublisher(node, executor, stop))
+        code = drive(drivers[0])
+        return INTERRUPTED_EXIT if stop.is_set() and code == 0 else code
+
+    def finish(node, code: int) -> int:
+        if not drivers:
+            return code
+        return _exit_code(code, drivers[0].stop_and_wait(), out, drivers[0].topic)
+
+    return run_node('capsubot drive', create, spin=spin, finish=finish, restore_signals=True)
 
 
 def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys.stdout,
@@ -103,24 +115,24 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
     in `wait_for` (e.g. the controller and the recorder, so a recording holds
     the whole profile).
     """
-    driver = CmdVelPublisher(sim_time, namespace)
-    try:
+    def drive(driver: CmdVelPublisher) -> int:
         if not driver.wait_for_clock(timeout=wait_timeout):
             out.write(f'drive: no /clock after {wait_timeout:.0f} s; is the simulator running '
                       'with --sim-time?\n')
             return 1
         missing = driver.wait_for_subscribers(list(wait_for or []), timeout=wait_timeout)
-        if missing:
+        if missing and not driver.stop.is_set():
             out.write(f'drive: {driver.topic} has no subscription from {", ".join(missing)} after '
                       f'{wait_timeout:.0f} s\n')
             return 1
         start = driver.now()
         total = profile_duration(stretches)
         current = None
-        while True:
+        while not driver.stop.is_set():
             elapsed = driver.now() - start
             velocity = velocity_at(stretches, elapsed)
             if velocity is None:
+                out.write('drive: profile done, sending 0 m/s\n')
                 break
             if velocity != current:
                 out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
@@ -128,13 +140,8 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
                 current = velocity
             driver.send(velocity)
             _sleep_on_clock(driver, 1.0 / rate)
-        out.write('drive: profile done, sending 0 m/s\n')
-        code = 0
-    except KeyboardInterrupt:
-        code = 130
-    finally:
-        delivered = driver.stop_and_close()
-    return _exit_code(code, delivered, out, driver.topic)
+        return 0
+    return _run_driver(drive, sim_time, namespace, out)
 
 
 def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
@@ -142,7 +149,7 @@ def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
 
     A warning, not a failure: a subscriber that cannot acknowledge is often a process that
     died (DDS keeps it matched until its lease ends, 20 s by default), and the controller,
-    which is what stops the robot, stops by itself after its cmd_timeout.
+    which is what stops the robot, stops by itself after its command_timeout.
     """
     if not delivered:
         out.write(f'drive: warning: the final 0 m/s was not acknowledged by every {topic} '
@@ -155,7 +162,7 @@ def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
     """Wait `seconds` on the node's clock (wall or simulated)."""
     target = driver.now() + seconds
     wall_deadline = time.monotonic() + max(seconds, 0.01) * 50
-    while driver.now() < target and time.monotonic() < wall_deadline:
+    while driver.now() < target and time.monotonic() < wall_deadline and not driver.stop.is_set():
         driver.spin_for(min(seconds, 0.01))
 
 
@@ -165,33 +172,31 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
     if not sys.stdin.isatty():
         out.write('drive --keys needs a terminal; use --profile in scripts\n')
         return 2
-    driver = CmdVelPublisher(sim_time, namespace)
-    velocity = 0.0
-    settings = termios.tcgetattr(sys.stdin)
-    out.write(KEY_HELP + '\n')
-    try:
-        tty.setcbreak(sys.stdin.fileno())
-        while True:
-            ready, _, _ = select.select([sys.stdin], [], [], 1.0 / rate)
-            if ready:
-                key = sys.stdin.read(1)
-                if key == '\x1b':
-                    key = {'[A': 'w', '[B': 's'}.get(sys.stdin.read(2), '')
-                if key == 'q':
-                    break
-                if key in ('w', 's'):
-                    velocity += step if key == 'w' else -step
-                elif key in (' ', '0'):
-                    velocity = 0.0
-                out.write(f'\rcommand {velocity:+.4f} m/s   ')
-                out.flush()
-            driver.send(velocity)
-            driver.spin_for(0.0)
-        code = 0
-    except KeyboardInterrupt:
-        code = 130
-    finally:
-        termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)
-        out.write('\n')
-        delivered = driver.stop_and_close()
-    return _exit_code(code, delivered, out, driver.topic)
+
+    def drive(driver: CmdVelPublisher) -> int:
+        velocity = 0.0
+        settings = termios.tcgetattr(sys.stdin)
+        out.write(KEY_HELP + '\n')
+        try:
+            tty.setcbreak(sys.stdin.fileno())
+            while not driver.stop.is_set():
+                ready, _, _ = select.select([sys.stdin], [], [], 1.0 / rate)
+                if ready:
+                    key = sys.stdin.read(1)
+                    if key == '\x1b':
+                        key = {'[A': 'w', '[B': 's'}.get(sys.stdin.read(2), '')
+                    if key == 'q':
+                        break
+                    if key in ('w', 's'):
+                        velocity += step if key == 'w' else -step
+                    elif key in (' ', '0'):
+                        velocity = 0.0
+                    out.write(f'\rcommand {velocity:+.4f} m/s   ')
+                    out.flush()
+                driver.send(velocity)
+                driver.spin_for(0.0)
+        finally:
+            termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)
+            out.write('\n')
+        return 0
+    return _run_driver(drive, sim_time, namespace, out)

@@ -21,7 +21,7 @@ import pathlib
 import re
 from dataclasses import dataclass, field
 
-from capsubot_common import names
+from capsubot_common import names, topics
 from capsubot_common.node_args import file_sections, section_matches
 
 BACKENDS = ('sim', 'scpi')
@@ -38,9 +38,10 @@ SIM_TIME_SCHEDULE_LEAD_WALL = 0.05  # s of wall time
 # moment looks silent for real_time_factor times as long, so in simulated time each gets a
 # budget of *wall* time at the chosen factor, within simulated-time bounds (the upper one
 # also as fast as possible, factor 0).
-SIM_TIME_WATCHDOG_WALL = 1.0  # s: the driver's command_timeout, 0.5-10 simulated s
-SIM_TIME_CMD_VEL_WALL = 2.0   # s: the controller's cmd_timeout, 1-20 simulated s (a
-                              # command-line /cmd_vel publisher stalling must not stop a run)
+SIM_TIME_DRIVER_WATCHDOG_WALL = 1.0      # s: the driver's command_timeout, 0.5-10 simulated s
+SIM_TIME_CONTROLLER_WATCHDOG_WALL = 2.0  # s: the controller's command_timeout, 1-20 simulated s
+                                         # (a command-line cmd_vel publisher stalling must not
+                                         # stop a run)
 
 
 def _wall_budget(real_time_factor: float, wall_s: float, low_s: float, high_s: float) -> float:
@@ -50,9 +51,9 @@ def _wall_budget(real_time_factor: float, wall_s: float, low_s: float, high_s: f
     return min(high_s, max(low_s, wall_s * real_time_factor))
 
 
-def sim_time_command_timeout(real_time_factor: float) -> float:
+def sim_time_driver_command_timeout(real_time_factor: float) -> float:
     """The driver's command_timeout (simulated s) in simulated time at this factor."""
-    return _wall_budget(real_time_factor, SIM_TIME_WATCHDOG_WALL, 0.5, 10.0)
+    return _wall_budget(real_time_factor, SIM_TIME_DRIVER_WATCHDOG_WALL, 0.5, 10.0)
 
 
 def sim_time_schedule_lead(real_time_factor: float) -> float:
@@ -63,19 +64,26 @@ def sim_time_schedule_lead(real_time_factor: float) -> float:
                         SIM_TIME_SCHEDULE_LEAD_MAX)
 
 
-def sim_time_cmd_timeout(real_time_factor: float) -> float:
-    """The controller's cmd_timeout (simulated s) in simulated time at this factor."""
-    return _wall_budget(real_time_factor, SIM_TIME_CMD_VEL_WALL, 1.0, 20.0)
+def sim_time_controller_command_timeout(real_time_factor: float) -> float:
+    """The controller's command_timeout (simulated s) in simulated time at this factor."""
+    return _wall_budget(real_time_factor, SIM_TIME_CONTROLLER_WATCHDOG_WALL, 1.0, 20.0)
 
 
 @dataclass(frozen=True)
 class SuiteTopic:
-    """A topic of the suite: name, type and the reliability and durability its publishers offer."""
+    """A topic of the suite as the recorder declares it: name, type and the reliability and
+    durability its publishers offer."""
 
     name: str
     type: str
     reliability: str
     durability: str
+
+    @classmethod
+    def of(cls, topic: topics.Topic, offered: topics.QosProfile | None = None) -> 'SuiteTopic':
+        """The table's `topic`, offered with its publishers' QoS (or `offered`)."""
+        qos = offered or topic.qos
+        return cls(topic.name, topic.type, qos.reliability, qos.durability)
 
     def declaration(self) -> str:
         """The recorder's `declared_topics` item."""
@@ -88,27 +96,17 @@ class SuiteTopic:
 
 
 # Every topic the suite's nodes (and a user's cmd_vel or a tracker) publish, with the QoS
-# their publishers offer (docs/ARCHITECTURE.md). The recorder subscribes to them at start.
-# Relative names are the nodes' (they follow the namespace); absolute ones are global.
-COMMON_TOPICS = (
-    SuiteTopic(names.CMD_VEL, 'geometry_msgs/msg/Twist', 'reliable', 'volatile'),
-    SuiteTopic(names.PWM, 'capsubot_msgs/msg/PwmCommand', 'reliable', 'volatile'),
-    SuiteTopic(names.SCHEDULE, 'capsubot_msgs/msg/VoltageSchedule', 'reliable', 'transient_local'),
-    SuiteTopic(names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', 'reliable', 'transient_local'),
-    SuiteTopic(names.CONTROLLER_STATUS, 'capsubot_msgs/msg/ControllerStatus', 'reliable', 'volatile'),
-    SuiteTopic(names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'reliable', 'volatile'),
-    SuiteTopic(names.DRIVER_NODE + '/transition_event', 'lifecycle_msgs/msg/TransitionEvent',
-               'reliable', 'volatile'),
-    SuiteTopic(names.ROSOUT, 'rcl_interfaces/msg/Log', 'reliable', 'transient_local'),
-    SuiteTopic(names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', 'reliable', 'volatile'),
-)
+# their publishers offer (capsubot_common.topics). The recorder subscribes to them at start.
+COMMON_TOPICS = tuple(SuiteTopic.of(topic) for topic in (
+    topics.CMD_VEL, topics.PWM, topics.SCHEDULE, topics.SUPPLY_STATE, topics.CONTROLLER_STATUS,
+    topics.DIAGNOSTICS_TOPIC, topics.TRANSITION_EVENT, topics.ROSOUT_TOPIC,
+    topics.PARAMETER_EVENTS))
 # The simulator publishes state and tracking reliably (so the recorder gets what the transport
-# loses under load re-sent); a tracker beside a real supply may publish best effort, which a
+# loses under load re-sent); a tracker beside a real supply publishes best effort, which a
 # best-effort subscription serves whatever it offers.
-SIM_TOPICS = (SuiteTopic(names.STATE, 'capsubot_msgs/msg/CapsuleState', 'reliable', 'volatile'),
-              SuiteTopic(names.TRACKING, 'capsubot_msgs/msg/Tracking', 'reliable', 'volatile'))
-TRACKER_TOPICS = (SuiteTopic(names.TRACKING, 'capsubot_msgs/msg/Tracking', 'best_effort', 'volatile'),)
-CLOCK_TOPIC = SuiteTopic(names.CLOCK, 'rosgraph_msgs/msg/Clock', 'best_effort', 'volatile')
+SIM_TOPICS = (SuiteTopic.of(topics.STATE), SuiteTopic.of(topics.TRACKING))
+TRACKER_TOPICS = (SuiteTopic.of(topics.TRACKING, offered=topics.SENSOR_DATA),)
+CLOCK_TOPIC = SuiteTopic.of(topics.CLOCK_TOPIC)
 
 
 @dataclass(frozen=True)
@@ -243,7 +241,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
     controller = {**sim_time, **model}
     if options.sim_time:
-        controller['cmd_timeout'] = sim_time_cmd_timeout(options.real_time_factor)
+        controller['command_timeout'] = sim_time_controller_command_timeout(options.real_time_factor)
     if options.closed_loop is not None:
         controller['closed_loop'] = options.closed_loop
     if options.map_file:
@@ -263,7 +261,7 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
     if options.sim_time:
         driver['schedule_lead_time'] = sim_time_schedule_lead(options.real_time_factor)
-        driver['command_timeout'] = sim_time_command_timeout(options.real_time_factor)
+        driver['command_timeout'] = sim_time_driver_command_timeout(options.real_time_factor)
     if options.resource:
         driver['resource'] = options.resource
     if options.channel is not None:

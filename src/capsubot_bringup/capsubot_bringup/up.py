@@ -13,12 +13,12 @@ output-off state), and says what it verified: the driver's report, and with
 a real supply the supply's own answer, asked directly once the driver has
 let go of it (or, if the driver died, after sending it the off commands).
 The children get SIGTERM from the kernel if `capsubot up` itself is killed.
+Its own node (`capsubot_up`) runs under capsubot_common.node_main.run_node.
 """
 from __future__ import annotations
 
 import math
 import pathlib
-import signal
 import sys
 import time
 
@@ -26,9 +26,10 @@ from capsubot_bringup.keep_up import KeepUpMonitor
 from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, resolved_parameters,
                                    ros_arguments)
 from capsubot_bringup.supervisor import Supervisor, write_safely
-from capsubot_common import names
+from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
-from capsubot_common.signals import STOP_SIGNALS, StopFlag, limited_teardown
+from capsubot_common.node_main import run_node
+from capsubot_common.signals import StopFlag
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -83,25 +84,14 @@ class SuiteSession:
     """The `capsubot up` process's own ROS node, in the suite's namespace: graph checks,
     lifecycle, supply state."""
 
-    def __init__(self, namespace: str = names.ROOT):
-        import rclpy
-        from rclpy.node import Node
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rclpy.signals import SignalHandlerOptions
-
-        from capsubot_msgs.msg import SupplyState
-        self._rclpy = rclpy
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.namespace = namespace
-        self.node = Node('capsubot_up', namespace=namespace)
-        self.latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    def __init__(self, node, executor):
+        self.node, self.executor = node, executor
+        self.namespace = node.get_namespace()
         self.supply_states: list = []
-        self.node.create_subscription(SupplyState, names.SUPPLY_STATE,
-                                      self.supply_states.append, self.latched)
+        ros_topics.subscription(node, topics.SUPPLY_STATE, self.supply_states.append)
 
     def spin(self, timeout: float = 0.0) -> None:
-        self._rclpy.spin_once(self.node, timeout_sec=timeout)
+        self.executor.spin_once(timeout_sec=timeout)
 
     def supply_state(self):
         """The driver's latest supply_state, None before the first."""
@@ -134,7 +124,7 @@ class SuiteSession:
             if not client.wait_for_service(timeout_sec=timeout):
                 return None
             future = client.call_async(request)
-            self._rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
+            self.executor.spin_until_future_complete(future, timeout_sec=timeout)
             return future.result() if future.done() else None
         finally:
             self.node.destroy_client(client)
@@ -160,7 +150,7 @@ class SuiteSession:
         True when every subscriber (the simulator) acknowledged it.
         """
         from capsubot_msgs.msg import VoltageSchedule
-        publisher = self.node.create_publisher(VoltageSchedule, names.SCHEDULE, self.latched)
+        publisher = ros_topics.publisher(self.node, topics.SCHEDULE)
         message = VoltageSchedule(output_enabled=False, step=0.001, reason='driver died')
         message.header.stamp = self.node.get_clock().now().to_msg()
         message.sequence = 2 ** 63
@@ -169,27 +159,20 @@ class SuiteSession:
 
     def watch_keeping_up(self, monitor: KeepUpMonitor) -> None:
         """Feed `monitor` from the simulator's diagnostics, the schedules and the controller."""
-        from capsubot_msgs.msg import ControllerStatus, VoltageSchedule
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
         def on_diagnostics(array) -> None:
             for status in array.status:  # /diagnostics is global: our simulator's only
                 if (status.name == SIMULATOR_DIAGNOSTIC
                         and names.namespace_of(status.hardware_id) == self.namespace):
                     monitor.simulator_diagnostics({kv.key: kv.value for kv in status.values})
 
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diagnostics, 10)
-        self.node.create_subscription(
-            VoltageSchedule, names.SCHEDULE,
-            lambda msg: monitor.schedule(msg.output_enabled, msg.reason), latched)
-        self.node.create_subscription(
-            ControllerStatus, names.CONTROLLER_STATUS,
+        ros_topics.subscription(self.node, topics.DIAGNOSTICS_TOPIC, on_diagnostics)
+        ros_topics.subscription(self.node, topics.SCHEDULE,
+                                lambda msg: monitor.schedule(msg.output_enabled, msg.reason))
+        ros_topics.subscription(
+            self.node, topics.CONTROLLER_STATUS,
             lambda msg: monitor.controller_status(
-                msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.message), 10)
-        self._keep_up_pub = self.node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+                msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.message))
+        self._keep_up_pub = ros_topics.publisher(self.node, topics.DIAGNOSTICS_TOPIC)
 
     def publish_keep_up(self, monitor: KeepUpMonitor) -> None:
         """The monitor's verdict on /diagnostics (OK, or WARN with each problem)."""
@@ -203,11 +186,6 @@ class SuiteSession:
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._keep_up_pub.publish(array)
-
-    def close(self) -> None:
-        with limited_teardown():
-            self.node.destroy_node()
-            self._rclpy.try_shutdown()
 
 
 def _describe(state) -> str:
@@ -231,15 +209,24 @@ def run(options: UpOptions, out=sys.stdout) -> int:
     except ValueError as error:
         write_safely(out, f'[up] error: {error}\n')
         return 2
-    stop_requested = StopFlag()
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, lambda *_: stop_requested.set())
+    from rclpy.node import Node
 
+    def create(start):
+        return Node('capsubot_up', namespace=options.namespace)
+
+    def spin(node, executor, stop) -> int:
+        return _run_suite(SuiteSession(node, executor), specs, options, stop, out)
+
+    return run_node('capsubot up', create, spin=spin)
+
+
+def _run_suite(session: SuiteSession, specs: list[NodeSpec], options: UpOptions,
+               stop_requested: StopFlag, out) -> int:
+    """Start the nodes in order, watch them, stop them in order; the exit code."""
     def say(text: str) -> None:
         write_safely(out, f'[up] {text}\n')
 
     supervisor = Supervisor(out)
-    session = SuiteSession(options.namespace)
     monitor = KeepUpMonitor(options.sim_time, options.real_time_factor)
     watching = False
     dead = None
@@ -369,7 +356,6 @@ def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,
         verified.append('published an output-off schedule for the simulator' +
                         (', acknowledged' if acknowledged else ' (not acknowledged: check the simulator)'))
     codes = supervisor.stop_all(STOP_ORDER)
-    session.close()
     for line in verified:
         say(f'verified: {line}')
     say('stopped (exit codes): ' + ', '.join(f'{name} {codes[name]}' for name in STOP_ORDER

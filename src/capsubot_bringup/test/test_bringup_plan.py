@@ -47,9 +47,9 @@ def test_in_simulated_time_schedules_are_planned_50_wall_ms_ahead(factor, lead):
 def test_in_simulated_time_the_controller_waits_two_wall_seconds_for_cmd_vel(factor, timeout):
     [controller] = [s for s in plan(UpOptions(sim_time=True, real_time_factor=factor), CONFIG)
                     if s.name == 'controller_node']
-    assert controller.parameters['cmd_timeout'] == timeout
+    assert controller.parameters['command_timeout'] == timeout
     [real_time] = [s for s in plan(UpOptions(), CONFIG) if s.name == 'controller_node']
-    assert 'cmd_timeout' not in real_time.parameters
+    assert 'command_timeout' not in real_time.parameters
 
 
 def test_scpi_plan_has_no_simulator_and_passes_the_resource():

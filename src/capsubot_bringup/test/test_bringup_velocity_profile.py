@@ -1,7 +1,7 @@
 """Velocity profiles of `capsubot drive`."""
 import pytest
 
-from capsubot_bringup.profile import Stretch, parse_profile, profile_duration, velocity_at
+from capsubot_bringup.velocity_profile import Stretch, parse_profile, profile_duration, velocity_at
 
 
 def test_parse_the_documented_example():
