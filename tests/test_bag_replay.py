@@ -1,4 +1,4 @@
-"""Issue 6 replay: the `player` node publishes a bag at the recorded intervals over the rate,
+"""Issue 6 replay: the `player` node publishes a bag at the recorded intervals over playback_rate,
 with topic filters, a start offset, /clock, pause/resume by service, from a bag or a bare .mcap."""
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def _arrivals(ros_client, topic):
 
 def test_rate_filter_and_offset(tmp_path, ros_client, bag):
     subscription, _ = _subscribe(ros_client)
-    with _player(tmp_path, bag, rate=2.0, topics=['/replay/a'], start_offset=0.3) as player:
+    with _player(tmp_path, bag, playback_rate=2.0, topics=['/replay/a'], start_offset=0.3) as player:
         wait_for(lambda: subscription.get_publisher_count() > 0, 30.0, what='player publisher')
         assert _call(ros_client, '/player/resume').success
         assert player.wait(30.0) == 0, player.output()
@@ -79,7 +79,7 @@ def test_rate_filter_and_offset(tmp_path, ros_client, bag):
 def test_bare_mcap_with_clock_and_pause(tmp_path, ros_client, bag):
     a, b = _subscribe(ros_client)
     clock = ros_client.collect(Clock, '/clock', QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
-    with _player(tmp_path, bag / 'bag_0.mcap', rate=1.0, clock=True, clock_frequency=50.0) as player:
+    with _player(tmp_path, bag / 'bag_0.mcap', playback_rate=1.0, clock=True, clock_frequency=50.0) as player:
         wait_for(lambda: a.get_publisher_count() > 0 and b.get_publisher_count() > 0, 30.0,
                  what='player publishers')
         assert _call(ros_client, '/player/resume').success
@@ -107,7 +107,7 @@ def test_bare_mcap_with_clock_and_pause(tmp_path, ros_client, bag):
 
 def test_loop_replays_again(tmp_path, ros_client, bag):
     a, _ = _subscribe(ros_client)
-    with _player(tmp_path, bag, rate=10.0, loop=True, topics=['/replay/b']) as player:
+    with _player(tmp_path, bag, playback_rate=10.0, loop=True, topics=['/replay/b']) as player:
         wait_for(lambda: ros_client.node.count_publishers('/replay/b') > 0, 30.0, what='player publisher')
         assert _call(ros_client, '/player/resume').success
         wait_for(lambda: len(ros_client.messages('/replay/b')) > 2 * COUNT, 20.0, what='a second pass')

@@ -68,7 +68,7 @@ def add_retired_option(parser: argparse.ArgumentParser, retired: RetiredName) ->
 
 
 def _number_text(value: float) -> str:
-    return f'{value:g}'
+    return str(value) if isinstance(value, int) else f'{value:g}'
 
 
 @dataclasses.dataclass(frozen=True)

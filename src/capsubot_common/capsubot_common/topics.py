@@ -157,8 +157,8 @@ DIAGNOSTICS_TOPIC = Topic(
     names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
     ('sim_node', 'driver_node', 'recorder', 'capsubot up'),
     ('driver_node', 'capsubot up', 'recorder'),
-    "each node's status (hardware_id: whose); the driver reads the simulator's, capsubot up "
-    'the simulator\'s for its keep-up check')
+    "each node's status (hardware_id: whose); the driver and capsubot up read the "
+    "simulator's (a rejected schedule is a fault; the keep-up check)")
 TRANSITION_EVENT = Topic(
     names.DRIVER_NODE + '/transition_event', 'lifecycle_msgs/msg/TransitionEvent', ROS_DEFAULT,
     ('driver_node',), ('recorder',),
