@@ -56,12 +56,6 @@ def split_ros_arguments(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     return plain, ros
 
 
-def parameter_files(argv: Sequence[str]) -> list[str]:
-    """The `--params-file` paths among the ROS arguments, in order."""
-    _, ros = split_ros_arguments(argv)
-    return [ros[i + 1] for i, token in enumerate(ros[:-1]) if token == '--params-file']
-
-
 def _segments_match(pattern: list[str], name: list[str]) -> bool:
     """rcl's section matching: `*` one namespace segment, `**` zero or more."""
     if not pattern:

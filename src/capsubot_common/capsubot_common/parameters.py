@@ -111,7 +111,8 @@ class ParameterSpec:
             return 'one of ' + ', '.join(self.choices)
         if self.range is not None:
             low, high = (_number_text(v) for v in self.range)
-            return f'{"an integer" if self.type == INTEGER else "a double"} in {low} .. {high}{unit}'
+            kind = 'an integer' if self.type == INTEGER else 'a double'
+            return f'{kind} in {low} .. {high}{unit}'
         return {BOOL: 'true or false', INTEGER: 'an integer', DOUBLE: f'a double{unit}',
                 STRING: 'a string', STRING_ARRAY: 'a list of strings'}[self.type]
 

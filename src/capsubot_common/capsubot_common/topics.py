@@ -167,8 +167,8 @@ ROSOUT_TOPIC = Topic(
     names.ROSOUT, 'rcl_interfaces/msg/Log', ROSOUT, ('every node',), ('recorder',),
     'log messages (rcl)')
 PARAMETER_EVENTS = Topic(
-    names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', PARAMETER_EVENTS_QOS, ('every node',),
-    ('recorder',), 'parameter changes (rclpy)')
+    names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', PARAMETER_EVENTS_QOS,
+    ('every node',), ('recorder',), 'parameter changes (rclpy)')
 
 TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, CONTROLLER_STATUS,
           CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)

@@ -2,8 +2,8 @@
 import pytest
 
 from capsubot_common.node_args import (check_given_values, check_parameter_files,
-                                       check_unknown_names, given_parameters, parameter_files,
-                                       section_matches, split_ros_arguments, wants_help)
+                                       check_unknown_names, given_parameters, section_matches,
+                                       split_ros_arguments, wants_help)
 from capsubot_common.parameters import (DOUBLE, STRING, ParameterError, ParameterSpec,
                                         ParameterTable, RetiredName)
 
@@ -36,7 +36,8 @@ def test_ros_arguments_are_split_from_the_rest():
             '-r', '__node:=d', '--', 'extra', '--ros-args', '--params-file', 'y.yaml']
     plain, ros = split_ros_arguments(argv)
     assert plain == ['--help', 'extra']
-    assert parameter_files(argv) == ['x.yaml', 'y.yaml']
+    assert ros == ['-p', 'a:=1', '--params-file', 'x.yaml', '-r', '__node:=d', '--params-file',
+                   'y.yaml']
     assert wants_help(argv)
     assert not wants_help(['driver_node', '--ros-args', '-p', 'x:=--help'])
 
@@ -111,7 +112,8 @@ def test_a_value_the_table_refuses_is_named_with_what_it_allows(override, messag
 
 
 def test_values_rcl_reads_as_numbers_pass_though_pyyaml_reads_text():
-    given = given_parameters(['driver_node', '--ros-args', '-p', 'max_voltage:=1e1'], '/driver_node')
+    argv = ['driver_node', '--ros-args', '-p', 'max_voltage:=1e1']
+    given = given_parameters(argv, '/driver_node')
     check_given_values(TABLE, given)  # rcl: 10.0, PyYAML 1.1: the text '1e1'
 
 

@@ -25,9 +25,10 @@ from .simulator import SupplySettings, TrackingSettings
 MODEL_PREFIX = 'model.'
 # Sanity ranges of the model.* parameters (the model's own validation applies on top).
 MODEL_RANGES = {
-    'M': (1e-4, 100.0), 'm': (1e-4, 100.0), 'c': (1e-3, 1e6), 'F0': (0.0, 1000.0), 'mu': (0.0, 10.0),
-    'g': (0.01, 100.0), 'nominal_voltage': (0.01, 1000.0), 'coil_time_constant': (0.0, 10.0),
-    'force_exponent': (0.1, 10.0), 'force_gradient': (-1e4, 1e4),
+    'M': (1e-4, 100.0), 'm': (1e-4, 100.0), 'c': (1e-3, 1e6), 'F0': (0.0, 1000.0),
+    'mu': (0.0, 10.0), 'g': (0.01, 100.0), 'nominal_voltage': (0.01, 1000.0),
+    'coil_time_constant': (0.0, 10.0), 'force_exponent': (0.1, 10.0),
+    'force_gradient': (-1e4, 1e4),
 }
 SUPPLY_FIELDS = ('step', 'max_voltage', 'voltage_tolerance')
 SIMULATED_TIME_ONLY = {'real_time_factor': 1.0, 'end_time': 0.0, 'start_paused': False}

@@ -69,6 +69,7 @@ def test_the_lateness_of_the_states_is_summarised_once_per_report():
     status.add_lateness(np.array([1_000_000, 2_000_000]))
     status.add_lateness(np.array([3_000_000]))
     _, _, values = status.report(1, 1, idle=False, values={})
-    assert values['state_lateness_p50_ms'] == '2.0000' and values['state_lateness_max_ms'] == '3.0000'
+    assert values['state_lateness_p50_ms'] == '2.0000'
+    assert values['state_lateness_max_ms'] == '3.0000'
     _, _, values = status.report(2, 2, idle=False, values={})
     assert values['state_lateness_max_ms'] == ''
