@@ -187,7 +187,7 @@ def check_given_values(table: ParameterTable, given: Mapping[str, GivenParameter
         if retired is not None:
             problems.append(retired.message(where=item.source))
             continue
-        if item.name in table:
+        if item.name in table and item.value is not None:  # YAML null: rclpy's to judge
             problem = table[item.name].problem(_as_declared(table[item.name].type, item.value))
             if problem:
                 problems.append(f'{problem} (from {item.source})')

@@ -7,10 +7,11 @@ In this order, the same in every process:
    a `capsubot up` child) only set a StopFlag, installed before rclpy.init with rclpy's own
    handlers off, so a signal at any moment is a stop request, never a KeyboardInterrupt in
    the middle of rclpy; a burst of them costs nothing (StopFlag takes no lock).
-3. rclpy.init, then `create(start)` builds the node. A refusal of its parameters
-   (ValueError, which includes ParameterError, or rclpy's ParameterException) prints one
-   line `name: reason` to stderr and exits PARAMETER_ERROR_EXIT; one of `start_errors` (a
-   bag that cannot be read) prints one line and exits START_FAILED_EXIT.
+3. rclpy.init, then `create(start)` builds the node. A refusal of its ROS arguments (rcl's,
+   at rclpy.init) or of its parameters (ValueError, which includes ParameterError, or
+   rclpy's ParameterException) prints one line `name: reason` to stderr and exits
+   PARAMETER_ERROR_EXIT; one of `start_errors` (a bag that cannot be read) prints one line
+   and exits START_FAILED_EXIT.
 4. `spin(node, executor, stop)` returns the exit code; the default spins until a stop
    request or a shut-down context. With `executor_thread` the executor spins in a thread of
    its own and `spin` runs the node's loop in the main thread (sim_node).
@@ -91,8 +92,12 @@ def run_node(name: str, create: Callable[[NodeStart], object], *,
         return 0
     with StopSignals(on_repeat=on_repeated_signal, restore=restore_signals) as signals:
         stop = signals.requested
-        rclpy.init(args=None if args is None else argv,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(args=None if args is None else argv,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as error:  # rcl refused the ROS arguments (e.g. '-p name:=')
+            print(f'{name}: {error}', file=sys.stderr)
+            return PARAMETER_ERROR_EXIT
         node = None
         executor = None
         spinner = None

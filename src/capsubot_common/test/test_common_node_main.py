@@ -66,6 +66,14 @@ def test_refused_parameters_end_the_process_with_one_line_and_exit_code_2():
     assert 'spinning' not in out
 
 
+def test_ros_arguments_rcl_refuses_end_the_process_with_exit_code_2():
+    process = probe('--ros-args', '-p', 'period:=')
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 2
+    assert "probe: failed to initialize rcl: Couldn't parse parameter override rule" in err
+    assert 'Traceback' not in err and 'spinning' not in out
+
+
 def test_a_burst_of_stop_signals_runs_the_orderly_shutdown_once_and_its_exit_code():
     process = probe()
     try:
