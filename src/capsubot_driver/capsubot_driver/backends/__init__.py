@@ -5,7 +5,7 @@
   diagnostics: a schedule rejected, late) is fed in with `observe_simulator`,
   so a schedule the simulator refused is never reported as running.
 - `ScpiBackend`: a programmable supply over SCPI runs each schedule as a
-  list (see scpi/profiles.py); the schedule is still published for
+  list (see scpi/instrument_profiles.py); the schedule is still published for
   recording. The first connection is made by `start()` in the caller's
   thread, so a supply that cannot be reached or does not fit the limits
   fails the driver's configure; afterwards all instrument I/O happens on a

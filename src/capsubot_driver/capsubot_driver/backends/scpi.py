@@ -11,7 +11,7 @@ from dataclasses import replace
 
 from ..core import ScheduleEvent
 from ..schedule import PwmSchedule
-from ..scpi.profiles import InstrumentError, SupplyProfile, SupplySetup
+from ..scpi.instrument_profiles import InstrumentError, SupplyProfile, SupplySetup
 from ..scpi.transport import ConnectionFault
 from .base import BackendStatus, OutputBackend
 
