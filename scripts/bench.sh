@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs the benchmarks in bench/ one after the other (they share 2 cores, so
 # never in parallel). Each writes bench/results/<name>.json and prints a
-# short table. `make bench BENCH_ARGS=bench/bench_map.py` runs one.
+# short table; docs/performance.md is then regenerated from all the results.
+# `make bench BENCH_ARGS=bench/bench_map.py` runs one.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -15,3 +16,4 @@ for bench in "${benches[@]}"; do
   echo "== $bench"
   python "$bench"
 done
+python scripts/generate_performance_docs.py
