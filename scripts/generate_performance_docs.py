@@ -15,7 +15,8 @@ import argparse
 import json
 import pathlib
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / 'bench' / 'results'
@@ -132,7 +133,8 @@ def model_family(data: dict) -> Section:
     rows = [
         (f"steady state of the electromechanical model against solve_ivp, "
          f"{len(steady['points'])} points",
-         f"{steady['mean_model_time_s'] * 1e3:.3g} ms against {steady['mean_baseline_time_s']:.3g} s "
+         f"{steady['mean_model_time_s'] * 1e3:.3g} ms against "
+         f"{steady['mean_baseline_time_s']:.3g} s "
          f"per point (mean): {steady['speedup']:,.0f}x", '', ''),
         (f"identification of {len(identification['parameters'])} parameters "
          f"({', '.join(identification['parameters'])}) from {identification['points']} points",
@@ -238,12 +240,14 @@ def recorder(data: dict) -> Section:
     else:
         first = throughput['steps'][0]
         throughput_text = (f"no step without drops: {first['dropped']} of {first['published']:,} "
-                           f"lost at {first['topics']} topics ({first['achieved_rate']:,.0f} msg/s, "
+                           f"lost at {first['topics']} topics "
+                           f"({first['achieved_rate']:,.0f} msg/s, "
                            f"load average {first['load_average_1min']:.1f})")
     topics = suite['topics']
     periodic = ('/capsubot/state', '/capsubot/tracking')
-    lost = ', '.join(f"{topics[name]['dropped']} of {topics[name]['received'] + topics[name]['dropped']:,} "
-                     f"on {name}" for name in periodic if name in topics)
+    lost = ', '.join(f"{topics[name]['dropped']} of "
+                     f"{topics[name]['received'] + topics[name]['dropped']:,} on {name}"
+                     for name in periodic if name in topics)
     default_policy = f"{sigkill['default_flush_interval_s']:g}"
     policies = sigkill['policies']
     others = ', '.join(f"flush every {name} s: at most {policy['max_loss_s']:.3g} s"
@@ -289,7 +293,8 @@ def recorder(data: dict) -> Section:
 
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
-    'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py', steady_state),
+    'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
+                     steady_state),
     'map': ('Velocity map', 'bench/bench_map.py', velocity_map),
     'model_family': ('Model family and identification', 'bench/bench_model_family.py',
                      model_family),

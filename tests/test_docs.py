@@ -76,7 +76,8 @@ def relative(path: pathlib.Path) -> str:
 def test_the_readme_is_a_front_page():
     size = len(README.read_text(encoding='utf-8'))
     assert size <= README_MAX_CHARACTERS, (
-        f'README.md has {size} characters, more than {README_MAX_CHARACTERS}: move details to docs/')
+        f'README.md has {size} characters, more than {README_MAX_CHARACTERS}: '
+        'move details to docs/')
 
 
 def test_the_readme_pastes_no_measured_figures():
@@ -96,7 +97,8 @@ def test_every_relative_link_and_anchor_resolves(page):
         if not destination.exists():
             broken.append(f'{target}: no file {destination}')
         elif anchor and destination.suffix == '.md' and anchor not in anchors(destination):
-            broken.append(f'{target}: no heading with the anchor #{anchor} in {relative(destination)}')
+            broken.append(f'{target}: no heading with the anchor #{anchor} '
+                          f'in {relative(destination)}')
     assert not broken, f'{relative(page)}: ' + '; '.join(broken)
 
 
