@@ -291,6 +291,38 @@ def recorder(data: dict) -> Section:
     return rows, detail
 
 
+def tracker(data: dict) -> Section:
+    goal = field(data, 'goal')
+    frames = field(data, 'frames')
+    pipeline = field(data, 'modes.pipeline')
+    baseline = field(data, 'modes').get('baseline: OpenCV detector')
+    if baseline is None:
+        raise ResultsError("bench/results/tracker.json has no 'modes.baseline: OpenCV detector'")
+    size = f"{frames['width']}x{frames['height']} mono, {frames['fps']:g} fps"
+
+    def figure(mode: dict, clock: str) -> str:
+        stats = mode[clock]
+        return f"{stats['frames_per_s']:.0f} frames/s, p99 {stats['p99_s'] * 1e3:.2g} ms"
+
+    rows = [(f'tracker, frame to positions ({size}, one core), CPU time',
+             f"**{figure(pipeline, 'cpu')}**; OpenCV's detector alone {figure(baseline, 'cpu')}",
+             f">= {goal['frames_per_s']:g} frames/s, p99 < {goal['latency_p99_s'] * 1e3:g} ms",
+             met(goal['met_cpu_time'])),
+            (f'tracker, frame to positions ({size}, one core), wall clock',
+             f"{figure(pipeline, 'wall')}; OpenCV's detector alone {figure(baseline, 'wall')}",
+             f"p99 < {goal['latency_p99_s'] * 1e3:g} ms", met(goal['met_wall_clock']))]
+    detail = table(['mode', 'frames/s (CPU)', 'p50 (ms, CPU)', 'p99 (ms, CPU)', 'p99 (ms, wall)'],
+                   [[name, f"{mode['cpu']['frames_per_s']:.0f}", f"{mode['cpu']['p50_s'] * 1e3:.3g}",
+                     f"{mode['cpu']['p99_s'] * 1e3:.3g}", f"{mode['wall']['p99_s'] * 1e3:.3g}"]
+                    for name, mode in field(data, 'modes').items()])
+    detail += (f"\n\nRendered frames at {frames['metres_per_pixel'] * 1e3:g} mm per pixel with "
+               f"{frames['exposure_s'] * 1e3:g} ms of motion blur and noise of "
+               f"{frames['noise_grey_levels']:g} grey levels; position error RMS "
+               f"{pipeline['housing_rms_error_m'] * 1e3:.3f} mm (housing), "
+               f"{pipeline['core_rms_error_m'] * 1e3:.3f} mm (core); OpenCV {field(data, 'opencv')}.")
+    return rows, detail
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
@@ -302,6 +334,7 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     'sim': ('Simulator', 'bench/bench_sim.py', simulator),
     'driver_latency': ('Driver latency', 'bench/bench_driver_latency.py', driver_latency),
     'recorder': ('Recorder', 'bench/bench_recorder.py', recorder),
+    'tracker': ('Marker tracker', 'bench/bench_tracker.py', tracker),
 }
 
 HEADER = """\
