@@ -8,7 +8,6 @@ import threading
 import time
 
 import pytest
-from capsubot_msgs.msg import PwmCommand, Tracking, VoltageSchedule
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -16,6 +15,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from capsubot_bag import rosbag2
+from capsubot_msgs.msg import PwmCommand, Tracking, VoltageSchedule
 from support.processes import NodeProcess, executable, wait_for
 
 CAPSUBOT = str(executable('capsubot_bringup', 'capsubot'))
@@ -84,7 +84,8 @@ def test_play_replays_a_recording(tmp_path, ros_client):
             writer.write('/cli/played', bytes(serialize_message(String(data=f'p{i}'))), 10 ** 18 + i * 10 ** 8)
     subscription = ros_client.collect(String, '/cli/played', 10)
     resume = ros_client.node.create_client(Trigger, '/player/resume')
-    with NodeProcess([CAPSUBOT, 'play', str(bag), '--playback-rate', '4', '--start-paused'], tmp_path / 'play.log') as play:
+    with NodeProcess([CAPSUBOT, 'play', str(bag), '--playback-rate', '4', '--start-paused'],
+                     tmp_path / 'play.log') as play:
         wait_for(lambda: subscription.get_publisher_count() > 0, 30.0, what='the player')
         assert resume.wait_for_service(timeout_sec=30.0)
         future = resume.call_async(Trigger.Request())

@@ -70,7 +70,7 @@ def test_rate_filter_and_offset(tmp_path, ros_client, bag):
     arrivals = _arrivals(ros_client, '/replay/a')
     assert [data for _, data in arrivals] == [f'a{i}' for i in range(3, COUNT)], 'from the offset on'
     assert _arrivals(ros_client, '/replay/b') == [], 'filtered out'
-    intervals = [later - earlier for (earlier, _), (later, _) in zip(arrivals, arrivals[1:])]
+    intervals = [later - earlier for (earlier, _), (later, _) in zip(arrivals, arrivals[1:], strict=False)]
     assert statistics.median(intervals) == pytest.approx(0.05, abs=0.02), intervals
     span = arrivals[-1][0] - arrivals[0][0]
     assert span == pytest.approx((COUNT - 4) * 0.05, rel=0.3), span
@@ -78,7 +78,7 @@ def test_rate_filter_and_offset(tmp_path, ros_client, bag):
 
 def test_bare_mcap_with_clock_and_pause(tmp_path, ros_client, bag):
     a, b = _subscribe(ros_client)
-    clock = ros_client.collect(Clock, '/clock', QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    ros_client.collect(Clock, '/clock', QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
     with _player(tmp_path, bag / 'bag_0.mcap', playback_rate=1.0, clock=True, clock_frequency=50.0) as player:
         wait_for(lambda: a.get_publisher_count() > 0 and b.get_publisher_count() > 0, 30.0,
                  what='player publishers')

@@ -6,12 +6,12 @@ import subprocess
 import time
 
 import pytest
+from geometry_msgs.msg import Twist
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 
 from capsubot_bag import rosbag2
 from capsubot_msgs.msg import PwmCommand, SupplyState
-from geometry_msgs.msg import Twist
-from std_msgs.msg import String
 from support.processes import INSTALL, NodeProcess, wait_for
 
 CAPSUBOT = str(INSTALL / 'capsubot_bringup' / 'lib' / 'capsubot_bringup' / 'capsubot')

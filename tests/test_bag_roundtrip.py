@@ -70,7 +70,7 @@ def _value(slot, seed: int, depth: int = 0):
 
 
 def _fill(message, seed: int, depth: int = 0):
-    for index, (name, slot) in enumerate(zip(message.get_fields_and_field_types(), message.SLOT_TYPES)):
+    for index, (name, slot) in enumerate(zip(message.get_fields_and_field_types(), message.SLOT_TYPES, strict=False)):
         value = _value(slot, seed + index, depth)
         if isinstance(slot, (idl.UnboundedSequence, idl.Array)) and getattr(slot.value_type, 'typename', '') == 'octet':
             value = b''.join(value)
@@ -107,7 +107,8 @@ def _difference(got, want, path='') -> str | None:
     if isinstance(want, list) and isinstance(got, list):
         if len(got) != len(want):
             return f'{path}: {len(got)} items != {len(want)}'
-        return next((d for i, (g, w) in enumerate(zip(got, want)) if (d := _difference(g, w, f'{path}[{i}]'))), None)
+        return next((d for i, (g, w) in enumerate(zip(got, want, strict=False))
+                     if (d := _difference(g, w, f'{path}[{i}]'))), None)
     return None if got == want and type(got) is type(want) or got == want else f'{path}: {got!r} != {want!r}'
 
 
@@ -136,7 +137,7 @@ def _record(tmp_path, ros_client):
     recorder = NodeProcess.node('capsubot_bag', 'recorder', tmp_path, parameters={
         'output': str(bag), 'regex': '^/(rt/|clock$)', 'discovery_interval': 0.05})
     with recorder:
-        for topic, publisher in publishers.items():
+        for publisher in publishers.values():
             ros_client.wait_for_subscribers(publisher, timeout=30.0)
         late = ros_client.publisher(message_class('std_msgs/msg/String'), LATE_TOPIC, 10)
         for i in range(COUNT):

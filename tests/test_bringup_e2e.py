@@ -6,10 +6,9 @@ import signal
 
 import pytest
 
+from capsubot_bringup.plan import sim_time_driver_command_timeout
 from support.bags.reading import commanded_stretches, housing_velocity, read_bag
 from support.processes import NodeProcess, wait_for
-
-from capsubot_bringup.plan import sim_time_driver_command_timeout
 
 pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 

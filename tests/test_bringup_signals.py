@@ -16,14 +16,13 @@ import threading
 import time
 
 import pytest
-
-from support.bags.reading import read_bag
-from support.ros.driver_session import Session
-from support.processes import NodeProcess, alive, describe_process, wait_for
-from support.instruments.supply_emulator import SupplyEmulator
+from rclpy.qos import qos_profile_sensor_data
 
 from capsubot_msgs.msg import CapsuleState, PwmCommand
-from rclpy.qos import qos_profile_sensor_data
+from support.bags.reading import read_bag
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import NodeProcess, alive, describe_process, wait_for
+from support.ros.driver_session import Session
 
 pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 

@@ -11,18 +11,17 @@ import time
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from support.processes import NodeProcess, wait_for
-from support.ros.client import TestClient
 
 from capsubot_bringup.plan import sim_time_schedule_lead
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import CapsuleState, ControllerStatus, VoltageSchedule
-from geometry_msgs.msg import Twist
+from support.processes import NodeProcess, wait_for
+from support.ros.client import TestClient
 
 pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
 
@@ -126,7 +125,7 @@ class Suite:
             assert count == 1, f'{count} publishers on {topic}: another suite shares the domain'
         with self.lock:
             times = [t for t, _ in self.states]
-        assert all(b > a for a, b in zip(times, times[1:])), 'simulated time went back'
+        assert all(b > a for a, b in zip(times, times[1:], strict=False)), 'simulated time went back'
 
     def drive(self, velocity: float, seconds: float) -> tuple[float, float]:
         """Command `velocity` until `seconds` of simulated time after the schedule it causes
@@ -164,7 +163,7 @@ class Suite:
         """Period boundaries (s) in [t0, t1] of the schedules running there (one period only)."""
         schedules = [s for s in self.client.messages('/capsubot/schedule') if s.output_enabled]
         starts = [s.start_time.sec + s.start_time.nanosec * 1e-9 for s in schedules]
-        running = [(start, s.period) for start, s in zip(starts, schedules) if start <= t1]
+        running = [(start, s.period) for start, s in zip(starts, schedules, strict=False) if start <= t1]
         last_start, period = running[-1]
         in_window = {round(p, 9) for start, p in running if start > t0} | {round(period, 9)}
         assert len(in_window) == 1, f'the period changed within [{t0}, {t1}]: {in_window}'
@@ -201,7 +200,7 @@ class Suite:
                   f'{m.measured_velocity:+.5f} m/s, period {m.period} s, duty {m.duty:.4f}, '
                   f'{m.amplitude} V: {m.message}'
                   for m in statuses[-15:]]
-        for process, text in zip(self.processes, texts):
+        for process, text in zip(self.processes, texts, strict=False):
             lines += [f'--- {process.command[0]}', text[-1500:]]
         return '\n'.join(lines)
 

@@ -6,17 +6,16 @@ import threading
 import time
 
 import pytest
+from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
-
-from support.processes import NodeProcess, wait_for
 
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import ControllerStatus, PwmCommand
 from capsubot_sim.model import ModelParams
-from geometry_msgs.msg import Twist
+from support.processes import NodeProcess, wait_for
 
 PWM, STATUS = '/capsubot/pwm', '/capsubot/controller_status'
 SMALL_GRID = vm.MapGrid(period_min=0.118, period_max=0.132, step=0.001)

@@ -1,8 +1,8 @@
 """`capsubot supply idn` against the emulator and `capsubot pwm` into a sim-backend driver."""
 import subprocess
 
-from support.processes import INSTALL, NodeProcess, wait_for
 from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import INSTALL, NodeProcess, wait_for
 
 CAPSUBOT = str(INSTALL / 'capsubot_bringup' / 'lib' / 'capsubot_bringup' / 'capsubot')
 

@@ -4,12 +4,10 @@ import time
 
 import pytest
 
-from support.processes import wait_for
-from support.instruments.supply_emulator import SupplyEmulator
-
 from capsubot_driver.schedule import quantise
-from capsubot_driver.scpi import (ConnectionFault, KeysightN6700, SupplySetup, VisaSettings,
-                                  VisaTransport)
+from capsubot_driver.scpi import ConnectionFault, KeysightN6700, SupplySetup, VisaSettings, VisaTransport
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import wait_for
 
 
 @pytest.fixture(scope='module')

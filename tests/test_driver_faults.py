@@ -11,12 +11,11 @@ import signal
 import time
 
 import pytest
-
-from support.ros.driver_session import TIMEOUT, Session, scpi_parameters, start_driver, wait_running
-from support.processes import wait_for
-from support.instruments.supply_emulator import SupplyEmulator
-
 from lifecycle_msgs.msg import Transition
+
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import wait_for
+from support.ros.driver_session import TIMEOUT, Session, scpi_parameters, start_driver, wait_running
 
 OFF_WITHIN = 1.0      # s after the fault: the acceptance criterion
 FAULT_S = 2.0         # s the link stays broken before it returns by itself

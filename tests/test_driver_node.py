@@ -6,21 +6,28 @@ import signal
 import time
 
 import pytest
-
-from support.ros.driver_session import (LEAD_NS, TIMEOUT, Session, scpi_parameters,
-                                    simulator_diagnostics, stamp_ns, start_driver, start_ns,
-                                    wait_running)
-from support.processes import NodeProcess, wait_for
-from support.instruments.supply_emulator import SupplyEmulator
-
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import PwmCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rosgraph_msgs.msg import Clock
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from capsubot_msgs.msg import PwmCommand
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import NodeProcess, wait_for
+from support.ros.driver_session import (
+    LEAD_NS,
+    TIMEOUT,
+    Session,
+    scpi_parameters,
+    simulator_diagnostics,
+    stamp_ns,
+    start_driver,
+    start_ns,
+    wait_running,
+)
 
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 

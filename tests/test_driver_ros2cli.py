@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from support.ros.driver_session import TIMEOUT, Session, start_driver
 from support.processes import INSTALL
+from support.ros.driver_session import TIMEOUT, Session, start_driver
 from support.ros.ros2cli import ros2
 
 pytestmark = pytest.mark.ros2cli

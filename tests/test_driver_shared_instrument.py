@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from support.ros.driver_session import Session, scpi_parameters, start_driver, wait_running
-from support.processes import wait_for
 from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import wait_for
+from support.ros.driver_session import Session, scpi_parameters, start_driver
 
 DEADMAN_S = 1.0  # instrument_watchdog_delay: the list of a dead driver runs out within it
 COMMANDS = {1: (0.06, 0.7, 12.0), 2: (0.1, 0.3, 5.0)}

@@ -22,16 +22,15 @@ import subprocess
 import time
 
 import pytest
-
-from support.bags.reading import read_bag
-from support.ros.driver_session import Session
-from support.processes import ROOT, alive, wait_for
-from support.ros.ros2cli import ros2, ros2_environment
-from support.instruments.supply_emulator import SupplyEmulator
-
-from capsubot_msgs.msg import CapsuleState
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import qos_profile_sensor_data
+
+from capsubot_msgs.msg import CapsuleState
+from support.bags.reading import read_bag
+from support.instruments.supply_emulator import SupplyEmulator
+from support.processes import ROOT, alive, wait_for
+from support.ros.driver_session import Session
+from support.ros.ros2cli import ros2, ros2_environment
 
 pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli,
               pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py

@@ -5,13 +5,11 @@ import sys
 import time
 
 import pytest
-
-from support.processes import ROOT, NodeProcess, wait_for
-
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import (CapsuleState, ControllerStatus, PwmCommand,
-                               SupplyState, Tracking, VoltageSchedule)
 from std_msgs.msg import Header
+
+from capsubot_msgs.msg import CapsuleState, ControllerStatus, PwmCommand, SupplyState, Tracking, VoltageSchedule
+from support.processes import ROOT, NodeProcess, wait_for
 
 
 def header(seconds: int) -> Header:

@@ -58,8 +58,8 @@ def test_help_lists_every_parameter_with_its_unit_and_range(tmp_path, package, e
                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     for spec in table:
-        line = next((l for l in result.stdout.splitlines()
-                     if l.startswith(f'  {spec.name} (')), None)
+        line = next((text for text in result.stdout.splitlines()
+                     if text.startswith(f'  {spec.name} (')), None)
         assert line is not None, spec.name
         assert not spec.unit or f'{spec.type} [{spec.unit}]' in line, line
         assert spec.range_text() in line, line

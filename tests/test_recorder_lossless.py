@@ -164,7 +164,7 @@ def test_publish_time_is_the_source_timestamp_and_log_time_the_reception(tmp_pat
         from mcap.reader import make_reader
         messages = [m for _, _, m in make_reader(stream).iter_messages(log_time_order=True)]
     assert len(messages) == 50
-    for (before, after), message in zip(windows, messages):
+    for (before, after), message in zip(windows, messages, strict=False):
         assert before <= message.publish_time <= after, 'the publisher sent it between the two'
         assert message.publish_time < message.log_time < message.publish_time + 1_000_000_000
 
@@ -184,7 +184,8 @@ def test_declared_topics_are_recorded_from_their_first_message_and_listed_withou
             publisher.publish(String(data=str(i)))
         from rclpy.duration import Duration
         assert publisher.wait_for_all_acked(Duration(seconds=10.0))
-        wrong = ros_client.publisher(String, '/lossless/never', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        wrong = ros_client.publisher(String, '/lossless/never',
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         wait_for(lambda: 'NOT recorded' in recorder.output(), 30.0, what='the incompatible publisher reported')
         wrong.publish(String(data='lost to QoS'))
         assert recorder.stop() == 0, recorder.output()
@@ -205,8 +206,9 @@ def test_declared_topics_are_recorded_from_their_first_message_and_listed_withou
 
 def _bag_with_tracking(path, count=600):
     """A small recording that analyze can cut into stretches: a schedule and 0.01 s tracking."""
-    from capsubot_msgs.msg import Tracking, VoltageSchedule
     from rclpy.serialization import serialize_message
+
+    from capsubot_msgs.msg import Tracking, VoltageSchedule
     writer = rosbag2.BagWriter(path, chunk_size=2048).open()
     writer.add_topic(rosbag2.TopicMetadata('/capsubot/tracking', 'capsubot_msgs/msg/Tracking'))
     writer.add_topic(rosbag2.TopicMetadata('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule'))

@@ -34,7 +34,7 @@ def test_two_suites_in_namespaces_each_follow_their_own_command_and_record_their
                                    '--wait-for', 'controller_node', '--wait-for', 'recorder'],
                                   tmp_path / f'drive{ns.replace("/", "_")}.log').start()
                   for ns in velocities}
-        for ns, drive in drives.items():
+        for drive in drives.values():
             assert drive.wait(timeout=120) == 0, drive.output()
         assert up.stop(signal.SIGINT, timeout=120) == 0, up.output()[-3000:]
     lines = up.output().splitlines()

@@ -7,8 +7,8 @@ from rclpy.parameter import parameter_value_to_python
 
 from capsubot_sim.model import ModelParams, save_model_file
 from capsubot_sim.sim_parameters import PARAMETERS
-from test_sim_node_helpers import SimLink, pwm, schedule_msg
 from support.processes import NodeProcess
+from test_sim_node_helpers import SimLink, pwm, schedule_msg
 
 CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'src' / 'capsubot_bringup' / 'config' / 'sim.yaml'
 

@@ -1,9 +1,9 @@
 """sim_node's bulk CDR encoder against rclpy's own (de)serializer, the independent reader."""
 import numpy as np
 import pytest
-from capsubot_msgs.msg import CapsuleState, Tracking
 from rclpy.serialization import deserialize_message, serialize_message
 
+from capsubot_msgs.msg import CapsuleState, Tracking
 from capsubot_sim.sample_encoding import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
 from capsubot_sim.sampling import StateSamples, TrackingSamples
 

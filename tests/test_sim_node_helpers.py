@@ -5,13 +5,13 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import VoltageSchedule
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from capsubot_msgs.msg import VoltageSchedule
 from support.processes import NodeProcess, wait_for
 
 NS = 1_000_000_000

@@ -4,13 +4,22 @@ import signal
 
 import numpy as np
 import pytest
-from capsubot_msgs.msg import CapsuleState
-from capsubot_msgs.srv import StepSimulation
 from std_srvs.srv import SetBool
 
+from capsubot_msgs.msg import CapsuleState
+from capsubot_msgs.srv import StepSimulation
 from capsubot_sim.model import ModelParams
-from test_sim_node_helpers import (MS, SimLink, best_effort, check_sampling, pwm, receive_all, schedule_msg, stamp_ns,
-                                   start_sim)
+from test_sim_node_helpers import (
+    MS,
+    SimLink,
+    best_effort,
+    check_sampling,
+    pwm,
+    receive_all,
+    schedule_msg,
+    stamp_ns,
+    start_sim,
+)
 
 BAD_SCHEDULES = [
     (dict(voltages=pwm(60, 42), step=0.002), 'step 0.002 s must equal the supply step'),
@@ -62,10 +71,10 @@ def test_bad_schedules_are_rejected_with_a_reason_and_the_run_goes_on(ros_client
         assert np.all(np.isfinite([getattr(s, name) for s in states])), name
     on = np.array([s.force > 0 for s in states])
     assert np.array_equal(on, (t // MS) % 60 < 42)  # the good schedule ran on throughout
-    sliding = [s for s, ti in zip(states, t) if ti > 1000 * MS and s.x_dot != 0.0]
+    sliding = [s for s, ti in zip(states, t, strict=False) if ti > 1000 * MS and s.x_dot != 0.0]
     params = ModelParams()
     assert sliding and all(abs(s.friction) == pytest.approx(params.replace(mu=0.1).N, rel=1e-9) for s in sliding)
-    assert all(abs(s.friction) <= params.N * (1 + 1e-9) for s, ti in zip(states, t) if ti <= 1000 * MS)
+    assert all(abs(s.friction) <= params.N * (1 + 1e-9) for s, ti in zip(states, t, strict=False) if ti <= 1000 * MS)
 
 
 def test_invalid_parameters_at_start_fail_with_the_range(tmp_path):

@@ -7,13 +7,24 @@ import time
 
 import numpy as np
 import pytest
-from capsubot_msgs.msg import CapsuleState, Tracking
-from capsubot_msgs.srv import StepSimulation
 from std_srvs.srv import SetBool, Trigger
 
+from capsubot_msgs.msg import CapsuleState, Tracking
+from capsubot_msgs.srv import StepSimulation
 from capsubot_sim.model import ModelParams, steady_state_piecewise
-from test_sim_node_helpers import (MS, NS, SimLink, best_effort, check_sampling, frame_times, pwm, receive_all,
-                                   schedule_msg, stamp_ns, start_sim)
+from test_sim_node_helpers import (
+    MS,
+    NS,
+    SimLink,
+    best_effort,
+    check_sampling,
+    frame_times,
+    pwm,
+    receive_all,
+    schedule_msg,
+    stamp_ns,
+    start_sim,
+)
 
 
 def resume(link: SimLink) -> None:

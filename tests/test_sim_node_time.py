@@ -3,15 +3,25 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import CapsuleState, Tracking
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
-from support.ros import client as ros_support
+from capsubot_msgs.msg import CapsuleState, Tracking
 from support.processes import wait_for
-from test_sim_node_helpers import (MS, NS, SimLink, best_effort, check_sampling, frame_times, pwm, schedule_msg,
-                                   stamp_ns, start_sim)
+from support.ros import client as ros_support
+from test_sim_node_helpers import (
+    MS,
+    NS,
+    SimLink,
+    best_effort,
+    check_sampling,
+    frame_times,
+    pwm,
+    schedule_msg,
+    stamp_ns,
+    start_sim,
+)
 
 EXPERIMENT_S = 60.0
 REPEAT_S = 10.0
@@ -54,7 +64,7 @@ def test_sixty_second_experiment_finishes_with_a_monotonic_clock_and_is_reproduc
     clock, stamps, frames, status = run_experiment(tmp_path / 'first', seed=11, end_s=EXPERIMENT_S)
     assert status['sim_time'] == '60.000000000' and status['paused'] == 'True'
     assert clock[-1] == int(EXPERIMENT_S * NS)
-    assert all(b >= a for a, b in zip(clock, clock[1:])), '/clock went backwards'
+    assert all(b >= a for a, b in zip(clock, clock[1:], strict=False)), '/clock went backwards'
     assert all(t % (5 * MS) == 0 for t in clock)  # advanced in whole 5 ms chunks
     # As fast as possible, the frames come in a burst that a Python subscriber on a
     # loaded machine cannot always take in full (best effort drops the rest).

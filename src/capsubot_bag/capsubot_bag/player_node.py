@@ -36,13 +36,13 @@ import time
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
 
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node, spin_until_stopped
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change, read_at_start
-from rosgraph_msgs.msg import Clock
-from std_srvs.srv import Trigger
 
 from . import playback, recording, rosbag2
 from .player_parameters import PARAMETERS

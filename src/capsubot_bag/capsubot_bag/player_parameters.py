@@ -5,8 +5,7 @@ simulator calls its factor real_time_factor); the old name is refused with the n
 """
 from __future__ import annotations
 
-from capsubot_common.parameters import (BOOL, DOUBLE, STRING, STRING_ARRAY, ParameterSpec,
-                                        ParameterTable, RetiredName)
+from capsubot_common.parameters import BOOL, DOUBLE, STRING, STRING_ARRAY, ParameterSpec, ParameterTable, RetiredName
 
 PARAMETERS = ParameterTable('player', 'capsubot_bag', (
     ParameterSpec('bag', STRING, '', '', 'bag directory or .mcap file to replay'),

@@ -1,8 +1,7 @@
 """The recorder's parameters: the spec table (no rclpy). All are read when it starts."""
 from __future__ import annotations
 
-from capsubot_common.parameters import (DOUBLE, INTEGER, STRING, STRING_ARRAY, ParameterSpec,
-                                        ParameterTable)
+from capsubot_common.parameters import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParameterSpec, ParameterTable
 
 from . import recording, rosbag2
 

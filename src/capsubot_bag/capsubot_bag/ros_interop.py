@@ -1,10 +1,11 @@
 """rclpy side of the bag nodes: message classes by name, QoS profiles to and from rosbag2's form."""
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from capsubot_common import ros_topics
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from . import rosbag2, schemas
 

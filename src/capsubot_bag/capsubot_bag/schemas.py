@@ -71,7 +71,7 @@ def interface_file(type_name: str, extension: str = '.msg') -> pathlib.Path:
     return path
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _msg_text(type_name: str) -> str:
     return interface_file(type_name).read_text(encoding='utf-8')
 
@@ -87,7 +87,7 @@ def dependencies(text: str, package: str) -> list[str]:
     return sorted(found)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name: str) -> str:
     """Full ros2msg schema text of `type_name` ('pkg/msg/Type'), dependencies included."""
     seen: set[str] = set()
@@ -107,7 +107,7 @@ def message_definition(type_name: str) -> str:
     return append(type_name, 50)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(type_name: str) -> str | None:
     """RIHS01 hash of a type from its installed type description, or None if unknown."""
     package, namespace, name = split_type_name(type_name)

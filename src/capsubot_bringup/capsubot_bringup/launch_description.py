@@ -28,7 +28,7 @@ import tempfile
 
 import yaml
 
-from capsubot_bringup.plan import (NodeSpec, UpOptions, check_params_file, config_directory, plan)
+from capsubot_bringup.plan import NodeSpec, UpOptions, check_params_file, config_directory, plan
 from capsubot_common import names
 from capsubot_common.node_args import section_matches
 
@@ -171,8 +171,8 @@ def node_actions(backend: str) -> list:
     import lifecycle_msgs.msg
     from launch.actions import EmitEvent, RegisterEventHandler
     from launch.conditions import IfCondition
-    from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
     from launch.events import matches_action
+    from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
     from launch_ros.actions import LifecycleNode, Node
     from launch_ros.event_handlers import OnStateTransition
     from launch_ros.events.lifecycle import ChangeState

@@ -80,7 +80,7 @@ class SuiteTopic:
     durability: str
 
     @classmethod
-    def of(cls, topic: topics.Topic, offered: topics.QosProfile | None = None) -> 'SuiteTopic':
+    def of(cls, topic: topics.Topic, offered: topics.QosProfile | None = None) -> SuiteTopic:
         """The table's `topic`, offered with its publishers' QoS (or `offered`)."""
         qos = offered or topic.qos
         return cls(topic.name, topic.type, qos.reliability, qos.durability)
@@ -89,7 +89,7 @@ class SuiteTopic:
         """The recorder's `declared_topics` item."""
         return f'{self.name} {self.type} {self.reliability} {self.durability}'
 
-    def qualified(self, namespace: str) -> 'SuiteTopic':
+    def qualified(self, namespace: str) -> SuiteTopic:
         """This topic with its fully qualified name for nodes in `namespace`."""
         return SuiteTopic(names.qualify(self.name, namespace), self.type, self.reliability,
                           self.durability)

@@ -19,8 +19,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence, TextIO
+from typing import TextIO
 
 DIE_WITH_PARENT = pathlib.Path(__file__).resolve().with_name('die_with_parent.py')
 COLOURS = ('\033[36m', '\033[33m', '\033[35m', '\033[32m', '\033[34m', '\033[31m')

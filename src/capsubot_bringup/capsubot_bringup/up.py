@@ -23,8 +23,7 @@ import sys
 import time
 
 from capsubot_bringup.keep_up import KeepUpMonitor
-from capsubot_bringup.plan import (NodeSpec, UpOptions, config_directory, plan, resolved_parameters,
-                                   ros_arguments)
+from capsubot_bringup.plan import NodeSpec, UpOptions, config_directory, plan, resolved_parameters, ros_arguments
 from capsubot_bringup.supervisor import Supervisor, write_safely
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement

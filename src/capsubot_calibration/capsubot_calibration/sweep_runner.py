@@ -14,13 +14,13 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 
-from capsubot_msgs.msg import PwmCommand
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_msgs.msg import PwmCommand
 
 from .sweep import SweepPoint
 

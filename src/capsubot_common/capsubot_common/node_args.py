@@ -21,7 +21,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import pathlib
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 from .parameters import ParameterError, ParameterTable
 
@@ -160,7 +161,7 @@ def given_parameters(argv: Sequence[str], node_fqn: str) -> dict[str, GivenParam
     _, ros = split_ros_arguments(argv)
     given: dict[str, GivenParameter] = {}
     node_name = node_fqn.rsplit('/', 1)[-1]
-    for flag, argument in zip(ros[:-1], ros[1:]):
+    for flag, argument in zip(ros[:-1], ros[1:], strict=False):
         if flag == '--params-file':
             check_parameter_files(node_fqn, [argument])
             for section, body in (_read_file(argument) or {}).items():

@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import threading
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException

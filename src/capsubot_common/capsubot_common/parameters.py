@@ -27,7 +27,8 @@ import argparse
 import dataclasses
 import math
 import textwrap
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 BOOL = 'bool'
 INTEGER = 'integer'
@@ -151,6 +152,7 @@ class ParameterSpec:
         return isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
 
     def _in_range(self, value: float) -> bool:
+        assert self.range is not None, 'only a spec with a range checks one'
         low, high = self.range
         if self.type == DOUBLE and any(math.isclose(value, edge, rel_tol=RELATIVE_TOLERANCE)
                                        for edge in (low, high)):
@@ -280,7 +282,7 @@ def markdown_table(table: ParameterTable) -> str:
                ('description', 'Description'))
     lines = ['| ' + ' | '.join(title for _, title in columns) + ' |',
              '|' + '|'.join('---' for _ in columns) + '|']
-    for spec, row in zip(table.specs, table.doc_rows()):
+    for spec, row in zip(table.specs, table.doc_rows(), strict=False):
         cells = {key: row[key].replace('|', '\\|') for key, _ in columns}
         cells['name'] = f'`{spec.name}`'
         cells['default'] = (f'from `{spec.default_from}`, else `{spec.default!r}`'

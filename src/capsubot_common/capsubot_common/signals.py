@@ -23,7 +23,7 @@ import faulthandler
 import os
 import signal
 import time
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 STDERR_FD = 2  # the process's own stderr, whatever sys.stderr was replaced by
@@ -93,7 +93,7 @@ class StopSignals:
             return
         self.requested.set()
 
-    def __enter__(self) -> 'StopSignals':
+    def __enter__(self) -> StopSignals:
         for signum in STOP_SIGNALS:
             self._previous[signum] = signal.signal(signum, self._handle)
         return self

@@ -1,11 +1,16 @@
 """What the command line gives a node, and the checks on it shared by the nodes (no ROS needed)."""
 import pytest
 
-from capsubot_common.node_args import (check_given_values, check_parameter_files,
-                                       check_unknown_names, given_parameters, section_matches,
-                                       split_ros_arguments, wants_help)
-from capsubot_common.parameters import (DOUBLE, STRING, ParameterError, ParameterSpec,
-                                        ParameterTable, RetiredName)
+from capsubot_common.node_args import (
+    check_given_values,
+    check_parameter_files,
+    check_unknown_names,
+    given_parameters,
+    section_matches,
+    split_ros_arguments,
+    wants_help,
+)
+from capsubot_common.parameters import DOUBLE, STRING, ParameterError, ParameterSpec, ParameterTable, RetiredName
 
 TABLE = ParameterTable('driver_node', 'capsubot_driver', (
     ParameterSpec('max_voltage', DOUBLE, 20.0, 'V', 'limit', range=(0.001, 1000.0)),

@@ -3,10 +3,20 @@ import argparse
 
 import pytest
 
-from capsubot_common.parameters import (BOOL, DOUBLE, INTEGER, STRING, STRING_ARRAY,
-                                        ParameterError, ParameterSpec, ParameterTable,
-                                        RetiredName, add_retired_option, help_text,
-                                        markdown_table)
+from capsubot_common.parameters import (
+    BOOL,
+    DOUBLE,
+    INTEGER,
+    STRING,
+    STRING_ARRAY,
+    ParameterError,
+    ParameterSpec,
+    ParameterTable,
+    RetiredName,
+    add_retired_option,
+    help_text,
+    markdown_table,
+)
 
 TIMEOUT = ParameterSpec('command_timeout', DOUBLE, 0.5, 's', 'watchdog', range=(0.02, 10.0))
 CHANNEL = ParameterSpec('channel', INTEGER, 1, '', 'output', range=(1, 4), read_only=True)

@@ -30,27 +30,25 @@ import dataclasses
 import math
 import os
 
-from capsubot_msgs.msg import ControllerStatus, PwmCommand, Tracking, VoltageSchedule
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
+from std_srvs.srv import Trigger
 
 from capsubot_common import ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
-from rclpy.time import Time
-from std_srvs.srv import Trigger
-
 from capsubot_controller import closed_loop
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import Choice, VelocityChooser
 from capsubot_controller.controller_parameters import PARAMETERS
+from capsubot_msgs.msg import ControllerStatus, PwmCommand, Tracking, VoltageSchedule
 from capsubot_sim.model import ModelParams
 from capsubot_sim.model.params import FIELDS as MODEL_FIELDS
 from capsubot_sim.sim_parameters import model_defaults, model_override_note
-
 
 # Share of a PWM period after each boundary during which the closed loop's dither keeps
 # the decision for the period that just began (see _next_period_index).

@@ -6,8 +6,7 @@ same idea (it was `cmd_timeout`; the old name is refused with the new one as a h
 """
 from __future__ import annotations
 
-from capsubot_common.parameters import (BOOL, DOUBLE, STRING, ParameterSpec, ParameterTable,
-                                        RetiredName)
+from capsubot_common.parameters import BOOL, DOUBLE, STRING, ParameterSpec, ParameterTable, RetiredName
 from capsubot_sim.sim_parameters import MODEL_FILE_DESCRIPTION, model_specs
 
 from . import closed_loop, defaults

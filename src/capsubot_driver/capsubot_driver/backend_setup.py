@@ -9,7 +9,8 @@ I/O timings (core.watchdog_timing_problem).
 """
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from .backends import OutputBackend, ScpiBackend, SimBackend
 from .core import watchdog_timing_problem

@@ -28,8 +28,8 @@ Rules:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from .schedule import PwmSchedule, next_boundary_ns, quantise, seconds_to_ns
 
@@ -57,7 +57,7 @@ class Limits:
             raise ValueError(f'max_period ({self.max_period!r} s) must be >= '
                              f'min_period ({self.min_period!r} s)')
 
-    def loosening(self, new: 'Limits') -> str:
+    def loosening(self, new: Limits) -> str:
         """How `new` loosens these limits ('' when it only keeps or tightens them)."""
         if new.max_voltage > self.max_voltage:
             return f'max_voltage {new.max_voltage:g} V is above the current {self.max_voltage:g} V'

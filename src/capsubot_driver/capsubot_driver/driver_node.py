@@ -33,18 +33,18 @@ from __future__ import annotations
 import math
 import time
 
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 
-from builtin_interfaces.msg import Time
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.lifecycle import GuardedLifecycleNode
 from capsubot_common.node_main import run_node, spin_until_stopped
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
 
 from .backend_setup import build_backend
 from .backends import BackendStatus, OutputBackend, SimBackend

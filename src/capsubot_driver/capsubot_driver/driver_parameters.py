@@ -9,10 +9,10 @@ command watchdog only shorten (a ROS tool may never loosen a limit or disable a 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
-from capsubot_common.parameters import (BOOL, DOUBLE, INTEGER, STRING, ParameterSpec,
-                                        ParameterTable, RetiredName)
+from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, ParameterSpec, ParameterTable, RetiredName
 
 from .core import Limits
 from .scpi.instrument_profiles import profile_names

@@ -11,7 +11,8 @@ supply not connected: what a node reports is what the output does.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 OK, WARN, ERROR, STALE = 'ok', 'warn', 'error', 'stale'  # diagnostic levels
 

@@ -105,7 +105,7 @@ class PwmSchedule:
         """Volts, one sample per step for one period."""
         return [self.amplitude] * self.on_steps + [0.0] * self.off_steps
 
-    def same_output(self, other: 'PwmSchedule | None') -> bool:
+    def same_output(self, other: PwmSchedule | None) -> bool:
         """True when `other` outputs exactly the same samples on the same grid."""
         return (other is not None and self.step_ns == other.step_ns
                 and self.period_steps == other.period_steps

@@ -6,8 +6,7 @@ import pytest
 
 from capsubot_driver.backend_setup import build_backend, watchdog_problem
 from capsubot_driver.backends import BackendStatus, SimBackend
-from capsubot_driver.driver_parameters import (PARAMETERS, runtime_change_problem,
-                                               scpi_configuration_problem)
+from capsubot_driver.driver_parameters import PARAMETERS, runtime_change_problem, scpi_configuration_problem
 from capsubot_driver.driver_status import ERROR, OK, STALE, WARN, DriverReport
 
 VALUES = {**PARAMETERS.defaults(), 'use_sim_time': False}

@@ -2,10 +2,10 @@
 import math
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from capsubot_driver.schedule import (next_boundary_ns, quantise, round_half_up, run_lengths,
-                                      step_to_ns)
+from capsubot_driver.schedule import next_boundary_ns, quantise, round_half_up, run_lengths, step_to_ns
 
 
 @pytest.mark.parametrize('value, expected', [

@@ -2,8 +2,14 @@
 import pytest
 
 from capsubot_driver.schedule import quantise
-from capsubot_driver.scpi import (ConnectionFault, InstrumentError, KeysightN6700, SupplySetup,
-                                  decode_escapes, make_profile)
+from capsubot_driver.scpi import (
+    ConnectionFault,
+    InstrumentError,
+    KeysightN6700,
+    SupplySetup,
+    decode_escapes,
+    make_profile,
+)
 from capsubot_driver.scpi.transport import VisaSettings
 
 
@@ -222,6 +228,7 @@ def test_resource_strings_are_checked_before_anything_opens(resource, problem):
 
 def test_a_missing_visa_backend_library_is_named(monkeypatch):
     import importlib.util
+
     from capsubot_driver.scpi import transport
     real = importlib.util.find_spec
     monkeypatch.setattr(transport.importlib.util, 'find_spec',

@@ -96,7 +96,7 @@ def locate_sign_change(params: ModelParams, omega_T_low: float, omega_T_high: fl
     near = [velocity_dimensionless(params, root + sign * step / 10.0, duty) for sign in (-1.0, 1.0)]
     far = [velocity_dimensionless(params, root + sign * step, duty) for sign in (-1.0, 1.0)]
     # Through a zero, |V| shrinks tenfold with the distance; across a jump it hardly changes.
-    jump = all(abs(n) > 0.5 * abs(f) for n, f in zip(near, far))
+    jump = all(abs(n) > 0.5 * abs(f) for n, f in zip(near, far, strict=False))
     return SignChange(root / TWO_PI, far[0], far[1], bool(jump))
 
 
@@ -109,7 +109,7 @@ def locate_sign_changes(params: ModelParams, omega_T: np.ndarray, velocity: np.n
     """
     finite = np.flatnonzero(np.isfinite(velocity) & (velocity != 0.0))
     return [locate_sign_change(params, omega_T[i], omega_T[j], duty)
-            for i, j in zip(finite[:-1], finite[1:]) if np.sign(velocity[i]) != np.sign(velocity[j])]
+            for i, j in zip(finite[:-1], finite[1:], strict=False) if np.sign(velocity[i]) != np.sign(velocity[j])]
 
 
 def symmetry_residual(params: ModelParams, omega_T: np.ndarray, duties: np.ndarray) -> float:
@@ -124,7 +124,7 @@ def _write_csv(path: pathlib.Path, header: list[str], columns: list[np.ndarray])
     with path.open('w', newline='') as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
-        for row in zip(*columns):
+        for row in zip(*columns, strict=False):
             writer.writerow([f'{value:.12g}' for value in row])
 
 
@@ -151,7 +151,7 @@ def _overlay_sign_changes(params: ModelParams, model: ModelParams, omega_T: np.n
     values = overlay_velocity_dimensionless(params, model, omega_T, np.array([duty]))[:, 0]
     finite = np.flatnonzero(np.isfinite(values) & (values != 0.0))
     changes = []
-    for i, j in zip(finite[:-1], finite[1:]):
+    for i, j in zip(finite[:-1], finite[1:], strict=False):
         if np.sign(values[i]) != np.sign(values[j]):
             try:
                 changes.append(brentq(velocity, omega_T[i], omega_T[j], xtol=1e-4) / TWO_PI)
@@ -187,7 +187,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
                [duties] + [fig2[i] for i in range(len(FIG2_PERIODS_2PI))]
                + ([] if fig2_model is None else [fig2_model[i] for i in range(len(FIG2_PERIODS_2PI))]))
     figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
-    for axis, index in zip(axes, (0, 1)):
+    for axis, index in zip(axes, (0, 1), strict=False):
         axis.plot(duties, fig2[index], lw=1.5, label='model, Table 1 (ideal)' if model else None)
         if fig2_model is not None:
             axis.plot(duties, fig2_model[index], lw=1.5, ls='--', color='tab:orange', label=model_label)
@@ -227,7 +227,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
         axis.axvline(change.omega_T_2pi, color='tab:red', lw=0.7, ls='--')
     model_changes = {}
     if fig3_model is not None:
-        for i, (duty, color) in enumerate(zip(model_duties, ('tab:orange', 'tab:purple'))):
+        for i, (duty, color) in enumerate(zip(model_duties, ('tab:orange', 'tab:purple'), strict=False)):
             axis.plot(fig3_omega_T / TWO_PI, fig3_model[:, i], lw=1.5, ls='--', color=color,
                       label=rf'{model_label}, $\tau = {duty:g}$')
             axis.axvline(MEASURED_SIGN_CHANGES_2PI[duty], color=color, lw=1.0, ls=':',

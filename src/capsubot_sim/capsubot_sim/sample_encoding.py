@@ -7,7 +7,7 @@ rclpy's own serializer (tests/test_sim_node_encoding.py).
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

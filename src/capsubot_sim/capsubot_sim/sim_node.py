@@ -43,12 +43,6 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from capsubot_msgs.msg import VoltageSchedule
-from capsubot_msgs.srv import StepSimulation
-from capsubot_common import ros_topics, topics
-from capsubot_common.node_main import run_node
-from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
-from capsubot_common.signals import StopFlag
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -57,12 +51,26 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
-from capsubot_sim.sample_encoding import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
-from capsubot_sim.sim_parameters import (PARAMETERS, initial_state, model_defaults,
-                                         model_override_note, model_params, runtime_change_problem,
-                                         supply_settings, tracking_settings, wall_clock_conflict)
-from capsubot_sim.sim_status import OK, SimulatorStatus
+from capsubot_common import ros_topics, topics
+from capsubot_common.node_main import run_node
+from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
+from capsubot_common.signals import StopFlag
+from capsubot_msgs.msg import VoltageSchedule
+from capsubot_msgs.srv import StepSimulation
 from capsubot_sim.pacer import Pacer
+from capsubot_sim.sample_encoding import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
+from capsubot_sim.sim_parameters import (
+    PARAMETERS,
+    initial_state,
+    model_defaults,
+    model_override_note,
+    model_params,
+    runtime_change_problem,
+    supply_settings,
+    tracking_settings,
+    wall_clock_conflict,
+)
+from capsubot_sim.sim_status import OK, SimulatorStatus
 from capsubot_sim.simulator import NS_PER_S, AdvanceResult, ScheduleRequest, Simulator, seconds_to_ns
 
 NODE_NAME = 'sim_node'

@@ -12,7 +12,8 @@ values (`wall_clock_conflict`).
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import time
 
-from capsubot_sim.model import ModelParams, warm_up as warm_up_model
+from capsubot_sim.model import ModelParams
+from capsubot_sim.model import warm_up as warm_up_model
 from capsubot_sim.simulator import ScheduleRequest, Simulator
 
 

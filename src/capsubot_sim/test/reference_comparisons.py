@@ -23,8 +23,7 @@ import pathlib
 
 import numpy as np
 
-from capsubot_sim.model import ModelParams, steady_state, steady_state_grid
-from capsubot_sim.model import _kernel
+from capsubot_sim.model import ModelParams, _kernel, steady_state, steady_state_grid
 from capsubot_sim.model.steady import DEFAULT_TOL
 from capsubot_sim.simulator import ScheduleRequest, Simulator
 

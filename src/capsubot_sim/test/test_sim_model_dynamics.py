@@ -3,7 +3,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from capsubot_sim.model import CapsuleState, ModelParams, propagate, propagate_piecewise
 from capsubot_sim.model.reference import reference_piece
@@ -122,7 +123,7 @@ def test_force_switching_while_stuck():
     np.testing.assert_array_equal(samples.force, np.where(times < durations[0], 0.0,
                                                           np.where(times < switch, 0.5, 1.25)))
     reference = np.zeros(4)
-    for force, duration in zip(forces, durations):
+    for force, duration in zip(forces, durations, strict=False):
         reference, _ = reference_piece(PARAMS, reference, force, duration)
     assert scaled_error(as_vector(final), reference) < 1e-7
 
@@ -149,7 +150,7 @@ def test_samples_equal_separate_propagation_and_splitting_is_exact():
         assert scaled_error(as_vector(state), np.array([samples.x[i], samples.x_dot[i], samples.xi[i],
                                                          samples.xi_dot[i]])) < 1e-11
     state = CapsuleState()
-    for force, duration in zip(forces, durations):
+    for force, duration in zip(forces, durations, strict=False):
         for _ in range(10):
             state, _ = propagate(PARAMS, state, force, duration / 10)
     assert scaled_error(as_vector(state), as_vector(final)) < 1e-10

@@ -14,14 +14,28 @@ import math
 import numpy as np
 import pytest
 
-from capsubot_sim.model import (CapsuleState, ModelParams, propagate, propagate_piecewise, propagate_voltages,
-                                steady_state, steady_state_grid, steady_state_piecewise)
-from capsubot_sim.model import _kernel
+from capsubot_sim.model import (
+    CapsuleState,
+    ModelParams,
+    _kernel,
+    propagate,
+    propagate_piecewise,
+    propagate_voltages,
+    steady_state,
+    steady_state_grid,
+    steady_state_piecewise,
+)
 from capsubot_sim.model.reference import reference_voltage_piece
 from capsubot_sim.simulator import ScheduleRequest, Simulator
-
-from reference_comparisons import (REFERENCE, VELOCITY_SENSITIVITY, WORK_SENSITIVITY,
-                                   grid_comparisons, sensitivities, simulator_comparisons, single_comparisons)
+from reference_comparisons import (
+    REFERENCE,
+    VELOCITY_SENSITIVITY,
+    WORK_SENSITIVITY,
+    grid_comparisons,
+    sensitivities,
+    simulator_comparisons,
+    single_comparisons,
+)
 
 IDEAL = ModelParams()
 # A solenoid like the prototype's might be: 2.5 ms coil lag, force ~ i^1.3, 25 %/cm stronger pulled in.
@@ -121,7 +135,7 @@ def test_the_integrator_is_within_its_stated_accuracy_of_a_4x_finer_step(params,
 
 def _reference_run(params, voltages, durations, state, rtol=1e-12):
     y = np.array([state.x, state.x_dot, state.xi, state.xi_dot, state.current])
-    for voltage, duration in zip(voltages, durations):
+    for voltage, duration in zip(voltages, durations, strict=False):
         y = reference_voltage_piece(params, y, voltage / params.nominal_voltage, duration, rtol=rtol, atol=1e-15)
     return y
 

@@ -4,9 +4,16 @@ import math
 import numpy as np
 import pytest
 
-from capsubot_sim.model import (ModelParams, propagate, propagate_piecewise, pwm_grid, steady_state,
-                                steady_state_grid, steady_state_piecewise)
 from capsubot_sim import paper
+from capsubot_sim.model import (
+    ModelParams,
+    propagate,
+    propagate_piecewise,
+    pwm_grid,
+    steady_state,
+    steady_state_grid,
+    steady_state_piecewise,
+)
 from capsubot_sim.model.reference import reference_steady_state
 
 PARAMS = ModelParams()

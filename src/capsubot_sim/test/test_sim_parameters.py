@@ -4,9 +4,15 @@ import pytest
 
 from capsubot_sim.model import ModelParams, save_model_file
 from capsubot_sim.model.params import FIELDS
-from capsubot_sim.sim_parameters import (PARAMETERS, initial_state, model_defaults,
-                                         model_override_note, model_params,
-                                         runtime_change_problem, wall_clock_conflict)
+from capsubot_sim.sim_parameters import (
+    PARAMETERS,
+    initial_state,
+    model_defaults,
+    model_override_note,
+    model_params,
+    runtime_change_problem,
+    wall_clock_conflict,
+)
 from capsubot_sim.sim_status import PROBLEM_HOLD_NS, SimulatorStatus
 
 VALUES = PARAMETERS.defaults()

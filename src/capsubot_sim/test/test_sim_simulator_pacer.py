@@ -90,6 +90,7 @@ def test_a_follower_simulator_starts_where_the_owners_clock_is():
     sim.join_clock(50_000_000_000)
     result = sim.advance(50_010_000_000)
     assert sim.time_ns == 50_010_000_000
-    assert list(result.states.time_ns) == [50_000_000_000 + k * 1_000_000 for k in range(0, 11)]  # as a simulator made at that time
+    # as a simulator made at that time
+    assert list(result.states.time_ns) == [50_000_000_000 + k * 1_000_000 for k in range(11)]
     with pytest.raises(ValueError, match='already run'):
         sim.join_clock(0)

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from capsubot_sim.model import CapsuleState, ModelParams
-from capsubot_sim.simulator import (NS_PER_S, ScheduleRequest, Simulator, SupplySettings,
-                                    seconds_to_ns)
+from capsubot_sim.simulator import NS_PER_S, ScheduleRequest, Simulator, SupplySettings, seconds_to_ns
 
 MS = 1_000_000
 PWM_60 = [12.0] * 42 + [0.0] * 18  # T = 60 ms, tau = 0.70 at 12 V on the 1 ms grid

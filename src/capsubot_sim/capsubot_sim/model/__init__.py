@@ -12,9 +12,14 @@ warm_up(): compiles (or loads from numba's cache) every kernel.
 from capsubot_sim.model.dynamics import CapsuleState, Samples, propagate, propagate_piecewise, propagate_voltages
 from capsubot_sim.model.model_file import ModelFileError, load_model_file, save_model_file
 from capsubot_sim.model.params import ModelParams
-from capsubot_sim.model.steady import (GridResult, SteadyState, pwm_grid, steady_state, steady_state_grid,
-                                       steady_state_piecewise)
-
+from capsubot_sim.model.steady import (
+                                       GridResult,
+                                       SteadyState,
+                                       pwm_grid,
+                                       steady_state,
+                                       steady_state_grid,
+                                       steady_state_piecewise,
+)
 from capsubot_sim.model.warm import warm_up
 
 __all__ = [

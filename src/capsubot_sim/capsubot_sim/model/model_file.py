@@ -26,7 +26,8 @@ import math
 import os
 import pathlib
 import tempfile
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from capsubot_sim.model.params import DESCRIPTIONS, FIELDS, UNITS, ModelParams
 

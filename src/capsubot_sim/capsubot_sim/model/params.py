@@ -21,7 +21,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class ModelParams:
         constants[_kernel.K_STEPS_PER_PERIOD] = steps
         return constants
 
-    def replace(self, **changes: float) -> 'ModelParams':
+    def replace(self, **changes: float) -> ModelParams:
         """A copy with some fields changed (validated like the constructor)."""
         unknown = sorted(set(changes) - set(_FIELD_RANGES))
         if unknown:
@@ -173,7 +174,7 @@ class ModelParams:
         return {name: getattr(self, name) for name in _FIELD_RANGES}
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> 'ModelParams':
+    def from_dict(cls, values: Mapping[str, Any]) -> ModelParams:
         """Parameters from a dict; missing keys take the defaults, unknown keys are an error."""
         unknown = sorted(set(values) - set(_FIELD_RANGES))
         if unknown:

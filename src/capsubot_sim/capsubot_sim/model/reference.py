@@ -342,7 +342,7 @@ def reference_steady_state(params: ModelParams, period: float, duty: float, forc
     y = np.zeros(4)
     change = math.inf
     distance = math.nan
-    for count in range(1, max_periods + 1):
+    for count in range(1, max_periods + 1):  # noqa: B007 (the periods it took, returned below)
         y_start = y.copy()
         y, _ = reference_piece(params, y, amplitude, on, method=method, rtol=rtol, atol=atol)
         y, _ = reference_piece(params, y, 0.0, period - on, method=method, rtol=rtol, atol=atol)
@@ -367,7 +367,7 @@ def _reference_voltage_steady_state(params: ModelParams, period: float, duty: fl
     y = np.zeros(5)
     change = math.inf
     distance = math.nan
-    for count in range(1, max_periods + 1):
+    for count in range(1, max_periods + 1):  # noqa: B007 (the periods it took, returned below)
         y_start = y.copy()
         y = reference_voltage_piece(params, y, drive, on, method=method, rtol=rtol, atol=atol)
         y = reference_voltage_piece(params, y, 0.0, period - on, method=method, rtol=rtol, atol=atol)

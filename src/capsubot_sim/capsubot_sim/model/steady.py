@@ -32,7 +32,7 @@ import math
 import multiprocessing
 import sys
 import threading
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -429,7 +429,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         seeds = start[order] / scales
     n_chunks = max(1, min(n, 8 * jobs if jobs > 1 else max(1, n // 1000)))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
-    chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=False) if b > a]
 
     def chunk_args(a: int, b: int):
         local_warm = warm[a:b] - a

@@ -37,6 +37,7 @@ DESCRIPTION = (f'Ideal model (Table 1) results computed by capsubot_sim at commi
 def compute() -> dict:
     """The reference numbers, from whichever capsubot_sim is imported (the old one, via PYTHONPATH)."""
     import numpy as np
+
     from capsubot_sim.model import ModelParams, pwm_grid, steady_state, steady_state_grid
     from capsubot_sim.simulator import ScheduleRequest, Simulator, SupplySettings
 
