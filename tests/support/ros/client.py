@@ -18,6 +18,8 @@ from rclpy.qos import QoSProfile
 class TestClient:
     """Owns an rclpy context, one node and an executor thread."""
 
+    __test__ = False  # a helper whose name starts with Test, not a test class
+
     def __init__(self, name: str = 'test_client'):
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
