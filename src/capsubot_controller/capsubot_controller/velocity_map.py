@@ -10,12 +10,14 @@ breaks ties between points of equal V.
 
 Two sources (`VelocityMap.source`, recorded in the file):
 
-* a model (`build`): V is the steady state of `capsubot_sim.model` for the
-  map's ModelParams (the ideal model of the paper or an identified one, e.g.
-  with coil lag), `converged` says whether the periodic orbit was found (and,
-  with a force gradient, lies where the force law holds: force_gradient * xi
-  > -1 over it), and the cost is the energy per metre (J/m: solenoid work
-  per period over |distance per period|);
+* a model (`build`): V is the model's evaluation (capsubot_sim.model.
+  evaluate_grid) for the map's ModelParams (the ideal model of the paper or
+  an identified one, e.g. with coil lag): the steady state, or where no
+  periodic orbit converges the long-run average over whole periods;
+  `converged` says whether V is known (not where the motion diverges or
+  leaves the model's validity, e.g. force_gradient * xi <= -1), and the cost
+  is the energy per metre (J/m: solenoid work per period over |distance per
+  period|);
 * measurements (`build_measured`): V interpolated linearly between measured
   points (a table or recorded sweeps) where no model fits, known only inside
   what the points cover, and the cost the on-time per metre (s/m: duty /
@@ -67,6 +69,10 @@ COST_UNIT = {SOURCE_MODEL: 'J/m', SOURCE_MEASURED: 's/m (on-time per metre)'}
 #: steady_state_grid); for an electromechanical model it halves the cost of
 #: the points around a resonance that a force gradient excites.
 MAP_MAX_PERIODS = 300
+#: Where no periodic orbit converges within MAP_MAX_PERIODS, V is the long-run average over
+#: MAP_AVERAGE_BLOCKS blocks of MAP_BLOCK_PERIODS whole periods that follow.
+MAP_AVERAGE_BLOCKS = 10
+MAP_BLOCK_PERIODS = 20
 
 #: Per-point arrays stored in the file: name -> (numpy dtype kind, unit of a model map).
 ARRAYS: Mapping[str, tuple[str, str]] = {
@@ -328,7 +334,7 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     amplitude: the on-voltage (V); jobs: worker processes for the model;
     progress: called with the number of points done so far.
     """
-    from capsubot_sim.model import ModelParams, steady_state_grid
+    from capsubot_sim.model import ModelParams, evaluate_grid
 
     params = ModelParams() if params is None else params
     grid = MapGrid() if grid is None else grid
@@ -338,15 +344,18 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     period_steps, on_steps = grid.points()
     period = period_steps * grid.step
     duty = on_steps / period_steps
-    result = steady_state_grid(params, period, duty, amplitude=amplitude, jobs=jobs, progress=progress,
-                               max_periods=MAP_MAX_PERIODS, retry_from_rest=False)
-    converged = np.asarray(result.converged, dtype=bool).reshape(-1)
-    # An orbit over which force_gradient * xi reaches -1 lies where the force law reverses the
-    # force: outside what the model describes (e.g. metres of core travel at a parametric
-    # resonance). Such points are kept as unknown, never chosen.
-    excursion = np.abs(params.force_gradient) * np.nan_to_num(result.max_core_excursion, nan=0.0)
-    outside = converged & (excursion >= 1.0)
-    converged = converged & ~outside
+    result = evaluate_grid(params, period, duty, amplitude=amplitude, jobs=jobs, progress=progress,
+                           max_periods=MAP_MAX_PERIODS, retry_from_rest=False, average_blocks=MAP_AVERAGE_BLOCKS,
+                           block_periods=MAP_BLOCK_PERIODS)
+    # Known: the steady state or the long-run average. An orbit over which force_gradient * xi
+    # reaches -1 lies where the force law reverses the force: outside what the model describes
+    # (e.g. metres of core travel at a parametric resonance), as is a motion that diverges.
+    # Such points are kept as unknown, never chosen.
+    converged = np.asarray(result.usable, dtype=bool).reshape(-1)
+    outside = result.reason == 'force_reversal'
+    averaged = int(np.count_nonzero(result.status == 'averaged'))
+    diverged = int(np.count_nonzero(result.reason == 'diverged'))
+    beyond = int(np.count_nonzero(result.reason == 'excursion'))
     velocity = np.asarray(result.velocity, dtype=np.float64).reshape(-1)
     arrays = {
         'period_steps': period_steps,
@@ -364,6 +373,10 @@ def build(params=None, grid: MapGrid | None = None, *, amplitude: float = DEFAUL
     source = {'kind': SOURCE_MODEL, 'engine': 'closed form' if params.closed_form else 'integrator'}
     if params.force_gradient != 0.0:
         source['outside_force_law'] = int(np.count_nonzero(outside))
+    # Recorded where they occur: points whose V is a long-run average, and unknown ones by reason.
+    for name, count in (('averaged', averaged), ('diverged', diverged), ('beyond_excursion_limit', beyond)):
+        if count:
+            source[name] = count
     return VelocityMap(grid=grid, params=params, amplitude=amplitude, arrays=arrays,
                        code_version=code_version(), created=_now(), source=source)
 

@@ -67,7 +67,7 @@ def run_velocity(args: argparse.Namespace) -> int:
     """Print the steady-state average velocity of one PWM (period, duty)."""
     import sys
 
-    from capsubot_sim.model import steady_state
+    from capsubot_sim.model import evaluate
     from capsubot_sim.model.steady import MAX_NATURAL_PERIODS, max_period
 
     params = load_model_argument(args.model, 'capsubot velocity')
@@ -83,16 +83,30 @@ def run_velocity(args: argparse.Namespace) -> int:
               'current and the core position; give the on-voltage with --amplitude V', file=sys.stderr)
         return 2
     if args.amplitude_force is not None:
-        result = steady_state(params, args.period, args.duty, force=args.amplitude_force)
+        result = evaluate(params, args.period, args.duty, force=args.amplitude_force)
         force, amplitude = args.amplitude_force, None
     else:
         amplitude = params.nominal_voltage if args.amplitude is None else args.amplitude
-        result = steady_state(params, args.period, args.duty, amplitude=amplitude)
+        result = evaluate(params, args.period, args.duty, amplitude=amplitude)
         force = abs(params.force_at_voltage(amplitude))
+    predicted = result.usable
+
+    def number(value: float) -> float | None:
+        return value if math.isfinite(value) else None  # JSON has no inf or NaN
+
     if args.json:
         print(json.dumps({
-            'velocity_mps': result.velocity,
-            'velocity_dimensionless': result.velocity_dimensionless,
+            'velocity_mps': result.velocity if predicted else None,
+            'velocity_dimensionless': result.velocity_dimensionless if predicted else None,
+            'status': result.status,
+            'reason': result.reason,
+            'status_text': result.explain(params),
+            'velocity_spread_mps': number(result.velocity_spread),
+            'xi_min_m': number(result.xi_min),
+            'xi_max_m': number(result.xi_max),
+            'stop_hit': result.stop_hit,
+            'impacts_per_period': result.impacts,
+            'contact_fraction': result.contact_time / result.period,
             'converged': result.converged,
             'method': result.method,
             'periods': result.periods,
@@ -108,16 +122,17 @@ def run_velocity(args: argparse.Namespace) -> int:
             'model': params.as_dict(),
         }))
     else:
-        status = f'converged ({result.method}, {result.periods} periods, residual {result.residual:.1e})' \
-            if result.converged else f'NOT converged ({result.method}, residual {result.residual:.1e})'
         drive = f'force {force:g} N' if amplitude is None else f'{amplitude:g} V (force {force:g} N)'
         engine = 'exact' if params.closed_form else 'integrator'
         print(f'period {args.period:g} s (omega*T = {args.period * params.omega:.6g}), duty {args.duty:g}, '
               f'{drive}, model {args.model or "Table 1"} ({engine})')
-        print(f'V = {result.velocity:.9g} m/s')
-        print(f'V c / (F0 omega) = {result.velocity_dimensionless:.9g}')
-        print(status)
-    return 0 if result.converged else 1
+        if predicted:
+            print(f'V = {result.velocity:.9g} m/s')
+            print(f'V c / (F0 omega) = {result.velocity_dimensionless:.9g}')
+        print(result.explain(params))
+        print(f'core excursion xi in [{result.xi_min:.6g}, {result.xi_max:.6g}] m; '
+              f'stop hit: {"yes" if result.stop_hit else "no"}')
+    return 0 if predicted else 1
 
 
 def run_paper(args: argparse.Namespace) -> int:
@@ -142,8 +157,10 @@ def add_subcommands(subparsers) -> None:
     velocity = subparsers.add_parser(
         'velocity', help='steady-state average velocity of a PWM (exact model)',
         description='Average velocity V (eq. 6) of the steady periodic motion under PWM with the given '
-                    'period and duty (Table 1 parameters, or --model FILE). Exit status 1 if no steady '
-                    'state converged, 2 for invalid input.')
+                    'period and duty (Table 1 parameters, or --model FILE); where no periodic steady state '
+                    'converges, the long-run average over whole periods (status averaged). Exit status 1 '
+                    'if the model gives no velocity (status infeasible: it diverges or leaves its '
+                    'validity), 2 for invalid input.')
     velocity.add_argument('--period', type=_positive_seconds, required=True, metavar='SECONDS',
                           help='PWM period T (s, > 0, at most 1000 natural periods of the model: 90.8 s '
                                'for Table 1)')

@@ -116,6 +116,8 @@ MODEL_RANGES = {
     'M': (1e-4, 100.0), 'm': (1e-4, 100.0), 'c': (1e-3, 1e6), 'F0': (0.0, 1000.0), 'mu': (0.0, 10.0),
     'g': (0.01, 100.0), 'nominal_voltage': (0.01, 1000.0), 'coil_time_constant': (0.0, 10.0),
     'force_exponent': (0.1, 10.0), 'force_gradient': (-1e4, 1e4),
+    'stop_backward': (0.0, 1.0), 'stop_forward': (0.0, 1.0), 'restitution': (0.0, 1.0), 'air_gap': (0.0, 1.0),
+    'inductance_gap_share': (0.0, 1.0),
 }
 MODEL_PREFIX = 'model.'
 

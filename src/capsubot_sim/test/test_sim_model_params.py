@@ -10,7 +10,8 @@ def test_defaults_are_table_1_and_derived_quantities_follow():
     params = ModelParams()
     assert params.as_dict() == {'M': 0.193, 'm': 0.074, 'c': 256.23, 'F0': 1.25, 'mu': 0.29, 'g': 9.81,
                                 'nominal_voltage': 12.0, 'coil_time_constant': 0.0, 'force_exponent': 1.0,
-                                'force_gradient': 0.0}
+                                'force_gradient': 0.0, 'stop_backward': 0.0, 'stop_forward': 0.0,
+                                'restitution': 0.5, 'air_gap': 0.0, 'inductance_gap_share': 0.0}
     assert params.ideal and params.closed_form
     assert params.N == pytest.approx(0.29 * 0.267 * 9.81, rel=1e-15)
     assert params.omega == pytest.approx(math.sqrt(256.23 * 0.267 / (0.193 * 0.074)), rel=1e-15)

@@ -1,10 +1,11 @@
 """Event-driven motion of the capsule under a piecewise-constant supply voltage (or solenoid force).
 
 Where the force is a function of time alone (ModelParams.closed_form: no
-coil lag, no force gradient) each mode (slide forward, slide backward,
-stick) has a closed form between events, and the events (slide to stick,
-reversal without sticking, stick to slip, force switching) are located by
-root finding to machine precision (capsubot_sim.model._kernel). Otherwise
+coil lag, no force gradient or gap law) each mode (slide forward, slide
+backward, stick, core resting on a stop) has a closed form between events,
+and the events (slide to stick, reversal without sticking, stick to slip,
+force switching, impacts on the end stops, release from a stop) are located
+by root finding to machine precision (capsubot_sim.model._kernel). Otherwise
 the compiled integrator of capsubot_sim.model._kernel solves the
 electromechanical model with located events. This module validates input
 and wraps the results.
@@ -131,17 +132,32 @@ def _samples(times: np.ndarray, out: np.ndarray, current: np.ndarray) -> Samples
 def _require_closed_form(params: ModelParams) -> None:
     if not params.closed_form:
         raise ValueError('this model\'s force depends on the coil current and the core position '
-                         '(coil_time_constant or force_gradient set): drive it by voltages '
+                         '(coil_time_constant, force_gradient or air_gap set): drive it by voltages '
                          '(propagate_voltages), not by forces')
+
+
+# A state may lie past a stop by this share of the stop's distance (round-off); it is put on it.
+_STOP_RTOL = 1e-9
+
+
+def _check_stroke(params: ModelParams, state: CapsuleState) -> None:
+    """ValueError when the state's core lies beyond an end stop of the model."""
+    if params.stop_forward > 0.0 and state.xi > params.stop_forward * (1.0 + _STOP_RTOL):
+        raise ValueError(f'state.xi = {state.xi!r} m lies beyond the forward stop at '
+                         f'stop_forward = {params.stop_forward!r} m')
+    if params.stop_backward > 0.0 and state.xi < -params.stop_backward * (1.0 + _STOP_RTOL):
+        raise ValueError(f'state.xi = {state.xi!r} m lies beyond the backward stop at '
+                         f'-stop_backward = {-params.stop_backward!r} m')
 
 
 def _run(params: ModelParams, state: CapsuleState, force_array: np.ndarray, duration_array: np.ndarray,
          total: float, sample_times, current: float) -> tuple[CapsuleState, Samples | None]:
     """Closed-form motion through force pieces; `current` is the final state's coil current."""
+    _check_stroke(params, state)
     no_samples = sample_times is None
     times = _NO_TIMES if no_samples else _as_sample_times(sample_times, total)
     out = np.empty((_kernel.N_OUT, times.size))
-    acc = np.zeros(_kernel.N_ACC)
+    acc = _kernel.new_accumulators()
     x, v, xi, w, mode, _ = _kernel.run_pieces(params.kernel_constants, float(state.x), float(state.x_dot),
                                               float(state.xi), float(state.xi_dot), force_array,
                                               duration_array, times, out, acc)
@@ -225,11 +241,12 @@ def propagate_voltages(params: ModelParams, state: CapsuleState, voltages, durat
                 current = np.full(samples.t.size, state.current)
             samples = dataclasses.replace(samples, current=current)
         return final, samples
+    _check_stroke(params, state)
     constants = params.kernel_constants if steps_per_period is None \
         else params.integrator_constants(steps_per_period)
     times = _NO_TIMES if sample_times is None else _as_sample_times(sample_times, total)
     out = np.empty((_kernel.N_OUT, times.size))
-    acc = np.zeros(_kernel.N_ACC)
+    acc = _kernel.new_accumulators()
     x, v, xi, w, current, mode, _ = _kernel.integrate_pieces(
         constants, float(state.x), float(state.x_dot), float(state.xi), float(state.xi_dot),
         float(state.current), drives, duration_array, times, out, acc)

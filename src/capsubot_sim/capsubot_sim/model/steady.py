@@ -20,9 +20,34 @@ The drive: `amplitude` is the on-voltage U0 (V; default the model's
 nominal voltage, i.e. the force F0; negative reverses the current); for
 closed-form models the force itself can be given instead (`force`, N, >= 0). With coil lag the current starts
 on its own periodic orbit (the coil equation is linear and does not depend
-on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot).
+on the mechanics) and the Poincare map stays one on (x_dot, xi, xi_dot);
+with back-EMF (a gap-dependent inductance) the current depends on the
+motion and becomes a fourth component of the map's state (scale 1).
 The integrator's results carry its error (below 1e-6 relative at the
 default 60 steps per natural period, see model._kernel) on top of `tol`.
+
+Evaluation (evaluate, evaluate_grid, or average_unconverged=True): what the
+model predicts a lab would measure, for every point, with a status:
+
+* 'converged': the T-periodic steady state above;
+* 'averaged': no T-periodic orbit converged (a cycle of several periods, a
+  quasi-periodic or chaotic motion, or one that settles too slowly), so the
+  motion is continued from where the search left it, after its transient,
+  for average_blocks blocks of block_periods whole periods, and V is the
+  long-run average (x(t_end) - x(t_start)) / (t_end - t_start), what x_t / t
+  measures; velocity_spread is the sample standard deviation of the blocks'
+  averages (its standard error about spread / sqrt(average_blocks)). On a
+  cycle of two periods (method 'period-2') the mean over the two is that
+  average exactly (spread 0); a continuation that settles on a T-periodic
+  orbit after all gives a 'converged' steady state;
+* 'infeasible' (with `reason`): the motion diverges ('diverged'), or leaves
+  the model's validity: the linear force law reverses, 1 + force_gradient xi
+  <= 0 somewhere on the orbit ('force_reversal'), or the core swings
+  further than excursion_limit on a side without a stop ('excursion';
+  default 1 m: a capsule's core does not travel a metre). Its velocity is
+  no prediction (NaN where diverged); `infeasibility` says how far beyond
+  the bound it is (for penalties in an optimiser);
+* 'unsolved': not converged and no averaging asked (steady_state's default).
 """
 from __future__ import annotations
 
@@ -48,6 +73,26 @@ COLD_START_PERIODS = 3
 # state grows with it (seconds at this limit with the integrator), and V tends to the
 # quasi-static limit long before.
 MAX_NATURAL_PERIODS = 1000
+
+#: Default bound of the core's excursion |xi| on a side without a stop (m).
+DEFAULT_EXCURSION_LIMIT = 1.0
+#: Default long-run averaging: blocks of whole periods (an even number, so that a cycle of two
+#: periods averages exactly) after the transient the steady-state search simulated.
+DEFAULT_AVERAGE_BLOCKS = 20
+DEFAULT_BLOCK_PERIODS = 30
+
+STATUS_NAMES = {
+    _kernel.STATUS_CONVERGED: 'converged',
+    _kernel.STATUS_AVERAGED: 'averaged',
+    _kernel.STATUS_INFEASIBLE: 'infeasible',
+    _kernel.STATUS_UNSOLVED: 'unsolved',
+}
+REASON_NAMES = {
+    _kernel.REASON_NONE: '',
+    _kernel.REASON_DIVERGED: 'diverged',
+    _kernel.REASON_FORCE_REVERSAL: 'force_reversal',
+    _kernel.REASON_EXCURSION: 'excursion',
+}
 
 METHOD_NAMES = {
     _kernel.METHOD_NONE: 'none',
@@ -86,7 +131,13 @@ class SteadyState:
     solenoid_work: integral Fe xi_dot dt per period (J); max_core_excursion:
     the largest |xi| over the period (m; NaN for the exact engine, whose
     force does not depend on xi): where force_gradient * xi reaches -1 the
-    force law reverses the force, and the orbit lies outside what it models.
+    force law reverses the force, and the orbit lies outside what it models;
+    status, reason, velocity_spread, infeasibility: the evaluation (see the
+    module docstring; velocity is the long-run average where 'averaged');
+    xi_min, xi_max: the extremes of the core's offset xi over the period
+    (over the averaged periods where 'averaged') (m); impacts: impacts on the
+    stops per period; contact_time: time per period the core rests on a stop
+    (s); impact_loss: kinetic energy lost in impacts per period (J).
     """
 
     velocity: float
@@ -104,6 +155,43 @@ class SteadyState:
     friction_work: float
     solenoid_work: float
     max_core_excursion: float
+    status: str
+    reason: str
+    velocity_spread: float
+    infeasibility: float
+    xi_min: float
+    xi_max: float
+    impacts: float
+    contact_time: float
+    impact_loss: float
+
+    @property
+    def usable(self) -> bool:
+        """True when velocity is the model's prediction: status 'converged' or 'averaged'."""
+        return self.status in ('converged', 'averaged')
+
+    @property
+    def stop_hit(self) -> bool:
+        """True when the core reaches a stop over the period (an impact or a resting contact)."""
+        return self.impacts > 0.0 or self.contact_time > 0.0
+
+    def explain(self, params: ModelParams, excursion_limit: float = DEFAULT_EXCURSION_LIMIT) -> str:
+        """One sentence on the status: how the velocity was found, or why the point is infeasible."""
+        if self.status == 'converged':
+            return f'converged ({self.method}, {self.periods} periods, residual {self.residual:.1e})'
+        if self.status == 'averaged':
+            return (f'averaged: no T-periodic steady state ({self.method}); the long-run average over whole '
+                    f'periods after the transient, spread {self.velocity_spread:.3g} m/s between blocks')
+        if self.status == 'unsolved':
+            return f'NOT converged ({self.method}, residual {self.residual:.1e})'
+        if self.reason == 'diverged':
+            return 'infeasible: the motion grows without bound (diverged)'
+        if self.reason == 'force_reversal':
+            weakest = min(1.0 + params.force_gradient * self.xi_min, 1.0 + params.force_gradient * self.xi_max)
+            return (f'infeasible: the force law reverses, 1 + force_gradient * xi = {weakest:.3g} <= 0 with '
+                    f'xi in [{self.xi_min:.4g}, {self.xi_max:.4g}] m')
+        return (f'infeasible: the core swings to xi in [{self.xi_min:.4g}, {self.xi_max:.4g}] m, beyond '
+                f'{excursion_limit:g} m on a side without a stop')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,8 +199,9 @@ class GridResult:
     """Steady states of many PWM points; arrays align with the input `period` and `duty`.
 
     Fields as in SteadyState (velocity m/s, distance m, works J, times s);
-    method holds the names of SteadyState.method; orbit: (x_dot m/s, xi m,
-    xi_dot m/s) at the period boundary per point (n x 3).
+    method, status and reason hold the names of SteadyState's; orbit: (x_dot
+    m/s, xi m, xi_dot m/s) at the period boundary per point (n x 3);
+    orbit_current: the coil current there (-).
     """
 
     period: np.ndarray
@@ -131,9 +220,29 @@ class GridResult:
     solenoid_work: np.ndarray
     max_core_excursion: np.ndarray
     orbit: np.ndarray
+    status: np.ndarray
+    reason: np.ndarray
+    velocity_spread: np.ndarray
+    infeasibility: np.ndarray
+    xi_min: np.ndarray
+    xi_max: np.ndarray
+    impacts: np.ndarray
+    contact_time: np.ndarray
+    impact_loss: np.ndarray
+    orbit_current: np.ndarray
 
     def __len__(self) -> int:
         return len(self.period)
+
+    @property
+    def usable(self) -> np.ndarray:
+        """Where velocity is the model's prediction: status 'converged' or 'averaged'."""
+        return (self.status == 'converged') | (self.status == 'averaged')
+
+    @property
+    def stop_hit(self) -> np.ndarray:
+        """Where the core reaches a stop over the period."""
+        return (self.impacts > 0.0) | (self.contact_time > 0.0)
 
 
 def max_period(params: ModelParams) -> float:
@@ -208,10 +317,22 @@ def _check_friction(params: ModelParams) -> None:
 
 
 def _scales(params: ModelParams, amplitude: float) -> np.ndarray:
-    """Scales of (x_dot, xi, xi_dot) from the force amplitude (N)."""
+    """Scales of the map's state (x_dot, xi, xi_dot[, current]) from the force amplitude (N)."""
     ref = amplitude if amplitude > 0.0 else params.N
     v_ref = ref * params.omega / params.c
+    if params.back_emf:
+        return np.array([v_ref, ref / params.c, v_ref, 1.0])
     return np.array([v_ref, ref / params.c, v_ref])
+
+
+def _check_evaluation(average_blocks: int, block_periods: int, excursion_limit: float) -> tuple[int, int, float]:
+    for name, value in (('average_blocks', average_blocks), ('block_periods', block_periods)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+    if isinstance(excursion_limit, bool) or not isinstance(excursion_limit, (int, float, np.floating)) \
+            or not (math.isfinite(excursion_limit) and excursion_limit >= 0.0):
+        raise ValueError(f'excursion_limit must be finite and >= 0 m (0: no limit), got {excursion_limit!r}')
+    return int(average_blocks), int(block_periods), float(excursion_limit)
 
 
 def _dimensionless(params: ModelParams, velocity, amplitude: float):
@@ -227,18 +348,23 @@ def _constants(params: ModelParams, steps_per_period: float | None) -> np.ndarra
 
 
 def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force_amplitude: float,
-           tol: float, max_periods: int, steps_per_period: float | None = None) -> SteadyState:
-    """Steady state of one period of pieces: forces (N) for closed-form models, else drives u."""
+           tol: float, max_periods: int, steps_per_period: float | None = None, *,
+           average_blocks: int = 0, block_periods: int = DEFAULT_BLOCK_PERIODS,
+           excursion_limit: float = DEFAULT_EXCURSION_LIMIT) -> SteadyState:
+    """Evaluation of one period of pieces (forces N for closed-form models, else drives u);
+    average_blocks > 0 averages where no steady state converges."""
     _check_friction(params)
     constants = _constants(params, steps_per_period)
     period = float(durations.sum())
     scales = _scales(params, force_amplitude)
-    orbit = np.empty(3)
+    orbit = np.empty(scales.size)
+    start = np.empty(scales.size)
+    _kernel.rest_state(constants, pieces, durations, scales, start)
     acc = np.empty(_kernel.N_ACC)
-    velocity, residual, method, periods, multiplier = _kernel.steady_orbit(
-        constants, pieces, durations, period, scales, np.zeros(3), COLD_START_PERIODS,
-        tol, max_periods, orbit, acc)
-    v, xi, w = orbit * scales
+    velocity, residual, method, periods, multiplier, status, reason, spread, infeasibility = \
+        _kernel.evaluate_orbit(constants, pieces, durations, period, scales, start, COLD_START_PERIODS,
+                               tol, max_periods, average_blocks, block_periods, excursion_limit, orbit, acc)
+    v, xi, w = orbit[:3] * scales[:3]
     if not (np.all(np.isfinite(orbit)) and math.isfinite(velocity)):  # grew without bound: no orbit
         v = xi = w = 0.0
         velocity = math.nan
@@ -246,7 +372,8 @@ def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force
         current = 0.0  # follows the voltage; not part of the state
         slip = _kernel.select_mode(constants, float(v), float(xi), float(w), float(pieces[0]))
     else:
-        current = float(_kernel.periodic_current(constants, pieces, durations))
+        current = float(orbit[3] if params.back_emf and math.isfinite(orbit[3])
+                        else _kernel.periodic_current(constants, pieces, durations))
         slip = _kernel.select_mode_integrator(constants, float(pieces[0]), current, 0.0, float(v), float(xi), float(w))
     return SteadyState(
         velocity=float(velocity),
@@ -265,13 +392,24 @@ def _solve(params: ModelParams, pieces: np.ndarray, durations: np.ndarray, force
         friction_work=float(acc[_kernel.ACC_FRICTION_WORK]),
         solenoid_work=float(acc[_kernel.ACC_SOLENOID_WORK]),
         max_core_excursion=math.nan if params.closed_form else float(acc[_kernel.ACC_MAX_XI]),
+        status=STATUS_NAMES[int(status)],
+        reason=REASON_NAMES[int(reason)],
+        velocity_spread=float(spread),
+        infeasibility=float(infeasibility),
+        xi_min=float(acc[_kernel.ACC_XI_MIN]),
+        xi_max=float(acc[_kernel.ACC_XI_MAX]),
+        impacts=float(acc[_kernel.ACC_IMPACTS]),
+        contact_time=float(acc[_kernel.ACC_CONTACT_TIME]),
+        impact_loss=float(acc[_kernel.ACC_IMPACT_LOSS]),
     )
 
 
 def steady_state(params: ModelParams, period: float, duty: float, force: float | None = None, *,
                  amplitude: float | None = None, tol: float = DEFAULT_TOL,
                  max_periods: int = DEFAULT_MAX_PERIODS,
-                 steps_per_period: float | None = None) -> SteadyState:
+                 steps_per_period: float | None = None, average_unconverged: bool = False,
+                 average_blocks: int = DEFAULT_AVERAGE_BLOCKS, block_periods: int = DEFAULT_BLOCK_PERIODS,
+                 excursion_limit: float = DEFAULT_EXCURSION_LIMIT) -> SteadyState:
     """Steady state under PWM, eq. (4)/(14): on-voltage `amplitude` (V) during duty*period of each period (s).
 
     amplitude defaults to the nominal voltage (force F0); closed-form models
@@ -280,15 +418,32 @@ def steady_state(params: ModelParams, period: float, duty: float, force: float |
     docstring; max_periods bounds the periods simulated in the search (the
     Jacobian for `multiplier` and the verifying period come on top);
     steps_per_period: the integrator's accuracy (models with coil lag or a
-    force gradient; default 60). Raises ValueError naming an invalid argument.
+    force gradient; default 60). average_unconverged: where no steady state
+    converges, the long-run average over average_blocks x block_periods
+    whole periods (status 'averaged', see the module docstring; evaluate()
+    sets it); excursion_limit: the bound of |xi| on a side without a stop
+    (m, 0: none). Raises ValueError naming an invalid argument.
     """
     period = _check_period(period, params)
     duty = _check_duty(duty)
     drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
+    average_blocks, block_periods, excursion_limit = _check_evaluation(average_blocks, block_periods,
+                                                                       excursion_limit)
     on = duty * period
     return _solve(params, np.array([drive, 0.0]), np.array([on, period - on]), force_amplitude, tol,
-                  max_periods, steps_per_period)
+                  max_periods, steps_per_period, average_blocks=average_blocks if average_unconverged else 0,
+                  block_periods=block_periods, excursion_limit=excursion_limit)
+
+
+def evaluate(params: ModelParams, period: float, duty: float, force: float | None = None,
+             **options) -> SteadyState:
+    """What the model predicts for one PWM point, never nothing: steady_state with average_unconverged.
+
+    The result's status is 'converged', 'averaged' (the long-run average over whole periods, with
+    velocity_spread) or 'infeasible' (with reason); options as for steady_state.
+    """
+    return steady_state(params, period, duty, force, average_unconverged=True, **options)
 
 
 def steady_state_piecewise(params: ModelParams, forces: Sequence[float], durations: Sequence[float], *,
@@ -358,8 +513,9 @@ def _warm_order(periods: np.ndarray, duties: np.ndarray) -> tuple[np.ndarray, np
 
 def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, amplitude: float,
                 warm: np.ndarray, tol: float, max_periods: int, seeds: np.ndarray | None = None,
-                retry_from_rest: bool = True) -> tuple[np.ndarray, ...]:
-    """Steady states of a chunk; seeds (n x 3, scaled orbits, NaN rows: none) start points from there.
+                retry_from_rest: bool = True, average_blocks: int = 0, block_periods: int = DEFAULT_BLOCK_PERIODS,
+                excursion_limit: float = DEFAULT_EXCURSION_LIMIT) -> tuple[np.ndarray, ...]:
+    """Evaluations of a chunk; seeds (n x map dimension, scaled orbits, NaN rows: none) start points there.
 
     A seeded point warm-starts from itself: the kernel reads orbit[i] (the
     seed, marked converged) before it writes point i's own orbit there.
@@ -371,15 +527,20 @@ def _grid_chunk(constants: np.ndarray, periods: np.ndarray, duties: np.ndarray, 
     n_periods = np.zeros(n, dtype=np.int64)
     multiplier = np.empty(n)
     acc = np.empty((n, _kernel.N_ACC))
-    orbit = np.empty((n, 3))
+    orbit = np.empty((n, _kernel.map_dimension(constants)))
+    status = np.zeros(n, dtype=np.int64)
+    reason = np.zeros(n, dtype=np.int64)
+    spread = np.empty(n)
+    infeasibility = np.empty(n)
     if seeds is not None:
         seeded = np.all(np.isfinite(seeds), axis=1)
         orbit[seeded] = seeds[seeded]
         method[seeded] = _kernel.METHOD_NEWTON
         warm = np.where(seeded, np.arange(n), warm)
     _kernel.steady_grid(constants, periods, duties, amplitude, warm, COLD_START_PERIODS, tol, max_periods,
-                        retry_from_rest, velocity, residual, method, n_periods, multiplier, acc, orbit)
-    return velocity, residual, method, n_periods, multiplier, acc, orbit
+                        retry_from_rest, average_blocks, block_periods, excursion_limit, velocity, residual,
+                        method, n_periods, multiplier, acc, orbit, status, reason, spread, infeasibility)
+    return velocity, residual, method, n_periods, multiplier, acc, orbit, status, reason, spread, infeasibility
 
 
 def steady_state_grid(params: ModelParams, periods, duties, force: float | None = None, *,
@@ -387,7 +548,10 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
                       max_periods: int = DEFAULT_MAX_PERIODS, jobs: int = 1,
                       progress: Callable[[int], None] | None = None,
                       steps_per_period: float | None = None,
-                      start_orbits: np.ndarray | None = None, retry_from_rest: bool = True) -> GridResult:
+                      start_orbits: np.ndarray | None = None, retry_from_rest: bool = True,
+                      average_unconverged: bool = False, average_blocks: int = DEFAULT_AVERAGE_BLOCKS,
+                      block_periods: int = DEFAULT_BLOCK_PERIODS,
+                      excursion_limit: float = DEFAULT_EXCURSION_LIMIT) -> GridResult:
     """Steady states of many PWM points (periods in s, duties in (0, 1), same length).
 
     The drive (amplitude V, or force N for closed-form models) and
@@ -400,6 +564,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
     motion does not settle near a neighbour's orbit, e.g. around a
     resonance, it rarely settles from rest). jobs > 1 splits the points over
     that many processes. progress(n_done) is called as batches of points finish.
+    average_unconverged, average_blocks, block_periods, excursion_limit: the
+    evaluation, as for steady_state (evaluate_grid sets average_unconverged).
     """
     period_array = np.ascontiguousarray(periods, dtype=np.float64)
     duty_array = np.ascontiguousarray(duties, dtype=np.float64)
@@ -413,6 +579,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         raise ValueError(f'jobs must be an integer >= 1, got {jobs!r}')
     drive, force_amplitude = _drive(params, force, amplitude)
     tol, max_periods = _check_solver(tol, max_periods)
+    average_blocks, block_periods, excursion_limit = _check_evaluation(average_blocks, block_periods,
+                                                                       excursion_limit)
     _check_friction(params)
     constants = _constants(params, steps_per_period)
     order, warm = _warm_order(period_array, duty_array)
@@ -426,7 +594,12 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         if start.shape != (n, 3):
             raise ValueError(f'start_orbits must have shape ({n}, 3) (x_dot, xi, xi_dot per point), '
                              f'got {start.shape}')
-        seeds = start[order] / scales
+        seeds = start[order] / scales[:3]
+        if params.back_emf:  # the current starts from the coil's periodic orbit at xi = 0, then Newton
+            current = np.array([_kernel.periodic_current(constants, np.array([drive, 0.0]),
+                                                         np.array([d * p, (1.0 - d) * p]))
+                                for p, d in zip(p_sorted, d_sorted)])
+            seeds = np.column_stack((seeds, current))
     n_chunks = max(1, min(n, 8 * jobs if jobs > 1 else max(1, n // 1000)))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
     chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
@@ -435,7 +608,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         local_warm = warm[a:b] - a
         local_warm[local_warm < 0] = -1
         return (constants, p_sorted[a:b], d_sorted[a:b], drive, local_warm, tol, max_periods,
-                None if seeds is None else seeds[a:b], bool(retry_from_rest))
+                None if seeds is None else seeds[a:b], bool(retry_from_rest),
+                average_blocks if average_unconverged else 0, block_periods, excursion_limit)
 
     results: dict[int, tuple[np.ndarray, ...]] = {}
     done = 0
@@ -459,8 +633,8 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
                 if progress is not None:
                     progress(done)
     parts = [results[a] for a, _ in chunks]
-    velocity, residual, method, n_periods, multiplier, acc, orbit = (
-        np.concatenate([part[i] for part in parts]) for i in range(7))
+    (velocity, residual, method, n_periods, multiplier, acc, orbit, status, reason, spread,
+     infeasibility) = (np.concatenate([part[i] for part in parts]) for i in range(11))
     inverse = np.empty(n, dtype=np.int64)
     inverse[order] = np.arange(n)
 
@@ -468,9 +642,21 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         return values[inverse]
 
     method_names = np.array([METHOD_NAMES[code] for code in range(4)], dtype=object)
+    status_names = np.array([STATUS_NAMES[code] for code in range(4)], dtype=object)
+    reason_names = np.array([REASON_NAMES[code] for code in range(4)], dtype=object)
     velocity = back(velocity)
     method = back(method)
     acc = back(acc)
+    orbit = back(orbit)
+    if params.closed_form:
+        orbit_current = np.zeros(n)
+    elif params.back_emf:
+        orbit_current = orbit[:, 3].copy()
+    else:
+        on = duty_array * period_array
+        orbit_current = np.array([_kernel.periodic_current(constants, np.array([drive, 0.0]),
+                                                           np.array([t_on, p - t_on]))
+                                  for p, t_on in zip(period_array, on)])
     return GridResult(
         period=period_array.copy(),
         duty=duty_array.copy(),
@@ -487,5 +673,24 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         friction_work=acc[:, _kernel.ACC_FRICTION_WORK].copy(),
         solenoid_work=acc[:, _kernel.ACC_SOLENOID_WORK].copy(),
         max_core_excursion=(np.full(n, np.nan) if params.closed_form else acc[:, _kernel.ACC_MAX_XI].copy()),
-        orbit=back(orbit) * scales,
+        orbit=orbit[:, :3] * scales[:3],
+        status=status_names[back(status)],
+        reason=reason_names[back(reason)],
+        velocity_spread=back(spread),
+        infeasibility=back(infeasibility),
+        xi_min=acc[:, _kernel.ACC_XI_MIN].copy(),
+        xi_max=acc[:, _kernel.ACC_XI_MAX].copy(),
+        impacts=acc[:, _kernel.ACC_IMPACTS].copy(),
+        contact_time=acc[:, _kernel.ACC_CONTACT_TIME].copy(),
+        impact_loss=acc[:, _kernel.ACC_IMPACT_LOSS].copy(),
+        orbit_current=orbit_current,
     )
+
+
+def evaluate_grid(params: ModelParams, periods, duties, force: float | None = None, **options) -> GridResult:
+    """What the model predicts at many PWM points, never nothing: steady_state_grid with average_unconverged.
+
+    status per point 'converged', 'averaged' or 'infeasible' (with reason); options as for
+    steady_state_grid.
+    """
+    return steady_state_grid(params, periods, duties, force, average_unconverged=True, **options)
