@@ -39,7 +39,7 @@ def pack(params) -> np.ndarray:
                      1e-6 * omega * (params.stop_backward + params.stop_forward)])
 
 
-@njit
+@njit(cache=True)
 def _force(p, i, xi):
     magnitude = p[P_F0] * abs(i) ** p[P_EXPONENT]
     law = magnitude if i >= 0.0 else -magnitude
@@ -48,12 +48,12 @@ def _force(p, i, xi):
     return law * (1.0 + p[P_GRADIENT] * xi)
 
 
-@njit
+@njit(cache=True)
 def _current(p, u, y):
     return y[4] if p[P_TAU] > 0.0 else u
 
 
-@njit
+@njit(cache=True)
 def _rhs(p, mode, contact, u, y):
     d = np.zeros(5)
     if p[P_TAU] > 0.0:
@@ -81,7 +81,7 @@ def _rhs(p, mode, contact, u, y):
     return d
 
 
-@njit
+@njit(cache=True)
 def _rk4(p, mode, contact, u, y, h):
     k1 = _rhs(p, mode, contact, u, y)
     k2 = _rhs(p, mode, contact, u, y + 0.5 * h * k1)
@@ -90,12 +90,12 @@ def _rk4(p, mode, contact, u, y, h):
     return y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-@njit
+@njit(cache=True)
 def _level(p, side):
     return p[P_FORWARD] if side > 0 else -p[P_BACK]
 
 
-@njit
+@njit(cache=True)
 def _pressing(p, side, u, y):
     """side (Fe - c xi - m x'') of the core resting on a stop (x'' of the sliding or sticking pair)."""
     housing = 0.0
@@ -107,7 +107,7 @@ def _pressing(p, side, u, y):
     return side * (_force(p, _current(p, u, y), level) - p[P_C] * level - p[P_SMALL_M] * housing)
 
 
-@njit
+@njit(cache=True)
 def _free_mode(p, u, y):
     if y[1] > 0.0:
         return 1
@@ -119,7 +119,7 @@ def _free_mode(p, u, y):
     return 1 if f > 0.0 else -1
 
 
-@njit
+@njit(cache=True)
 def _switch(p, mode, contact, u, y):
     """The switch a state past the end of a mode shows: 0 none, 1 housing at rest, 2 slip,
     3 forward stop, 4 backward stop, 5 release from the stop."""
@@ -139,7 +139,7 @@ def _switch(p, mode, contact, u, y):
     return 2 if abs(f) > p[P_N] else 0
 
 
-@njit
+@njit(cache=True)
 def _impact(p, y, figures):
     w = y[3]
     rebound = -p[P_RESTITUTION] * w
@@ -152,7 +152,7 @@ def _impact(p, y, figures):
     return plastic
 
 
-@njit
+@njit(cache=True)
 def _apply(p, switch, mode, contact, u, y, figures):
     """The state and (mode, contact) after a switch."""
     if switch == 1:
@@ -176,13 +176,13 @@ def _apply(p, switch, mode, contact, u, y, figures):
     return _free_mode(p, u, y), 0
 
 
-@njit
+@njit(cache=True)
 def _note(figures, xi):
     figures[F_XI_MIN] = min(figures[F_XI_MIN], xi)
     figures[F_XI_MAX] = max(figures[F_XI_MAX], xi)
 
 
-@njit
+@njit(cache=True)
 def run(p, drives, durations, y0, step, figures):
     """Integrate from y0 through pieces of constant drive u (durations s) at steps of at most `step` (s).
 

@@ -12,10 +12,17 @@
       coil_time_constant: 0.0   # s
       force_exponent: 1.0
       force_gradient: 0.0       # 1/m
+      stop_backward: 0.0        # m, 0: no stop
+      stop_forward: 0.0         # m, 0: no stop
+      restitution: 0.5
+      air_gap: 0.0              # m, 0: the linear force law
+      inductance_gap_share: 0.0
     identification: {...}       # optional: what `capsubot identify` found (ignored when read)
 
 `model` maps ModelParams field names to numbers in SI units; a field left
-out takes its default (Table 1, ideal solenoid), an unknown one is an error.
+out takes its default (Table 1, ideal solenoid, no stops), an unknown one is
+an error. Each line that model_yaml writes says the field's meaning and its
+allowed interval with the unit.
 Besides `model`, only `identification` (a mapping, statistics of a fit) and
 `description` (text) may appear at the top level. `capsubot --model FILE`
 options and the nodes' `model_file` parameter read it with load_model_file.
@@ -28,7 +35,7 @@ import pathlib
 import tempfile
 from typing import Any, Mapping
 
-from capsubot_sim.model.params import DESCRIPTIONS, FIELDS, UNITS, ModelParams
+from capsubot_sim.model.params import DESCRIPTIONS, FIELDS, RANGES, UNITS, ModelParams
 
 ALLOWED_SECTIONS = ('model', 'identification', 'description')
 
@@ -108,7 +115,7 @@ def model_yaml(params: ModelParams, *, description: str | None = None,
         value = getattr(params, name)
         if not math.isfinite(value):
             raise ValueError(f'{name} must be finite, got {value!r}')
-        lines.append(f'  {name + ":":<{width + 1}} {_number(value):<22} # {DESCRIPTIONS[name]}')
+        lines.append(f'  {name + ":":<{width + 1}} {_number(value):<22} # {DESCRIPTIONS[name]}; in {RANGES[name]}')
     text = '\n'.join(lines) + '\n'
     if identification:
         text += yaml.safe_dump({'identification': dict(identification)}, sort_keys=False,

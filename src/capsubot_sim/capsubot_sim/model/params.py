@@ -70,6 +70,16 @@ FIELDS = tuple(_FIELD_RANGES)
 UNITS = {name: spec[0] for name, spec in _FIELD_RANGES.items()}
 #: (lower, upper) bound of every field (inf where unbounded), e.g. for parameter descriptors.
 BOUNDS = {name: (spec[1], spec[3]) for name, spec in _FIELD_RANGES.items()}
+
+
+def _range_text(lower: float, lower_inclusive: bool, upper: float, upper_inclusive: bool, unit: str) -> str:
+    low = '(-inf' if math.isinf(lower) else f'{"[" if lower_inclusive else "("}{lower:g}'
+    high = 'inf)' if math.isinf(upper) else f'{upper:g}{"]" if upper_inclusive else ")"}'
+    return f'{low}, {high}' + (f' {unit}' if unit else '')
+
+
+#: The allowed interval of every field with its unit, e.g. '[0, 1] m' (for files and help texts).
+RANGES = {name: _range_text(spec[1], spec[2], spec[3], spec[4], spec[0]) for name, spec in _FIELD_RANGES.items()}
 #: One-line descriptions (for parameter descriptors, help texts and files).
 DESCRIPTIONS = {
     'M': 'mass of the housing with the solenoid (kg), Table 1',
@@ -79,7 +89,7 @@ DESCRIPTIONS = {
     'mu': 'dry friction coefficient of the housing on the ground (-), Table 1',
     'g': 'gravitational acceleration (m/s^2)',
     'nominal_voltage': 'supply voltage that gives the nominal current, i.e. force F0 (V)',
-    'coil_time_constant': 'L/R of the coil (s); 0: the current follows the voltage at once (ideal)',
+    'coil_time_constant': 'L/R of the coil (s) at xi = 0; 0: the current follows the voltage at once (ideal)',
     'force_exponent': 'n of Fe ~ |i|^n (-); 1: force proportional to the current (ideal)',
     'force_gradient': 'relative change of the force per metre of core travel xi (1/m); 0: ideal',
     'stop_backward': 'distance from xi = 0 to the end stop behind the core, at xi = -stop_backward (m); 0: none',
