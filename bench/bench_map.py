@@ -12,7 +12,14 @@ energy per metre and the file's arrays).
   integrator), jobs = 2: goal <= 60 s. The baseline of the same run: scipy
   solve_ivp with events (capsubot_sim.model.reference, period iteration from
   rest, rtol 1e-9) timed on SAMPLE grid points and extrapolated to the grid;
-  the map's V at those points is compared with it.
+  the map's V at those points is compared with it. The map holds the
+  model's evaluation (issue 18): where no periodic steady state converges,
+  the long-run average over whole periods; its cost is measured against
+  the same grid's steady states without that fallback (the map of before),
+  in the same run.
+* The same model with end stops (4 mm behind, 6 mm ahead of the core at
+  rest, restitution 0.5), jobs = 2: goal <= 60 s with no unknown point
+  where the long-run average exists.
 
 Also times writing and reading the map file and one choice
 (VelocityChooser.choose) on the loaded map. Wall and CPU seconds are both
@@ -33,7 +40,7 @@ import numpy as np
 from _common import format_table, time_call, write_results
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
-from capsubot_sim.model import ModelParams
+from capsubot_sim.model import ModelParams, steady_state_grid
 from capsubot_sim.model.reference import reference_steady_state
 
 GOAL_S = 10.0
@@ -41,6 +48,7 @@ GOAL_EXTENDED_S = 60.0
 JOBS = (1, 2)
 CHOICES = 2000
 EXTENDED = ModelParams(mu=0.26, F0=1.38, coil_time_constant=0.0025, force_gradient=25.0)
+WITH_STOPS = EXTENDED.replace(stop_backward=0.004, stop_forward=0.006, restitution=0.5)
 SAMPLE = 4  # grid points timed with solve_ivp
 
 
@@ -49,12 +57,34 @@ def cpu_time() -> float:
     return times.user + times.system + times.children_user + times.children_system
 
 
+def _timed_build(params: ModelParams, grid: vm.MapGrid) -> tuple[float, float, vm.VelocityMap]:
+    wall, cpu = time.perf_counter(), cpu_time()
+    built = vm.build(params, grid, jobs=2)
+    return time.perf_counter() - wall, cpu_time() - cpu, built
+
+
+def _statuses(built: vm.VelocityMap) -> dict:
+    source = built.source
+    return {'known': int(built.converged.sum()), 'averaged': source.get('averaged', 0),
+            'unknown_force_law_reversed': source.get('outside_force_law', 0),
+            'unknown_diverged': source.get('diverged', 0),
+            'unknown_beyond_excursion_limit': source.get('beyond_excursion_limit', 0)}
+
+
+def _without_averaging(params: ModelParams, built: vm.VelocityMap) -> dict:
+    """The same grid's steady states without the averaged fallback (the map of before), timed."""
+    wall, cpu = time.perf_counter(), cpu_time()
+    plain = steady_state_grid(params, built.period, built.duty, amplitude=built.amplitude, jobs=2,
+                              max_periods=vm.MAP_MAX_PERIODS, retry_from_rest=False)
+    wall, cpu = time.perf_counter() - wall, cpu_time() - cpu
+    return {'build_s': wall, 'cpu_s': cpu, 'known': int(np.count_nonzero(plain.usable))}
+
+
 def extended_map(grid: vm.MapGrid) -> dict:
     """The integrator's map (jobs 2) against solve_ivp on SAMPLE points of the same grid."""
     vm.build(EXTENDED, vm.MapGrid(0.05, 0.052, 0.001))  # load the integrator's kernels
-    wall, cpu = time.perf_counter(), cpu_time()
-    built = vm.build(EXTENDED, grid, jobs=2)
-    wall, cpu = time.perf_counter() - wall, cpu_time() - cpu
+    wall, cpu, built = _timed_build(EXTENDED, grid)
+    before = _without_averaging(EXTENDED, built)
     rng = np.random.default_rng(5)
     candidates = np.flatnonzero(built.converged & (built.duty > 0.15) & (built.duty < 0.85))
     sample = rng.choice(candidates, SAMPLE, replace=False)
@@ -72,7 +102,18 @@ def extended_map(grid: vm.MapGrid) -> dict:
             'baseline_sample_points': [[float(built.period[i]), float(built.duty[i])] for i in sample],
             'baseline_s_per_point': per_point, 'baseline_estimate_s': per_point * len(built),
             'speedup_over_baseline': per_point * len(built) / wall,
-            'max_rel_dv_map_vs_baseline': float(max(errors))}
+            'max_rel_dv_map_vs_baseline': float(max(errors)),
+            'statuses': _statuses(built), 'without_averaging': before,
+            'averaging_cost_s': wall - before['build_s']}
+
+
+def stops_map(grid: vm.MapGrid) -> dict:
+    """The map of the model with end stops (jobs 2), and its cost without the averaged fallback."""
+    wall, cpu, built = _timed_build(WITH_STOPS, grid)
+    before = _without_averaging(WITH_STOPS, built)
+    return {'model': WITH_STOPS.as_dict(), 'points': len(built), 'jobs': 2, 'build_s': wall, 'cpu_s': cpu,
+            'goal_s': GOAL_EXTENDED_S, 'meets_goal': wall <= GOAL_EXTENDED_S, 'statuses': _statuses(built),
+            'without_averaging': before, 'averaging_cost_s': wall - before['build_s']}
 
 
 def main() -> int:
@@ -101,6 +142,10 @@ def main() -> int:
     rows.append(['2 (coil lag, gradient)', extended['points'], extended['converged'], extended['build_s'],
                  extended['points'] / extended['build_s'],
                  f"{'yes' if extended['meets_goal'] else 'no'} (<= {GOAL_EXTENDED_S:g} s)"])
+    with_stops = stops_map(grid)
+    rows.append(['2 (... and end stops)', with_stops['points'], with_stops['statuses']['known'],
+                 with_stops['build_s'], with_stops['points'] / with_stops['build_s'],
+                 f"{'yes' if with_stops['meets_goal'] else 'no'} (<= {GOAL_EXTENDED_S:g} s)"])
     print(format_table(['jobs', 'points', 'converged', 'build s', 'points/s', f'< {GOAL_S:g} s'],
                        rows))
     print(f'speed-up jobs 2 / jobs 1: {speedup:.2f}x; file {size / 1e3:.0f} kB, save '
@@ -111,6 +156,12 @@ def main() -> int:
           f"{extended['baseline_estimate_s'] / 3600:.1f} h for the grid "
           f"({extended['speedup_over_baseline']:.0f}x); largest |dV|/V at the sampled points "
           f"{extended['max_rel_dv_map_vs_baseline']:.1e}")
+    for name, run in (('electromechanical', extended), ('with end stops', with_stops)):
+        statuses, before = run['statuses'], run['without_averaging']
+        print(f"{name}: {statuses['known']} known ({statuses['averaged']} long-run averages), unknown: "
+              f"{statuses['unknown_force_law_reversed']} force law reversed, {statuses['unknown_diverged']} "
+              f"diverged; without the averaged fallback {before['known']} known in {before['build_s']:.1f} s "
+              f"(fallback: +{run['averaging_cost_s']:.1f} s)")
     path = write_results('map', {
         'grid': {**grid.as_dict(), 'points': grid.size},
         'runs': records,
@@ -118,9 +169,10 @@ def main() -> int:
         'file_bytes': size, 'save_s': save_s, 'load_s': load_s,
         'choose_s_per_command': choose_s / CHOICES,
         'electromechanical': extended,
+        'with_stops': with_stops,
     })
     print(f'wrote {path}')
-    return 0 if extended['meets_goal'] else 1
+    return 0 if extended['meets_goal'] and with_stops['meets_goal'] else 1
 
 
 if __name__ == '__main__':
