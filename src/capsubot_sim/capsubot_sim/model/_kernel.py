@@ -1137,6 +1137,25 @@ def _locate_event(k, kind, mode, contact, u, i0, t_base, x, v, xi, w, work, cur,
 
 
 @njit(cache=True)
+def _hermite_extremum(g0, g1, d0, d1):
+    """(s, p(s)) at the stationary point in [0, 1] of the cubic Hermite p with p(0) = g0, p(1) = g1,
+    p'(0) = d0, p'(1) = d1 (the one where p' changes sign from that of d0)."""
+    qa = 6.0 * g0 + 3.0 * d0 - 6.0 * g1 + 3.0 * d1  # p'(s) = qa s^2 + qb s + d0
+    qb = -6.0 * g0 - 4.0 * d0 + 6.0 * g1 - 2.0 * d1
+    if qa != 0.0:
+        disc = max(qb * qb - 4.0 * qa * d0, 0.0)
+        s = (-qb + math.sqrt(disc)) / (2.0 * qa)
+        if not (0.0 < s < 1.0):
+            s = (-qb - math.sqrt(disc)) / (2.0 * qa)
+    else:
+        s = -d0 / qb if qb != 0.0 else 0.5
+    s = min(max(s, 0.0), 1.0)
+    p = (g0 * (2.0 * s ** 3 - 3.0 * s ** 2 + 1.0) + d0 * (s ** 3 - 2.0 * s ** 2 + s)
+         + g1 * (-2.0 * s ** 3 + 3.0 * s ** 2) + d1 * (s ** 3 - s ** 2))
+    return s, p
+
+
+@njit(cache=True)
 def _hidden_event(k, kind, mode, contact, u, i0, t_base, x, v, xi, w, work, cur, h, v_n, xi_n, w_n, cur_n,
                   sign_f):
     """Offset (s) of an event inside a step whose ends both have g > 0, or -1 when there is none.
@@ -1155,20 +1174,7 @@ def _hidden_event(k, kind, mode, contact, u, i0, t_base, x, v, xi, w, work, cur,
     if not (r0 < 0.0 < r1 and g0 > 0.0 and g1 > 0.0):
         return -1.0
     # Hermite cubic p(s), s in [0, 1]: p(0) = g0, p(1) = g1, p'(0) = h r0, p'(1) = h r1.
-    d0 = h * r0
-    d1 = h * r1
-    qa = 6.0 * g0 + 3.0 * d0 - 6.0 * g1 + 3.0 * d1  # p'(s) = qa s^2 + qb s + d0
-    qb = -6.0 * g0 - 4.0 * d0 + 6.0 * g1 - 2.0 * d1
-    if qa != 0.0:
-        disc = max(qb * qb - 4.0 * qa * d0, 0.0)
-        s_min = (-qb + math.sqrt(disc)) / (2.0 * qa)
-        if not (0.0 < s_min < 1.0):
-            s_min = (-qb - math.sqrt(disc)) / (2.0 * qa)
-    else:
-        s_min = -d0 / qb if qb != 0.0 else 0.5
-    s_min = min(max(s_min, 0.0), 1.0)
-    p_min = (g0 * (2.0 * s_min ** 3 - 3.0 * s_min ** 2 + 1.0) + d0 * (s_min ** 3 - 2.0 * s_min ** 2 + s_min)
-             + g1 * (-2.0 * s_min ** 3 + 3.0 * s_min ** 2) + d1 * (s_min ** 3 - s_min ** 2))
+    s_min, p_min = _hermite_extremum(g0, g1, h * r0, h * r1)
     if p_min > 0.25 * min(g0, g1):
         return -1.0
     lo = 0.0
@@ -1290,20 +1296,8 @@ def _note_step_extreme(acc, xi0, w0, xi1, w1, h):
     """An extremum of xi inside a step where xi_dot changes sign, from the cubic Hermite model."""
     if not w0 * w1 < 0.0:
         return
-    d0 = h * w0
-    d1 = h * w1
-    qa = 6.0 * xi0 + 3.0 * d0 - 6.0 * xi1 + 3.0 * d1  # p'(s) = qa s^2 + qb s + d0
-    qb = -6.0 * xi0 - 4.0 * d0 + 6.0 * xi1 - 2.0 * d1
-    if qa != 0.0:
-        disc = max(qb * qb - 4.0 * qa * d0, 0.0)
-        s = (-qb + math.sqrt(disc)) / (2.0 * qa)
-        if not (0.0 < s < 1.0):
-            s = (-qb - math.sqrt(disc)) / (2.0 * qa)
-    else:
-        s = -d0 / qb if qb != 0.0 else 0.5
-    s = min(max(s, 0.0), 1.0)
-    _note_xi(acc, xi0 * (2.0 * s ** 3 - 3.0 * s ** 2 + 1.0) + d0 * (s ** 3 - 2.0 * s ** 2 + s)
-             + xi1 * (-2.0 * s ** 3 + 3.0 * s ** 2) + d1 * (s ** 3 - s ** 2))
+    _, extreme = _hermite_extremum(xi0, xi1, h * w0, h * w1)
+    _note_xi(acc, extreme)
 
 
 @njit(cache=True)

@@ -133,19 +133,8 @@ def _solve_segment(rhs, t: float, t_end: float, y: np.ndarray, switches: list, t
     end of the first step, and the segment would end where it began, again
     and again (found by hypothesis: a backward slide of 0.16 ms after a stop).
     """
-    if turns is None:  # the watched quantity stands still (an equilibrium): switches only
-        return solve_ivp(rhs, (t, t_end), y, events=switches, **options)
-    watched = [_never if event(t, y) == 0.0 else event for event in switches]
-    solution = solve_ivp(rhs, (t, t_end), y, events=watched + [_turning_event(turns, direction)], **options)
-    if solution.status != 1 or any(len(times) for times in solution.t_events[:-1]):
-        return solution
-    t_turn = float(solution.t[-1])
-    end = solution.y[:, -1]
-    if any(event(t, y) * event(t_turn, end) < 0.0 for event in watched):
-        again = solve_ivp(rhs, (t, t_turn), y, events=watched, **options)
-        if again.status == 1:
-            return again
-    return solution
+    # turns None: the watched quantity stands still (an equilibrium): switches only.
+    return _solve_watching(rhs, t, t_end, y, switches, [] if turns is None else [turns], [direction], **options)
 
 
 def _next_direction(turns, rhs, t: float, y: np.ndarray) -> float:
@@ -227,27 +216,6 @@ def _electromechanical_rhs(params: ModelParams, mode: int, drive: float):
     return rhs
 
 
-def _electromechanical_mode(params: ModelParams, y: np.ndarray, drive: float) -> int:
-    """Mode following a state at rest (eq. 5), the rate of |c xi - Fe| deciding at the threshold."""
-    if y[1] != 0.0:
-        return 1 if y[1] > 0.0 else -1
-    tau = params.coil_time_constant
-    current = y[4] if tau > 0.0 else drive
-    f = params.c * y[2] - _force(params, current, y[2])
-    band = _THRESHOLD_RTOL * params.N
-    if abs(f) > params.N + band:
-        return 1 if f > 0.0 else -1
-    if abs(f) < params.N - band:
-        return 0
-    # Rate of f by a small forward difference along the stick motion.
-    dt = 1e-9
-    rhs = _electromechanical_rhs(params, 0, drive)
-    later = y + dt * np.asarray(rhs(0.0, y))
-    rate = (params.c * later[2] - _force(params, later[4] if tau > 0.0 else drive, later[2]) - f) / dt
-    direction = math.copysign(1.0, f)
-    return int(direction) if direction * rate > 0.0 else 0
-
-
 def _force_rate(params: ModelParams, current: float, drive: float, xi: float, w: float) -> float:
     """dFe/dt (N/s) along the motion, the current following tau di/dt = u - i."""
     tau = params.coil_time_constant
@@ -270,7 +238,7 @@ def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, du
         return _general_piece(params, y, drive, duration, method=method, rtol=rtol, atol=atol)[0]
     y = np.array(y, dtype=float)
     t = 0.0
-    mode = _electromechanical_mode(params, y, drive)
+    mode = _general_free_mode(params, y, drive)
     tau = params.coil_time_constant
     direction = 0.0
     stalled = 0  # segments in a row that ended at their start on an extremum
@@ -320,7 +288,7 @@ def reference_voltage_piece(params: ModelParams, y: np.ndarray, drive: float, du
         direction = 0.0
         if mode != 0:
             y[1] = 0.0
-            mode = _electromechanical_mode(params, y, drive)
+            mode = _general_free_mode(params, y, drive)
         else:
             mode = 1 if params.c * y[2] - _force(params, current_of(y), y[2]) > 0.0 else -1
     else:
@@ -505,6 +473,15 @@ def _rebound(params: ModelParams, y: np.ndarray) -> bool:
     return plastic
 
 
+def _comes_to_rest(mode: int):
+    """A terminal event where the housing's velocity, sliding in direction mode, reaches zero."""
+    def stops(_t, state):
+        return state[1]
+    stops.terminal = True
+    stops.direction = -mode
+    return stops
+
+
 def _solve_watching(rhs, t: float, t_end: float, y: np.ndarray, switches: list, turns: list,
                     directions: list, **options):
     """solve_ivp to the first switch or extremum of a watched quantity (several of them).
@@ -513,7 +490,10 @@ def _solve_watching(rhs, t: float, t_end: float, y: np.ndarray, switches: list, 
     start and its end every watched quantity is monotone, so a switch hidden inside the last
     step shows as a sign change of its event function, and that stretch is solved again with
     the switches alone. A switch exactly zero at the start is left out (see _solve_segment).
+    Without quantities to watch, the switches alone.
     """
+    if not turns:
+        return solve_ivp(rhs, (t, t_end), y, events=switches, **options)
     watched = [_never if event(t, y) == 0.0 else event for event in switches]
     turning = [_turning_event(turn, direction) for turn, direction in zip(turns, directions)]
     solution = solve_ivp(rhs, (t, t_end), y, events=watched + turning, **options)
@@ -570,11 +550,7 @@ def _general_piece(params: ModelParams, y: np.ndarray, drive: float, duration: f
         turns = []
         if contact != 0:
             if mode != 0:
-                def rests(_t, state):
-                    return state[1]
-                rests.terminal = True
-                rests.direction = -mode
-                switches.append(rests)
+                switches.append(_comes_to_rest(mode))
                 kinds.append('rest')
 
             def releases(_t, state, side=contact):
@@ -585,11 +561,7 @@ def _general_piece(params: ModelParams, y: np.ndarray, drive: float, duration: f
             kinds.append('release')
         else:
             if mode != 0:
-                def stops(_t, state):
-                    return state[1]
-                stops.terminal = True
-                stops.direction = -mode
-                switches.append(stops)
+                switches.append(_comes_to_rest(mode))
                 kinds.append('stop')
 
                 def accelerates(_t, state, mode=mode):
