@@ -1819,15 +1819,18 @@ def rest_state(k, forces, durations, scales, s0):
 
 
 @njit(cache=True)
-def long_run_average(k, forces, durations, period, scales, s0, n_blocks, block_periods, tol, acc_out):
+def long_run_average(k, forces, durations, period, scales, s0, n_blocks, block_periods, tol, excursion_limit,
+                     acc_out):
     """The average velocity over n_blocks blocks of block_periods whole periods from the scaled state s0.
 
     What x_t / t measures after a transient: V = (x(t_end) - x(t_start)) / (t_end - t_start).
-    Returns (V m/s, sample standard deviation of the blocks' averages m/s, diverged, periods
+    Returns (V m/s, sample standard deviation of the blocks' averages m/s, reason, periods
     simulated, settled); acc_out gets the per-period means of the accumulators over all the
-    periods (the extremes of xi over all of them). Diverged: the state grew beyond DIVERGED.
-    Settled: a period changed the state by at most tol (> 0): the motion has reached a T-periodic
-    orbit after all, and s0 is set to it (the average is then not computed).
+    periods (the extremes of xi over all of them). reason: REASON_DIVERGED where the state grew
+    beyond DIVERGED, or that of feasibility where a period leaves the model's validity (the
+    average is then not computed), else REASON_NONE. Settled: a period changed the state by at
+    most tol (> 0): the motion has reached a T-periodic orbit after all, and s0 is set to it
+    (the average is then not computed).
     """
     no_t = np.empty(0)
     no_out = np.empty((N_OUT, 0))
@@ -1847,10 +1850,15 @@ def long_run_average(k, forces, durations, period, scales, s0, n_blocks, block_p
             period_map(k, forces, durations, scales, s, p_s, acc, no_t, no_out)
             count += 1
             if not _residual(p_s, origin) <= DIVERGED:
-                return np.nan, np.nan, True, count, False
+                acc_out[:] = acc
+                return np.nan, np.nan, REASON_DIVERGED, count, False
+            reason, _ = feasibility(k, acc, excursion_limit)
+            if reason != REASON_NONE:
+                acc_out[:] = acc
+                return np.nan, np.nan, reason, count, False
             if _residual(p_s, s) <= tol:
                 s0[:] = p_s
-                return np.nan, np.nan, False, count, True
+                return np.nan, np.nan, REASON_NONE, count, True
             distance += acc[ACC_DISTANCE]
             for i in range(N_ACC):
                 if i == ACC_XI_MIN:
@@ -1867,7 +1875,7 @@ def long_run_average(k, forces, durations, period, scales, s0, n_blocks, block_p
         else:
             acc_out[i] = total[i] / count
     spread = np.std(block) * math.sqrt(n_blocks / (n_blocks - 1.0)) if n_blocks > 1 else 0.0
-    return np.mean(block), spread, False, count, False
+    return np.mean(block), spread, REASON_NONE, count, False
 
 
 @njit(cache=True)
@@ -1925,8 +1933,8 @@ def evaluate_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_per
         # A cycle of two periods: its mean over the two (velocity) is the long-run average exactly.
         status = STATUS_AVERAGED
     elif not converged and n_blocks > 0:
-        average, spread, diverged, used, settled = long_run_average(k, forces, durations, period, scales, orbit,
-                                                                    n_blocks, block_periods, tol, acc_out)
+        average, spread, why, used, settled = long_run_average(k, forces, durations, period, scales, orbit,
+                                                               n_blocks, block_periods, tol, excursion_limit, acc_out)
         count += used
         if settled:
             start = orbit.copy()
@@ -1935,22 +1943,25 @@ def evaluate_orbit(k, forces, durations, period, scales, s0, n_pre, tol, max_per
             count += used
             converged = method == METHOD_NEWTON or method == METHOD_ITERATION
             if not converged:
-                average, spread, diverged, used, _ = long_run_average(k, forces, durations, period, scales,
-                                                                      orbit, n_blocks, block_periods, 0.0,
-                                                                      acc_out)
+                average, spread, why, used, _ = long_run_average(k, forces, durations, period, scales, orbit,
+                                                                 n_blocks, block_periods, 0.0, excursion_limit,
+                                                                 acc_out)
                 count += used
         if converged:
             status = STATUS_CONVERGED
             spread = 0.0
-        elif diverged:
+        elif why == REASON_DIVERGED:
             status = STATUS_INFEASIBLE
             reason = REASON_DIVERGED
             infeasibility = np.inf
             velocity = np.nan
+        elif why != REASON_NONE:  # left the model's validity on the way: no average of a valid motion
+            status = STATUS_INFEASIBLE
+            velocity = np.nan
         else:
             status = STATUS_AVERAGED
             velocity = average
-    if status != STATUS_INFEASIBLE:
+    if reason == REASON_NONE:
         reason, infeasibility = feasibility(k, acc_out, excursion_limit)
         if reason != REASON_NONE:
             status = STATUS_INFEASIBLE
