@@ -17,12 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from capsubot_sim.cache import configure_numba_cache
-
-configure_numba_cache()
-
-from numba import njit  # noqa: E402
+import capsubot_sim.model  # noqa: F401  (points numba's kernel cache at the project's before any @njit)
 
 (P_BIG_M, P_SMALL_M, P_C, P_N, P_F0, P_TAU, P_EXPONENT, P_GRADIENT, P_GAP, P_BETA, P_BACK, P_FORWARD,
  P_RESTITUTION, P_CONTACT_SPEED) = range(14)

@@ -17,10 +17,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import fixed_step  # noqa: E402
+import fixed_step
 
-from capsubot_sim.model import (ModelParams, evaluate, evaluate_grid, save_model_file, steady_state,  # noqa: E402
-                                steady_state_grid)
+from capsubot_sim.model import ModelParams, evaluate, evaluate_grid, save_model_file, steady_state, steady_state_grid
 
 # The example: a coil lag of a few ms and a negative force gradient of tens of 1/m.
 LAG_NEGATIVE_GRADIENT = ModelParams(coil_time_constant=0.004, force_gradient=-40.0)

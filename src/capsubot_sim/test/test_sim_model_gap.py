@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import fixed_step  # noqa: E402
+import fixed_step
 
-from capsubot_sim.model import CapsuleState, ModelParams, propagate_voltages, steady_state  # noqa: E402
-from capsubot_sim.model.reference import reference_steady_state  # noqa: E402
+from capsubot_sim.model import CapsuleState, ModelParams, propagate_voltages, steady_state
+from capsubot_sim.model.reference import reference_steady_state
 
 # An 8 mm gap at rest, the core's travel between stops 4 mm either side (a 4 mm residual gap),
 # the force ~ i^2 as for a plain reluctance actuator, half the inductance the gap's.

@@ -17,13 +17,21 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import fixed_step  # noqa: E402
+import fixed_step
 
-from capsubot_sim.model import (CapsuleState, ModelParams, evaluate, propagate, propagate_piecewise,  # noqa: E402
-                                propagate_voltages, steady_state, steady_state_grid)
-from capsubot_sim.model import _kernel  # noqa: E402
-from capsubot_sim.model.reference import reference_steady_state  # noqa: E402
-from capsubot_sim.simulator import ScheduleRequest, Simulator  # noqa: E402
+from capsubot_sim.model import (
+    CapsuleState,
+    ModelParams,
+    _kernel,
+    evaluate,
+    propagate,
+    propagate_piecewise,
+    propagate_voltages,
+    steady_state,
+    steady_state_grid,
+)
+from capsubot_sim.model.reference import reference_steady_state
+from capsubot_sim.simulator import ScheduleRequest, Simulator
 
 STOPS = ModelParams(stop_backward=0.002, stop_forward=0.003, restitution=0.6)
 # The integrator with stops: coil lag and a force that grows as the core is pulled in.
@@ -40,8 +48,9 @@ def _momentum(params, state):
     return (params.M + params.m) * state.x_dot + params.m * state.xi_dot
 
 
-def _accumulated(params, voltages, durations, state=CapsuleState()):
-    """The kernel's accumulators over pieces of voltage (both engines)."""
+def _accumulated(params, voltages, durations):
+    """The kernel's accumulators over pieces of voltage from rest (both engines)."""
+    state = CapsuleState()
     acc = _kernel.new_accumulators()
     drives = np.asarray(voltages, dtype=float) / params.nominal_voltage
     args = (params.kernel_constants, state.x, state.x_dot, state.xi, state.xi_dot)
@@ -178,7 +187,7 @@ def test_the_impact_law_is_the_rigid_limit_of_a_stiff_contact_with_coulomb_frict
         assert w == pytest.approx(w_rigid, rel=0.01)
     assert 0.4 < params.restitution < 0.8
     # The friction impulse falls with the contact time, as 1 / sqrt(stiffness).
-    for stiffer, softer in zip(errors[1:], errors[:-1]):
+    for stiffer, softer in zip(errors[1:], errors[:-1], strict=True):
         assert softer / stiffer == pytest.approx(math.sqrt(10.0), rel=0.3)
     assert errors[-1] < 3e-3
 

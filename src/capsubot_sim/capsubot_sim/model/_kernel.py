@@ -909,7 +909,6 @@ def _rk_step(k, mode, contact, i1, i2, i3, i4, i5, i6, x, v, xi, w, work, h):
     """One Dormand-Prince step of length h (s) with the coil current i1..i6 at its stage times."""
     a1, b1, e1 = _derivatives(k, mode, contact, i1, xi, w)
     v1, w1 = v, w
-    v2 = v + h * _A21 * a1
     xi2 = xi + h * _A21 * w1
     w2 = w + h * _A21 * b1
     a2, b2, e2 = _derivatives(k, mode, contact, i2, xi2, w2)
@@ -945,7 +944,6 @@ def _rk_step_coupled(k, mode, contact, u, x, v, xi, w, work, cur, h):
     a1, b1, e1 = _derivatives(k, mode, contact, cur, xi, w)
     c1 = _back_emf_rate(k, u, cur, xi, w)
     v1, w1 = v, w
-    v2 = v + h * _A21 * a1
     xi2 = xi + h * _A21 * w1
     w2 = w + h * _A21 * b1
     i2 = cur + h * _A21 * c1

@@ -495,7 +495,7 @@ def _solve_watching(rhs, t: float, t_end: float, y: np.ndarray, switches: list, 
     if not turns:
         return solve_ivp(rhs, (t, t_end), y, events=switches, **options)
     watched = [_never if event(t, y) == 0.0 else event for event in switches]
-    turning = [_turning_event(turn, direction) for turn, direction in zip(turns, directions)]
+    turning = [_turning_event(turn, direction) for turn, direction in zip(turns, directions, strict=True)]
     solution = solve_ivp(rhs, (t, t_end), y, events=watched + turning, **options)
     if solution.status != 1 or any(len(times) for times in solution.t_events[:len(watched)]):
         return solution
@@ -570,7 +570,8 @@ def _general_piece(params: ModelParams, y: np.ndarray, drive: float, duration: f
             else:
                 for sign in (1.0, -1.0):
                     def exceeds(_t, state, sign=sign):
-                        return params.c * state[2] - _general_force(params, current_of(state), state[2]) - sign * params.N
+                        force = _general_force(params, current_of(state), state[2])
+                        return params.c * state[2] - force - sign * params.N
                     exceeds.terminal = True
                     exceeds.direction = sign
                     switches.append(exceeds)

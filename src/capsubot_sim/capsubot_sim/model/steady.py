@@ -598,7 +598,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         if params.back_emf:  # the current starts from the coil's periodic orbit at xi = 0, then Newton
             current = np.array([_kernel.periodic_current(constants, np.array([drive, 0.0]),
                                                          np.array([d * p, (1.0 - d) * p]))
-                                for p, d in zip(p_sorted, d_sorted)])
+                                for p, d in zip(p_sorted, d_sorted, strict=True)])
             seeds = np.column_stack((seeds, current))
     n_chunks = max(1, min(n, 8 * jobs if jobs > 1 else max(1, n // 1000)))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
@@ -656,7 +656,7 @@ def steady_state_grid(params: ModelParams, periods, duties, force: float | None 
         on = duty_array * period_array
         orbit_current = np.array([_kernel.periodic_current(constants, np.array([drive, 0.0]),
                                                            np.array([t_on, p - t_on]))
-                                  for p, t_on in zip(period_array, on)])
+                                  for p, t_on in zip(period_array, on, strict=True)])
     return GridResult(
         period=period_array.copy(),
         duty=duty_array.copy(),
