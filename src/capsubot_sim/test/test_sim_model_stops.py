@@ -255,3 +255,16 @@ def test_the_simulator_runs_a_model_with_stops_at_its_steady_state_velocity():
     assert expected.status == 'converged' and expected.stop_hit
     assert velocity == pytest.approx(expected.velocity, rel=1e-7)
     assert result.states.xi.max() <= STOPS_LAG.stop_forward and result.states.xi.min() >= -STOPS_LAG.stop_backward
+
+
+def test_a_rebound_lower_than_the_round_off_of_the_swing_still_returns_to_the_stop():
+    """A core 0.14 nm short of the stop, pressed into it: its rebounds of a few femtometres lie within
+    round-off of its 5 mm swing about an equilibrium beyond the stop, yet each comes back to the stop
+    (found by a random search: the level at the swing's far turning point was taken for a graze)."""
+    params = ModelParams(stop_backward=0.0031475193503081303, stop_forward=0.0012716078164942567,
+                         restitution=0.19959993129856413, mu=0.5417543271957735)
+    start = CapsuleState(x_dot=0.005019297604862119, xi=0.0012716076765942645, xi_dot=0.00022194337644865556,
+                         slip=1)
+    final, samples = propagate(params, start, 1.25, 1e-4, np.linspace(0.0, 1e-4, 1001))
+    assert samples.xi.max() <= params.stop_forward
+    assert (final.xi, final.xi_dot) == (params.stop_forward, 0.0)  # resting on it

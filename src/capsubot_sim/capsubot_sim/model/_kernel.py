@@ -396,12 +396,19 @@ def stop_level(k, d):
 @njit(cache=True)
 def _level_time(omega, xi_eq, amp_a, amp_b, level, d, horizon):
     """First t in [0, horizon] (s) at which xi_eq + a cos(omega t) + b sin(omega t) reaches `level`
-    moving in direction d (d xi_dot > 0); -1 if none (a grazing touch does not count)."""
+    moving in direction d (d xi_dot > 0); -1 if none.
+
+    A level at (or beyond) the turning point the core swings towards is reached at most with zero
+    speed, a graze: no crossing. A level at the opposite turning point is crossed just after it
+    (a rebound lower than round-off of the swing still comes back to the stop).
+    """
     radius = math.hypot(amp_a, amp_b)
-    target = level - xi_eq
-    if not radius > 0.0 or abs(target) >= radius * (1.0 - STOP_GRAZE_RTOL):
+    if not radius > 0.0:
         return -1.0
-    beta = math.acos(target / radius)
+    ratio = (level - xi_eq) / radius
+    if d * ratio >= 1.0 - STOP_GRAZE_RTOL:
+        return -1.0
+    beta = math.acos(max(-1.0, min(1.0, ratio)))
     phi = math.atan2(amp_b, amp_a)
     # xi = xi_eq + radius cos(theta), theta = omega t - phi; it crosses upward at theta = -beta.
     t = ((phi - d * beta) % _TWO_PI) / omega
