@@ -740,7 +740,12 @@ def run_pieces(k, x, v, xi, w, forces, durations, sample_t, out, acc):
 # steps_per_period**-5; at the default 60 steps per natural period the
 # average velocity is within 1e-6 relative of the converged value (about
 # 3e-7 at worst, 1e-8 typical), checked against a 4x finer step and scipy's
-# DOP853 with events in the tests and bench/bench_model_family.py.
+# DOP853 with events in the tests and bench/bench_model_family.py; with end
+# stops and the gap law within 1e-8 of F0 omega / c (tests: fixed_step.py).
+# The gap law's higher derivatives grow as the residual gap g0 - s2 closes:
+# below about a tenth of g0 raise steps_per_period (a 0.35 mm residual of a
+# 5 mm gap: 2e-6 of F0 omega / c over three periods at 60 steps, 54x less at
+# 120).
 #
 # The state is (x, x_dot, xi, xi_dot, W) with W the solenoid work integral
 # int Fe xi_dot dt; the current is exact and carried separately (a sixth
