@@ -16,7 +16,8 @@ energy per metre and the file's arrays).
   model's evaluation (issue 18): where no periodic steady state converges,
   the long-run average over whole periods; its cost is measured against
   the same grid's steady states without that fallback (the map of before),
-  in the same run.
+  in the same run, in CPU seconds (the wall clock of a shared machine
+  varies more than the cost).
 * The same model with end stops (4 mm behind, 6 mm ahead of the core at
   rest, restitution 0.5), jobs = 2: goal <= 60 s with no unknown point
   where the long-run average exists.
@@ -104,7 +105,7 @@ def extended_map(grid: vm.MapGrid) -> dict:
             'speedup_over_baseline': per_point * len(built) / wall,
             'max_rel_dv_map_vs_baseline': float(max(errors)),
             'statuses': _statuses(built), 'without_averaging': before,
-            'averaging_cost_s': wall - before['build_s']}
+            'averaging_cost_cpu_s': cpu - before['cpu_s']}
 
 
 def stops_map(grid: vm.MapGrid) -> dict:
@@ -113,7 +114,7 @@ def stops_map(grid: vm.MapGrid) -> dict:
     before = _without_averaging(WITH_STOPS, built)
     return {'model': WITH_STOPS.as_dict(), 'points': len(built), 'jobs': 2, 'build_s': wall, 'cpu_s': cpu,
             'goal_s': GOAL_EXTENDED_S, 'meets_goal': wall <= GOAL_EXTENDED_S, 'statuses': _statuses(built),
-            'without_averaging': before, 'averaging_cost_s': wall - before['build_s']}
+            'without_averaging': before, 'averaging_cost_cpu_s': cpu - before['cpu_s']}
 
 
 def main() -> int:
@@ -160,8 +161,8 @@ def main() -> int:
         statuses, before = run['statuses'], run['without_averaging']
         print(f"{name}: {statuses['known']} known ({statuses['averaged']} long-run averages), unknown: "
               f"{statuses['unknown_force_law_reversed']} force law reversed, {statuses['unknown_diverged']} "
-              f"diverged; without the averaged fallback {before['known']} known in {before['build_s']:.1f} s "
-              f"(fallback: +{run['averaging_cost_s']:.1f} s)")
+              f"diverged; without the averaged fallback {before['known']} known in {before['build_s']:.1f} s, "
+              f"{before['cpu_s']:.1f} s CPU (the fallback: {run['averaging_cost_cpu_s']:+.1f} s CPU)")
     path = write_results('map', {
         'grid': {**grid.as_dict(), 'points': grid.size},
         'runs': records,
