@@ -33,7 +33,8 @@ recorder keeps simulated time itself.
 Drops are counted per topic and reason (recording.DROP_REASONS) and reported in the
 log (as they happen and at the end), on /diagnostics (every second, status
 'capsubot_bag: recorder') and in the bag (metadata.yaml custom_data
-'capsubot_recording_report', JSON).
+'capsubot_recording_report', JSON). What a best-effort topic (/clock) loses in transport
+is lost by design: it is counted and reported once at the end, not warned about.
 
 On SIGINT/SIGTERM it takes what DDS still holds, stops subscribing, writes what is
 queued, closes the bag whole (summary, metadata.yaml) and logs what each topic received,
@@ -181,6 +182,7 @@ class Recorder(Node):
             rosbag2.TopicMetadata(name, type_name, offered, type_hash or schemas.type_hash(type_name) or ''),
             definition)
         qos = recording.subscription_qos(offered)
+        counters.best_effort = qos['reliability'] == 'best_effort'
         subscription = self.create_subscription(msg_class, name, _taken_by_poll, qos_from_dict(qos),
                                                 raw=True, callback_group=self._polled)
         self._subscriptions_by_topic[name] = subscription
@@ -240,16 +242,18 @@ class Recorder(Node):
 
     # -- reporting ---------------------------------------------------------------
     def _report_progress(self) -> None:
-        """Log new drops, check publishers' QoS, publish the recorder's diagnostics."""
+        """Log new drops (not a best-effort topic's transport losses: expected, reported at the
+        end), check publishers' QoS, publish the recorder's diagnostics."""
         self._check_publishers()
         logger = self.get_logger()
         for counters in self.writer.counters.values():
             before = self._logged_drops.get(counters.topic, 0)
-            if counters.dropped > before:
-                self._logged_drops[counters.topic] = counters.dropped
+            if counters.unexpected_drops > before:
+                self._logged_drops[counters.topic] = counters.unexpected_drops
                 reasons = ', '.join(f'{reason} {n}' for reason, n in counters.dropped_by_reason().items() if n)
-                logger.warn(f'{counters.topic}: {counters.dropped - before} messages dropped in the last '
-                            f'{DIAGNOSTICS_PERIOD_S:g} s; {counters.dropped} so far ({reasons})')
+                logger.warn(f'{counters.topic}: {counters.unexpected_drops - before} messages dropped in '
+                            f'the last {DIAGNOSTICS_PERIOD_S:g} s; {counters.unexpected_drops} so far '
+                            f'({reasons})')
         self._diagnostics.publish(self._diagnostic_array())
 
     def _diagnostic_array(self) -> DiagnosticArray:
@@ -265,16 +269,18 @@ class Recorder(Node):
             values += [KeyValue(key=f'{topic} received', value=str(counters.received)),
                        KeyValue(key=f'{topic} written', value=str(counters.written)),
                        KeyValue(key=f'{topic} dropped', value=str(counters.dropped)),
+                       KeyValue(key=f'{topic} best effort', value=str(counters.best_effort)),
                        KeyValue(key=f'{topic} sent before matching', value=str(counters.sent_before_matching)),
                        KeyValue(key=f'{topic} longest wait ms',
                                 value=f'{counters.take_max_delay() / 1e6:.1f}')]
             values += [KeyValue(key=f'{topic} dropped {reason}', value=str(n))
                        for reason, n in counters.dropped_by_reason().items() if n]
+        unexpected = self._unexpected_drops()
         if self.writer.error is not None:
             level, message = DiagnosticStatus.ERROR, f'writing the bag failed: {self.writer.error!r}'
-        elif totals['dropped'] or self._incompatible:
+        elif unexpected or self._incompatible:
             level = DiagnosticStatus.WARN
-            message = (f'dropped {totals["dropped"]} of {totals["received"] + self._missed()} messages'
+            message = (f'dropped {unexpected} of {totals["received"] + self._missed()} messages'
                        + (f'; {len(self._incompatible)} publishers not recorded (QoS)' if self._incompatible else ''))
         else:
             level, message = DiagnosticStatus.OK, f'recording {len(self.writer.counters)} topics, nothing dropped'
@@ -287,6 +293,9 @@ class Recorder(Node):
 
     def _missed(self) -> int:
         return sum(c.missed_in_dds for c in self.writer.counters.values())
+
+    def _unexpected_drops(self) -> int:
+        return sum(c.unexpected_drops for c in self.writer.counters.values())
 
     def close(self) -> dict:
         """Stop subscribing, write what is queued, close the bag; log and return the counts."""
@@ -307,17 +316,22 @@ class Recorder(Node):
             if counters.sent_before_matching:
                 line += (f'; its publishers had sent {counters.sent_before_matching} before their first '
                          'that reached the recorder')
-            if counters.dropped:
+            if counters.unexpected_drops:
                 reasons = ', '.join(f'{reason} {n}' for reason, n in counters.dropped_by_reason().items() if n)
                 logger.warn(f'{line} (dropped: {reasons})')
+            elif counters.expected_losses:
+                logger.info(f'{line} (lost in transport: best effort by design)')
             else:
                 logger.info(line)
         totals = report['totals']
+        expected = sum(c.expected_losses for c in self.writer.counters.values())
         summary = (f'recorded {totals["written"]} of {totals["received"]} received messages on '
-                   f'{len(report["topics"])} topics to {report["bag"]}; dropped {totals["dropped"]}')
+                   f'{len(report["topics"])} topics to {report["bag"]}; dropped {totals["dropped"]}'
+                   + (f' ({expected} of them lost in transport on best-effort topics, as expected)'
+                      if expected else ''))
         if self.writer.error is not None:
             logger.error(f'{summary}; the bag is incomplete: {self.writer.error!r}')
-        elif totals['dropped']:
+        elif self._unexpected_drops():
             logger.warn(summary)
         else:
             logger.info(summary)

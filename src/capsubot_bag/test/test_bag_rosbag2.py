@@ -306,8 +306,11 @@ def test_flush_puts_the_chunk_in_progress_on_disk(tmp_path, typestore):
     assert list(rosbag2.read_messages(bag.path)) == [], 'header and metadata on disk, no chunk yet'
     bag.flush()
     assert [m.log_time for m in rosbag2.read_messages(bag.path)] == [T0 + i for i in range(5)]
-    assert rosbag2.check_bag(bag.path).files[0].closed is False
+    check = rosbag2.check_bag(bag.path)
+    assert check.files[0].closed is False and check.being_written == [bag.files[0]]
+    assert 'still being recorded' in check.still_open_error()
     bag.close()
+    assert rosbag2.check_bag(bag.path).still_open_error() == ''
 
 
 def test_a_bare_mcap_file_reads_like_a_bag(tmp_path, typestore):

@@ -47,11 +47,24 @@ class TopicCounters:
     later, before DDS discovery had matched it with the recorder: a volatile publisher's
     messages reach only the subscriptions it has matched)."""
     max_delay_ns: int = 0
+    best_effort: bool = False
+    """The recorder subscribed best effort (a publisher offers only that, e.g. /clock): what
+    the transport loses is lost by design; counted in missed_in_dds, reported as expected."""
 
     @property
     def dropped(self) -> int:
         return (self.missed_in_dds + self.queue_full + self.no_clock + self.not_writable
                 + self.write_failed)
+
+    @property
+    def expected_losses(self) -> int:
+        """Drops a best-effort topic has by design (lost in transport), not a fault."""
+        return self.missed_in_dds if self.best_effort else 0
+
+    @property
+    def unexpected_drops(self) -> int:
+        """Drops a user must know about: all but a best-effort topic's transport losses."""
+        return self.dropped - self.expected_losses
 
     def dropped_by_reason(self) -> dict[str, int]:
         return {reason: getattr(self, reason) for reason in DROP_REASONS}
@@ -64,7 +77,7 @@ class TopicCounters:
         return {'topic': self.topic, 'type': self.type, 'received': self.received,
                 'written': self.written, 'dropped': self.dropped,
                 'dropped_by_reason': self.dropped_by_reason(),
-                'sent_before_matching': self.sent_before_matching}
+                'sent_before_matching': self.sent_before_matching, 'best_effort': self.best_effort}
 
 
 class PublisherSequences:
@@ -132,6 +145,8 @@ class Intake:
       comes they count as dropped (no_clock) at close;
     - publish time: the publisher's source timestamp;
     - gaps in the publication sequence numbers count as missed_in_dds (PublisherSequences);
+      each message keeps its number in the bag (the MCAP message's `sequence`), so the
+      analysis can tell where in a stream a message is missing;
     - `delay` of a topic: the longest wait between DDS reception and the take.
     """
 
@@ -142,7 +157,7 @@ class Intake:
         """Simulated time (ns): the latest /clock taken; None before the first."""
         self.first_clock_ns: int | None = None
         self.stamped_at_first_clock = 0
-        self._held: list[tuple[TopicCounters, int, bytes]] = []
+        self._held: list[tuple[TopicCounters, int, bytes, int]] = []
         self._sequences: dict[str, PublisherSequences] = {}
         writer.intake = self
 
@@ -158,7 +173,9 @@ class Intake:
         for counters, data, info in taken:
             counters.received += 1
             number = info['publication_sequence_number']
-            if number is not None:
+            if number is None:
+                number = 0
+            else:
                 runs = sequences.get(counters.topic)
                 if runs is None:
                     runs = sequences[counters.topic] = PublisherSequences()
@@ -178,12 +195,12 @@ class Intake:
                 log_time = self.now_ns
                 if log_time is None:
                     if len(queue) + len(self._held) < limit:
-                        self._held.append((counters, published, data))
+                        self._held.append((counters, published, data, number))
                     else:
                         counters.queue_full += 1
                     continue
             if len(queue) < limit:
-                queue.append((counters, log_time, published, data))
+                queue.append((counters, log_time, published, data, number))
             else:
                 counters.queue_full += 1
 
@@ -196,9 +213,9 @@ class Intake:
             self.first_clock_ns = clock
             self.stamped_at_first_clock = len(self._held)
             queue = self.writer._queue
-            for counters, published, held in self._held:
+            for counters, published, held, number in self._held:
                 if len(queue) < self.writer.max_queue:
-                    queue.append((counters, clock, published, held))
+                    queue.append((counters, clock, published, held, number))
                 else:
                     counters.queue_full += 1
             self._held = []
@@ -274,16 +291,17 @@ class QueuedBagWriter:
             raise ValueError(f'topic {topic.name} already added')
         counters = TopicCounters(topic.name, topic.type)
         self.counters[topic.name] = counters
-        self._queue.append((None, topic, definition, None))
+        self._queue.append((None, topic, definition, None, 0))
         return counters
 
     def put(self, counters: TopicCounters, log_time: int, data: bytes,
-            publish_time: int | None = None) -> None:
-        """Queue one message (times in ns); counts it dropped if the queue is full."""
+            publish_time: int | None = None, sequence: int = 0) -> None:
+        """Queue one message (times in ns, the publisher's sequence number or 0); counts it
+        dropped if the queue is full."""
         counters.received += 1
         if len(self._queue) < self.max_queue:
             self._queue.append((counters, log_time, log_time if publish_time is None else publish_time,
-                                data))
+                                data, sequence))
         else:
             counters.queue_full += 1
 
@@ -345,7 +363,7 @@ class QueuedBagWriter:
         try:
             while True:
                 try:
-                    counters, stamp, published, data = queue.popleft()
+                    counters, stamp, published, data, sequence = queue.popleft()
                 except IndexError:
                     if self._stop.is_set():
                         break
@@ -365,7 +383,7 @@ class QueuedBagWriter:
                 if counters.topic in failed:
                     counters.not_writable += 1
                     continue
-                bag.write(counters.topic, data, stamp, published)
+                bag.write(counters.topic, data, stamp, published, sequence)
                 counters.written += 1
                 if self.flush_interval and self._clock() - last_flush >= self.flush_interval:
                     self._flush()

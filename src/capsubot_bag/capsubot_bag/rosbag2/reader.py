@@ -3,6 +3,7 @@ their summary and from files a killed recorder left by scanning their records.""
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import os
 import pathlib
 import re
@@ -21,14 +22,15 @@ _FILE_INDEX = re.compile(r'_(\d+)\.mcap$')
 
 @dataclasses.dataclass(frozen=True)
 class BagMessage:
-    """One stored message: topic, type, log (receive) and publish time in ns, CDR bytes."""
+    """One stored message: topic, type, log (receive) and publish time in ns, CDR bytes, and the
+    publisher's sequence number as recorded (modulo 2**32; 0 when the recorder did not store it)."""
 
     topic: str
     type: str
     log_time: int
     publish_time: int
     data: bytes
-
+    sequence: int = 0
 
 
 def bag_files(path: os.PathLike | str) -> list[pathlib.Path]:
@@ -54,6 +56,24 @@ def bag_files(path: os.PathLike | str) -> list[pathlib.Path]:
         raise BagError(f'no .mcap file in {path}')
     return files
 
+
+
+def being_written(file: os.PathLike | str) -> bool:
+    """True while a writer holds the file open (its exclusive flock: a recorder still running);
+    False for a closed file or one a killed writer left."""
+    try:
+        fd = os.open(file, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    return False
 
 
 def has_summary(file: os.PathLike | str) -> bool:
@@ -110,7 +130,7 @@ class FileReader:
         def make(channel: Channel, message: Message) -> BagMessage:
             schema = self.schemas.get(channel.schema_id)
             return BagMessage(channel.topic, schema.name if schema else '', message.log_time,
-                              message.publish_time, bytes(message.data))
+                              message.publish_time, bytes(message.data), message.sequence)
 
         if self.complete:
             with open(self.file, 'rb') as stream:

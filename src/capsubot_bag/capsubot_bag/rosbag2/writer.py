@@ -5,6 +5,7 @@ Not thread-safe: use one thread (the recorder's writer thread).
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import os
 import pathlib
 from typing import BinaryIO, cast
@@ -25,15 +26,23 @@ MIN_SPLIT_SIZE = 1024
 """Smallest max_bag_size rosbag2's MCAP plugin accepts (bytes)."""
 
 
+SEQUENCE_MODULO = 2 ** 32
+"""MCAP stores a message's sequence number in 32 bits (the publisher's 64-bit count modulo this)."""
+
+
 class _DurableFile:
     """A new file written only in whole pieces: writes are buffered and handed to the OS on
-    flush(), all of it; sync() fsyncs. (The mcap writer needs write, tell and flush.)"""
+    flush(), all of it; sync() fsyncs. (The mcap writer needs write, tell and flush.)
+
+    While open the file holds an exclusive advisory lock (flock), which readers test to
+    tell a file still being written from one a killed writer left (reader.being_written)."""
 
     def __init__(self, path: pathlib.Path):
         try:
             self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         except FileExistsError:
             raise BagError(f'{path} already exists') from None
+        fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._buffer = bytearray()
         self._written = 0
 
@@ -153,8 +162,11 @@ class BagWriter:
     def has_topic(self, name: str) -> bool:
         return name in self._topics
 
-    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
-        """Store one CDR message of an added topic; times in ns (publish time defaults to log time)."""
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None,
+              sequence: int = 0) -> None:
+        """Store one CDR message of an added topic; times in ns (publish time defaults to log
+        time); `sequence`: the publisher's sequence number of the message (MCAP stores it modulo
+        2**32; 0: not known, as rosbag2 writes it), from which readers locate lost messages."""
         stream, writer = self._open_file()
         if topic not in self._topics:
             raise BagError(f'topic {topic} was not added to the bag')
@@ -165,7 +177,8 @@ class BagWriter:
             current = self._files[-1]
         position = stream.tell()
         writer.add_message(self._channel_ids[topic], log_time, data,
-                           log_time if publish_time is None else publish_time)
+                           log_time if publish_time is None else publish_time,
+                           sequence=int(sequence) % SEQUENCE_MODULO)
         if stream.tell() != position:
             # A chunk was completed: hand it to the OS now, so a hard kill cannot lose it.
             stream.flush()
