@@ -6,7 +6,9 @@ analyze prints the stretch table, Table 3 and the recording's completeness (the 
         drops, gaps in the stamps of the periodic topics) of a bag; files go to --out.
         A file that cannot be read to its end (not MCAP, cut inside a record, damaged) is an
         error (exit code 1); a file the recorder did not close (killed) is read by scanning,
-        with a warning.
+        with a warning; a bag still being recorded is refused (exit code 1). A damaged
+        stretch (messages missing that say what ran) is listed, never measured, and no sweep
+        is fitted across it (exit code 1) unless --skip-damaged.
 recover makes a bag whole after its recorder was killed hard.
 """
 from __future__ import annotations
@@ -79,6 +81,9 @@ def add_subcommands(subparsers) -> None:
     analyze.add_argument('--schedule-topic', default='capsubot/schedule',
                          help='schedule topic; a relative name is in --namespace (default capsubot/schedule)')
     names.add_namespace_option(analyze, "analyse that robot's topics in the bag")
+    analyze.add_argument('--skip-damaged', action='store_true',
+                         help='fit the sweeps without the damaged stretches (by default a damaged '
+                              'stretch refuses every fit: exit code 1)')
     analyze.add_argument('--no-plots', action='store_true', help='do not write PNG plots')
     analyze.add_argument('--no-model', action='store_true', help='do not compute the model curve')
     add_model_argument(analyze, 'the model curves (e.g. an identified model)')
@@ -149,18 +154,28 @@ def _analyze(args: argparse.Namespace) -> int:
     if args.nominal_voltage is not None:
         params = params.replace(nominal_voltage=args.nominal_voltage)
     try:
-        for warning in rosbag2.check_bag(args.bag).warnings:
+        check = rosbag2.check_bag(args.bag)
+        if check.still_open_error():
+            print(f'capsubot analyze: {check.still_open_error()}', file=sys.stderr)
+            return 1
+        for warning in check.warnings:
             print(f'capsubot analyze: warning: {warning}', file=sys.stderr)
         report = analysis.analyze_bag(
             args.bag, args.out, settle=args.settle,
             tracking_topic=names.qualify(args.tracking_topic, args.namespace),
             schedule_topic=names.qualify(args.schedule_topic, args.namespace), plots=not args.no_plots,
             model=not args.no_model,
-            params=params, namespace=args.namespace)
+            params=params, namespace=args.namespace, skip_damaged=args.skip_damaged)
     except (rosbag2.BagError, ValueError, OSError) as error:
         print(f'capsubot analyze: {error}', file=sys.stderr)
         return 1
     print(json.dumps(report, indent=2) if args.json else analysis.summary_text(report))
+    if report['fits_refused']:
+        from .analysis.report import stretch_numbers
+        print(f'capsubot analyze: the recording is damaged: {stretch_numbers(report["damaged_stretches"])} '
+              '(see "What the recording misses"); nothing was fitted across them; --skip-damaged fits '
+              'without them', file=sys.stderr)
+        return 1
     return 0
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from capsubot_bag.analysis.report import analyze_bag, summary_text
 from capsubot_bag.analysis.stretches import Stretch, VelocityEstimate, measure_velocity, split_stretches
 from capsubot_bag.analysis.sweeps import Eq15Fit, central_symmetry, eq15, find_sweeps, fit_eq15, sign_changes
 from capsubot_bag.analysis.tables import markdown_table
-from capsubot_bag.analysis.tracking import command_stretches, command_tracking_report
+from capsubot_bag.analysis.tracking import command_tracking_report
 
 TRUE = {'A': 0.01, 'tau_c': 0.52, 'omega_s': 0.35}
 DUTIES = np.round(np.arange(0.1, 0.901, 0.05), 3)
@@ -213,9 +214,9 @@ def test_velocity_commands_against_achieved_velocity(tmp_path, typestore):
             position += velocity * 0.01
     report = command_tracking_report(tmp_path / 'bag', tmp_path / 'out', settle=0.1)
     assert [row['commanded_m_s'] for row in report.rows] == [0.02, 0.0, -0.01]
-    assert [row['measured_m_s'] for row in report.rows] == pytest.approx([0.02, 0.0, -0.01], abs=1e-3)
+    assert [row['velocity_m_s'] for row in report.rows] == pytest.approx([0.02, 0.0, -0.01], abs=1e-3)
     assert report.markdown.startswith('| stretch | start_s | end_s | ended_by | commanded_m_s | '
-                                      'measured_m_s |')
+                                      'velocity_m_s |')
     assert [row['ended_by'] for row in report.rows] == ['next command', 'next command',
                                                         'end of recording']
     assert all(open(p, 'rb').read(1) for p in report.files)
@@ -266,13 +267,21 @@ def test_last_moving_stretch_ends_at_the_output_off_not_at_the_end_of_the_bag(tm
     moving, stop = report.rows
     assert moving['commanded_m_s'] == 0.02 and moving['ended_by'] == 'next command'
     assert moving['end_s'] == pytest.approx(4.0)
-    assert moving['measured_m_s'] == pytest.approx(0.02, rel=1e-3)
+    assert moving['velocity_m_s'] == pytest.approx(0.02, rel=1e-3)
     assert stop['commanded_m_s'] == 0.0 and stop['ended_by'] == 'output off (deactivate)'
     assert stop['end_s'] == pytest.approx(4.5)
 
 
 def _stretches(commands, schedules, last=100.0):
-    return [(s.start, s.end, s.ended_by) for s in command_stretches(commands, schedules, last)]
+    """(start, end, ended_by) of the velocity stretches of commands (s, m/s) and schedules
+    (start s, output on, reason)."""
+    time = np.arange(0.0, last + 1e-9, 0.01)
+    recording = Recording(time, np.zeros_like(time), np.zeros_like(time),
+                          [Command(t, 0.1, 0.5, 12.0 if on else 0.0, on, number, reason)
+                           for number, (t, on, reason) in enumerate(schedules, 1)],
+                          velocity_commands=[(t, v, 0) for t, v in commands])
+    return [(s.start, s.end, s.ended_by) for s in split_stretches(recording)
+            if not math.isnan(s.commanded)]
 
 
 def test_a_watchdog_the_output_came_back_from_does_not_end_a_stretch():
@@ -383,4 +392,4 @@ def test_a_killed_recording_gets_its_drop_report_from_the_recorders_diagnostics(
     assert drops['source'].startswith('last recorder status')
     assert drops['totals'] == {'received': 100, 'written': 100, 'dropped': 7}
     assert drops['topics'] == [{'topic': '/capsubot/state', 'received': 100, 'written': 100, 'dropped': 7,
-                                'dropped_by_reason': {'missed_in_dds': 7}}]
+                                'dropped_by_reason': {'missed_in_dds': 7}, 'best_effort': False}]

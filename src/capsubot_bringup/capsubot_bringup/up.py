@@ -152,7 +152,7 @@ class SuiteSession:
         publisher = ros_topics.publisher(self.node, topics.SCHEDULE)
         message = VoltageSchedule(output_enabled=False, step=0.001, reason='driver died')
         message.header.stamp = self.node.get_clock().now().to_msg()
-        message.sequence = 2 ** 63
+        message.sequence = topics.SUBSTITUTE_SCHEDULE_SEQUENCE
         publisher.publish(message)
         return wait_for_acknowledgement(publisher, 2.0)
 

@@ -129,6 +129,10 @@ SCHEDULE = Topic(
     ('driver_node', 'capsubot up'), ('sim_node', 'controller_node', 'capsubot up', 'recorder'),
     'the voltage list the output runs (V per step of s) and from when; capsubot up latches '
     'an output-off one when the driver died', subscription=SCHEDULE_QUEUE)
+SUBSTITUTE_SCHEDULE_SEQUENCE = 2 ** 63
+"""The `sequence` of the output-off schedule `capsubot up` latches on capsubot/schedule for a
+driver that died: above any the driver counts (+1 per schedule from 1), so a simulator takes
+it as the latest, and the analysis does not read it as schedules missing in between."""
 SUPPLY_STATE = Topic(
     names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', LATCHED,
     ('driver_node',), ('capsubot up', 'capsubot pwm', 'recorder'),

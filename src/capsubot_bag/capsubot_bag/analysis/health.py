@@ -161,7 +161,8 @@ def recorder_drops(path, namespace: str | None = None) -> dict | None:
                        if k.startswith(f'{topic} dropped ')}
             topics.append({'topic': topic, 'received': int(last[key]),
                            'written': int(last.get(f'{topic} written', 0)),
-                           'dropped': int(last.get(f'{topic} dropped', 0)), 'dropped_by_reason': reasons})
+                           'dropped': int(last.get(f'{topic} dropped', 0)), 'dropped_by_reason': reasons,
+                           'best_effort': last.get(f'{topic} best effort') == 'True'})
     totals = {k: int(last.get(k, 0)) for k in ('received', 'written', 'dropped')}
     return {'source': 'last recorder status on /diagnostics (the bag was not closed)',
             'topics': topics, 'totals': totals}
@@ -187,7 +188,9 @@ def health_text(health: dict, max_gaps: int = 5) -> str:
         for topic in drops['topics']:
             if topic['dropped']:
                 reasons = ', '.join(f'{k} {v}' for k, v in topic['dropped_by_reason'].items() if v)
-                parts.append(f'- {topic["topic"]}: dropped {topic["dropped"]} ({reasons})\n')
+                expected = (' (best effort: transport losses are expected)'
+                            if topic.get('best_effort') else '')
+                parts.append(f'- {topic["topic"]}: dropped {topic["dropped"]} ({reasons}){expected}\n')
     for gaps in health.get('stamp_gaps', []):
         line = (f'{gaps["topic"]}: {gaps["messages"]} stamps every {gaps["period_s"] * 1e3:.4g} ms over '
                 f'{gaps["last_s"] - gaps["first_s"]:.3f} s; ')

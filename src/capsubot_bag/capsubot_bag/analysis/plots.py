@@ -30,6 +30,8 @@ def plot_timeline(recording: Recording, stretches: Sequence[Stretch], path) -> N
         if stretch.index % 2:
             for axis in (ax_position, ax_velocity, ax_command):
                 axis.axvspan(stretch.start - t0, stretch.end - t0, color='0.92', lw=0)
+        if stretch.damaged:
+            ax_velocity.axvspan(stretch.start - t0, stretch.end - t0, color='C3', alpha=0.15, lw=0)
         estimate = stretch.estimate
         if estimate is not None:
             ax_velocity.hlines(estimate.velocity, estimate.t_start - t0, estimate.t_end - t0, color='C1')
@@ -40,12 +42,12 @@ def plot_timeline(recording: Recording, stretches: Sequence[Stretch], path) -> N
     ax_velocity.axhline(0.0, color='0.5', lw=0.5)
     ax_velocity.set_ylabel('velocity x_t/t (m/s)')
     starts = [s.start - t0 for s in stretches]
-    ax_command.step(starts, [s.command.duty if s.command.driving else 0.0 for s in stretches],
-                    where='post', label='duty')
+    driving = [s.command if s.command is not None and s.command.driving else None for s in stretches]
+    ax_command.step(starts, [c.duty if c else 0.0 for c in driving], where='post', label='duty')
     ax_command.set_ylabel('duty')
     twin = ax_command.twinx()
-    twin.step(starts, [s.command.period if s.command.driving else math.nan for s in stretches],
-              where='post', color='C2', label='period')
+    twin.step(starts, [c.period if c else math.nan for c in driving], where='post', color='C2',
+              label='period')
     twin.set_ylabel('period (s)', color='C2')
     ax_command.set_xlabel(f'time since {t0:.3f} s (s)')
     figure.tight_layout()
@@ -92,13 +94,16 @@ def plot_tracking(time_s: np.ndarray, housing: np.ndarray, rows: Sequence[dict],
     time_s, housing = time_s[shown], housing[shown]
     ax_position.plot(time_s - t0, housing, lw=0.8)
     ax_position.set_ylabel('housing position (m)')
-    for row in rows:
+    for number, row in enumerate(rows):
         span = [row['start_s'] - t0, row['end_s'] - t0]
         ax_velocity.plot(span, [row['commanded_m_s']] * 2, color='C0',
-                         label='commanded' if row['stretch'] == 0 else None)
-        if math.isfinite(row['measured_m_s']):
-            ax_velocity.plot(span, [row['measured_m_s']] * 2, color='C1', lw=2,
-                             label='measured x_t/t' if row['stretch'] == 0 else None)
+                         label='commanded' if number == 0 else None)
+        if math.isfinite(row['velocity_m_s']):
+            ax_velocity.plot(span, [row['velocity_m_s']] * 2, color='C1', lw=2,
+                             label='measured x_t/t' if number == 0 else None)
+        if row['damaged']:
+            ax_velocity.axvspan(*span, color='C3', alpha=0.15, lw=0,
+                                label='damaged: not measured' if number == 0 else None)
     if len(time_s) > 1 and time_s[-1] - time_s[0] > 2 * VELOCITY_TRACE_WINDOW_S:
         # Displacement over a window of several PWM periods: the velocity as it
         # evolves, without the oscillation inside each period.

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize, stats
 
+from .loading import Command
 from .stretches import Stretch, VelocityEstimate
 
 CONFIDENCE = 0.95
@@ -45,21 +46,22 @@ class Sweep:
 def find_sweeps(stretches: Sequence[Stretch]) -> list[Sweep]:
     """Groups of measured driving stretches with >= 3 distinct duties (or periods) at one
     period (or duty) and amplitude."""
-    measured = [(s, s.estimate) for s in stretches if s.command.driving and s.estimate is not None]
+    measured = [(s.command, s.estimate) for s in stretches
+                if s.command is not None and s.command.driving and s.estimate is not None]
     sweeps = []
     for kind, fixed_of, x_of in (('duty', lambda c: c.period, lambda c: c.duty),
                                  ('period', lambda c: c.duty, lambda c: c.period)):
-        groups: dict[tuple[float, float], list[tuple[Stretch, VelocityEstimate]]] = {}
-        for stretch, estimate in measured:
-            key = (round(fixed_of(stretch.command), 9), round(stretch.command.amplitude, 9))
-            groups.setdefault(key, []).append((stretch, estimate))
+        groups: dict[tuple[float, float], list[tuple[Command, VelocityEstimate]]] = {}
+        for command, estimate in measured:
+            key = (round(fixed_of(command), 9), round(command.amplitude, 9))
+            groups.setdefault(key, []).append((command, estimate))
         for (fixed, amplitude), members in groups.items():
-            if len({round(x_of(s.command), 9) for s, _ in members}) < MIN_SWEEP_POINTS:
+            if len({round(x_of(c), 9) for c, _ in members}) < MIN_SWEEP_POINTS:
                 continue
-            members = sorted(members, key=lambda member: x_of(member[0].command))
+            members = sorted(members, key=lambda member: x_of(member[0]))
             sweeps.append(Sweep(
                 kind, fixed, amplitude,
-                np.array([x_of(s.command) for s, _ in members]),
+                np.array([x_of(c) for c, _ in members]),
                 np.array([e.velocity for _, e in members]),
                 np.array([e.velocity_uncertainty for _, e in members])))
     return sweeps
