@@ -23,6 +23,15 @@ from capsubot_controller.cli import map_commands
 from capsubot_sim.arguments import add_model_argument, load_model_argument
 
 EXIT_IDENTIFIED, EXIT_NOT_IDENTIFIED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_DAMAGED = 1  # a recording with damaged stretches: nothing fitted across them
+
+
+class MeasurementError(ValueError):
+    """Measurements that cannot be used; `damaged`: because a recording has damaged stretches."""
+
+    def __init__(self, message: str, damaged: bool = False):
+        super().__init__(message)
+        self.damaged = damaged
 
 
 def add_subcommands(subparsers) -> None:
@@ -84,6 +93,7 @@ def _add_map_build(commands) -> None:
                        help='a recorded sweep (bag): one point per stretch of constant command (repeatable)')
     build.add_argument('--settle', type=bounded_float(0.0, low_inclusive=True, unit='s'), default=0.0,
                        metavar='S', help='with --from-bag: seconds after each command change left out')
+    _add_skip_damaged(build)
     build.add_argument('--jobs', type=positive_int, default=available_cores(), metavar='N',
                        help='worker processes (default: the cores available, %(default)s)')
     build.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -103,8 +113,11 @@ def _add_identify(subparsers) -> None:
                     'average velocities by weighted least squares, the others fixed at the starting '
                     'model (--model, default Table 1). Prints the values with 95 % confidence '
                     'intervals, correlations and the residual, and says which parameters the data do '
-                    'not determine. Exit status 0: every fitted parameter identified; 1: some not '
-                    '(they keep their starting values in --out); 2: bad input.')
+                    'not determine. Every point is listed with where it comes from (bag, topic, '
+                    'sequence numbers, times, flags). A recording with a damaged stretch (messages '
+                    'missing that say what ran) is not fitted unless --skip-damaged. Exit status 0: '
+                    'every fitted parameter identified; 1: some not (they keep their starting values '
+                    'in --out), or a damaged recording; 2: bad input.')
     parser.add_argument('bags', nargs='*', metavar='BAG',
                         help='recordings of sweeps (bag directory or .mcap file): one point per stretch')
     parser.add_argument('--points', action='append', default=[], metavar='FILE.csv',
@@ -115,6 +128,7 @@ def _add_identify(subparsers) -> None:
     add_model_argument(parser, 'the starting point and the fixed parameters')
     parser.add_argument('--settle', type=bounded_float(0.0, low_inclusive=True, unit='s'), default=0.0,
                         metavar='S', help='seconds after each command change left out of a bag\'s stretches')
+    _add_skip_damaged(parser)
     parser.add_argument('--out', default=None, metavar='FILE.yaml',
                         help='write the identified model file (with the fit\'s statistics in its '
                              'identification: section), for --model and model_file')
@@ -147,11 +161,15 @@ def run_identify(args: argparse.Namespace) -> int:
     start = load_model_argument(args.model, 'capsubot identify')
     if start is None:
         return EXIT_BAD_INPUT
-    measured = _read_measurements(args.points, args.bags, args.settle)
-    if isinstance(measured, str):
-        return fail(measured)
-    points, sources = measured
+    try:
+        points, sources, skipped = _read_measurements(args.points, args.bags, args.settle,
+                                                      skip_damaged=args.skip_damaged)
+    except MeasurementError as error:
+        print(f'capsubot identify: {error}', file=sys.stderr)
+        return EXIT_DAMAGED if error.damaged else EXIT_BAD_INPUT
     quiet = args.json or not sys.stderr.isatty()
+    if not args.json:
+        print(points_text(points, skipped))
 
     def progress(evaluations: int) -> None:
         if not quiet:
@@ -167,6 +185,8 @@ def run_identify(args: argparse.Namespace) -> int:
             print(file=sys.stderr)
     record = result.as_dict()
     record['sources'] = sources
+    record['measurements'] = points_records(points)
+    record['skipped_damaged'] = skipped
     files = {}
     if args.out:
         described = f'identified by capsubot identify from {len(points)} points ({", ".join(sources)})'
@@ -189,27 +209,71 @@ def run_identify(args: argparse.Namespace) -> int:
     return EXIT_IDENTIFIED if identified else EXIT_NOT_IDENTIFIED
 
 
-def _read_measurements(points_files, bags, settle: float, points_option: str = '', bag_option: str = ''):
-    """(MeasuredPoints, sources) of points tables and recorded sweeps, or the error text (naming
-    the option, when given, and the file)."""
+def _add_skip_damaged(parser) -> None:
+    parser.add_argument('--skip-damaged', action='store_true',
+                        help="leave a bag's damaged stretches out (by default a damaged stretch, one "
+                             'whose messages are missing from the recording, refuses the bag)')
+
+
+def points_text(points, skipped: list[str]) -> str:
+    """Every point with its provenance, and the damaged stretches left out."""
+    lines = [f'{len(points)} points:']
+    for index in range(len(points)):
+        uncertainty = points.uncertainty[index]
+        spread = f' +- {uncertainty:.3g}' if uncertainty == uncertainty else ''
+        lines.append(f'  T {points.period[index]:.6g} s, tau {points.duty[index]:.6g}, '
+                     f'U {points.amplitude[index]:.6g} V: V {points.velocity[index]:+.6g}{spread} m/s '
+                     f'<- {points.origin[index]}')
+    lines += [f'  left out (damaged): {text}' for text in skipped]
+    return '\n'.join(lines)
+
+
+def points_records(points) -> list[dict]:
+    """The points as JSON records with their provenance (SI)."""
+    def finite(value):
+        return float(value) if value == value else None
+    return [{'period_s': float(points.period[i]), 'duty': float(points.duty[i]),
+             'amplitude_v': float(points.amplitude[i]), 'velocity_mps': float(points.velocity[i]),
+             'velocity_uncertainty_mps': finite(points.uncertainty[i]), 'origin': points.origin[i]}
+            for i in range(len(points))]
+
+
+def _read_measurements(points_files, bags, settle: float, points_option: str = '', bag_option: str = '',
+                       skip_damaged: bool = False):
+    """(MeasuredPoints, sources, damaged stretches left out) of points tables and recorded
+    sweeps; MeasurementError names the option (when given) and the file, and whether a
+    recording was damaged. A bag still being recorded is refused; a bag a killed recorder
+    left is read with a warning."""
     from capsubot_bag import rosbag2
     from capsubot_calibration.points import MeasuredPoints, PointsFileError, read_points_csv
-    from capsubot_calibration.recorded_points import measured_points
+    from capsubot_calibration.recorded_points import DamagedRecording, measured_points
 
-    parts, sources = [], []
+    def named(option: str, error) -> str:
+        return f'{option}: {error}' if option else str(error)
+
+    parts, sources, skipped = [], [], []
     for path in points_files:
         try:
             parts.append(read_points_csv(path))
         except PointsFileError as error:
-            return f'{points_option}: {error}' if points_option else str(error)
+            raise MeasurementError(named(points_option, error)) from None
         sources.append(str(path))
     for bag in bags:
         try:
-            parts.append(measured_points(bag, settle=settle))
+            check = rosbag2.check_bag(bag)
+            if check.still_open_error():
+                raise MeasurementError(named(bag_option, check.still_open_error()))
+            for warning in check.warnings:
+                print(f'warning: {warning}', file=sys.stderr)
+            points, left_out = measured_points(bag, settle=settle, skip_damaged=skip_damaged)
+        except DamagedRecording as error:
+            raise MeasurementError(named(bag_option, error), damaged=True) from None
         except (rosbag2.BagError, ValueError, OSError) as error:
-            return f'{bag_option}: {error}' if bag_option else str(error)
+            raise MeasurementError(named(bag_option, error)) from None
+        parts.append(points)
+        skipped += left_out
         sources.append(str(bag))
-    return MeasuredPoints.concatenate(parts), sources
+    return MeasuredPoints.concatenate(parts), sources, skipped
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -249,11 +313,15 @@ def _build_map(args: argparse.Namespace) -> int:
         print(f'capsubot map build: {error}', file=sys.stderr)
         return 2
     if args.from_points or args.from_bag:
-        measured = _read_measurements(args.from_points, args.from_bag, args.settle, '--from-points', '--from-bag')
-        if isinstance(measured, str):
-            print(f'capsubot map build: {measured}', file=sys.stderr)
-            return 2
-        points, sources = measured
+        try:
+            points, sources, skipped = _read_measurements(
+                args.from_points, args.from_bag, args.settle, '--from-points', '--from-bag',
+                skip_damaged=args.skip_damaged)
+        except MeasurementError as error:
+            print(f'capsubot map build: {error}', file=sys.stderr)
+            return EXIT_DAMAGED if error.damaged else 2
+        for text in skipped:
+            print(f'left out (damaged): {text}')
         try:
             velocity_map = build_measured(points, grid, amplitude=args.amplitude, sources=sources)
         except ValueError as error:

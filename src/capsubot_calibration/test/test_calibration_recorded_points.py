@@ -38,12 +38,12 @@ def capsubot(*args, timeout=300):
 
 def test_measured_points_are_the_stretches_of_the_sweep(model_sweep):
     bag, truth = model_sweep
-    points = measured_points(bag, settle=0.3)
-    assert len(points) == len(DUTIES)  # the final stop is no point
+    points, skipped = measured_points(bag, settle=0.3)
+    assert len(points) == len(DUTIES) and skipped == []  # the final stop is no point
     assert points.duty.tolist() == pytest.approx(list(DUTIES))
     assert np.all(points.period == pytest.approx(PERIOD)) and np.all(points.amplitude == 12.0)
     np.testing.assert_allclose(points.velocity, truth, rtol=0, atol=2e-6)
-    assert np.all(points.uncertainty > 0) and points.origin[0] == 'sweep stretch 0'
+    assert np.all(points.uncertainty > 0) and points.origin[0].startswith('sweep stretch 0: /capsubot/schedule 1, ')
     with pytest.raises(ValueError, match='no driving stretch measured over 3 or more whole periods'):
         measured_points(bag, settle=10.0)
 
@@ -81,3 +81,29 @@ def test_analyze_draws_the_curve_of_the_model_it_is_given(model_sweep, tmp_path)
     assert curve['params'] == HIDDEN.as_dict() and curve['nominal_voltage_V'] == 12.0
     at = np.interp(0.35, curve['x'], curve['velocity'])
     assert at == pytest.approx(truth[DUTIES.index(0.35)], rel=0.05)  # the curve through the measurements
+
+
+def test_identify_refuses_a_damaged_recording_and_lists_every_point_with_its_provenance(
+        tmp_path, synthetic_sweep):
+    sweep = synthetic_sweep(period=PERIOD, duties=DUTIES, dwell=1.5, noise=1e-6, wobble=1e-4)
+    truth = steady_state_grid(HIDDEN, np.full(len(DUTIES), PERIOD), np.array(DUTIES), amplitude=12.0).velocity
+    table = dict(zip(DUTIES, truth, strict=True))
+    sweep.velocity = lambda duty: float(table[round(duty, 3)])
+    sweep.write(tmp_path / 'damaged', dropped_schedules={3})  # duty 0.35 lost: 0.25 would absorb it
+    run = capsubot('identify', str(tmp_path / 'damaged'), '--fit', 'mu', '--settle', '0.3')
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert 'stretch 1 (' in run.stderr and 'schedule 3 missing' in run.stderr and '--skip-damaged' in run.stderr
+    assert 'fitted' not in run.stdout, 'nothing is fitted'
+
+    run = capsubot('identify', str(tmp_path / 'damaged'), '--fit', 'mu', '--settle', '0.3', '--skip-damaged')
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert f'{len(DUTIES) - 2} points:' in run.stdout
+    assert 'left out (damaged): damaged stretch 1 ' in run.stdout
+    assert 'damaged stretch 0: /capsubot/schedule 1, 1000.000-1001.500 s' in run.stdout
+    run = capsubot('identify', str(tmp_path / 'damaged'), '--fit', 'mu', '--settle', '0.3', '--skip-damaged',
+                   '--json')
+    record = json.loads(run.stdout)
+    assert [m['duty'] for m in record['measurements']] == pytest.approx([d for d in DUTIES if d not in (0.25, 0.35)])
+    assert record['measurements'][0]['origin'].startswith('damaged stretch 0: /capsubot/schedule 1,')
+    assert len(record['skipped_damaged']) == 1
+    assert record['parameters']['mu'] == pytest.approx(0.34, rel=0.01), 'the sound points still identify it'
