@@ -323,6 +323,22 @@ def tracker(data: dict) -> Section:
     return rows, detail
 
 
+def latched_history(data: dict) -> Section:
+    cases = {case['depth']: case for case in field(data, 'cases')}
+    goal = field(data, 'goal_depth')
+    suite, baseline = cases[goal], cases[min(cases)]
+    rows = [(f"latched topic at {field(data, 'rate_hz'):g} Hz, recorder stopped "
+             f"{field(data, 'stopped_s'):g} s: lost with writer depth {goal} (the schedule's and "
+             'supply state\'s)', f"**{suite['missed_in_dds']} of {suite['published']}** "
+                                   f"(depth {baseline['depth']}: {baseline['missed_in_dds']})",
+             'none lost', met(suite['missed_in_dds'] == 0))]
+    detail = table(['writer depth', 'published', 'published while stopped', 'in the bag', 'missed in DDS'],
+                   [[str(c['depth']), str(c['published']), str(c['published_while_stopped']),
+                     str(c['in_bag']), str(c['missed_in_dds'])] for c in cases.values()])
+    return rows, detail + ('\n\nA sample the recorder has not taken is re-sent only while the writer '
+                           'keeps it; the baseline is the depth 1 the latched topics had.')
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
@@ -334,6 +350,8 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     'sim': ('Simulator', 'bench/bench_sim.py', simulator),
     'driver_latency': ('Driver latency', 'bench/bench_driver_latency.py', driver_latency),
     'recorder': ('Recorder', 'bench/bench_recorder.py', recorder),
+    'latched_history': ('Latched topics and a stalled recorder', 'bench/bench_latched_history.py',
+                        latched_history),
     'tracker': ('Marker tracker', 'bench/bench_tracker.py', tracker),
 }
 

@@ -56,8 +56,16 @@ COMMAND_QUEUE = QosProfile(
     'ten, not on seconds of stale commands')
 LATCHED = QosProfile(
     'latched', 1, 'reliable', 'transient_local',
-    'a state that holds until the next one: a late joiner (a simulator, `capsubot up`, a '
-    'recorder) gets the latest sample at once, and only that')
+    'a state that holds until the next one: a late joiner (`capsubot up`, `capsubot pwm`) '
+    'gets the latest sample at once, and only that')
+LATCHED_HISTORY = QosProfile(
+    'latched_history', 100, 'reliable', 'transient_local',
+    'a state that holds until the next one and that a recorder must get every one of: a '
+    'sample a reader has not yet taken (its process starved of CPU, or stopped) is re-sent '
+    'only while the writer keeps it, and with depth 1 the next sample evicted it (a recorder '
+    'stopped for 4 s lost all 8 of the latched samples sent meanwhile at 2 Hz, none with '
+    'depth 100: bench/bench_latched_history.py); a late joiner gets the latest at once, and '
+    'with a subscription deeper than 1 the ones before it, in order')
 SCHEDULE_QUEUE = QosProfile(
     'schedule_queue', 10, 'reliable', 'transient_local',
     'subscribers of the schedule get the latest at once (transient local) and every later '
@@ -90,7 +98,7 @@ PARAMETER_EVENTS_QOS = QosProfile(
 ROSOUT = QosProfile(
     'rosout', 1000, 'reliable', 'transient_local',
     'set by rcl for /rosout, not by the suite')
-PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CLOCK,
+PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, LATCHED_HISTORY, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CLOCK,
             DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
 
 
@@ -125,7 +133,7 @@ PWM = Topic(
     'the PWM point to drive: period (s), duty (-), amplitude (V; 0 stops), re-sent while '
     "driving (the driver's command_timeout)", subscription=COMMAND_QUEUE)
 SCHEDULE = Topic(
-    names.SCHEDULE, 'capsubot_msgs/msg/VoltageSchedule', LATCHED,
+    names.SCHEDULE, 'capsubot_msgs/msg/VoltageSchedule', LATCHED_HISTORY,
     ('driver_node', 'capsubot up'), ('sim_node', 'controller_node', 'capsubot up', 'recorder'),
     'the voltage list the output runs (V per step of s) and from when; capsubot up latches '
     'an output-off one when the driver died', subscription=SCHEDULE_QUEUE)
@@ -134,10 +142,10 @@ SUBSTITUTE_SCHEDULE_SEQUENCE = 2 ** 63
 driver that died: above any the driver counts (+1 per schedule from 1), so a simulator takes
 it as the latest, and the analysis does not read it as schedules missing in between."""
 SUPPLY_STATE = Topic(
-    names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', LATCHED,
-    ('driver_node',), ('capsubot up', 'capsubot pwm', 'recorder'),
+    names.SUPPLY_STATE, 'capsubot_msgs/msg/SupplyState', LATCHED_HISTORY,
+    ('driver_node',), ('capsubot up', 'capsubot pwm', 'capsubot sweep', 'capsubot drive', 'recorder'),
     'what the output does: lifecycle state, connection, measured voltage (V) and current '
-    '(A), the last rejection and stop reason')
+    '(A), the last rejection and stop reason', subscription=LATCHED)
 STATE = Topic(
     names.STATE, 'capsubot_msgs/msg/CapsuleState', SAMPLES,
     ('sim_node',), ('recorder',),
