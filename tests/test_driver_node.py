@@ -117,13 +117,14 @@ class TestSimBackend:
         stop = sim.wait_schedule(lambda s: s.reason == 'watchdog', 'watchdog stop')
         assert not stop.output_enabled and len(stop.voltages) == 0
         state = sim.wait_state(lambda s: s.state == 'fault', 'latched')
-        assert state.stop_reason == 'latched: watchdog: no command for 0.50 s'
+        assert state.stop_reason.startswith('latched: watchdog: no command for 0.50 s (publishing on '
+                                            '/capsubot/pwm: /driver_test_client'), state.stop_reason
         assert not state.output_enabled and not state.running
         assert sim.lifecycle_state() == 'inactive'
         # The commander comes back: nothing runs until someone activates the driver.
         sim.feed(0.06, 0.4, 8.0)
         rejected = sim.wait_state(lambda s: 'latched off' in s.last_rejection, 'refused')
-        assert 'activate it to re-arm' in rejected.last_rejection
+        assert 're-arm it with `capsubot driver activate`' in rejected.last_rejection
         time.sleep(0.3)
         assert sim.schedules()[-1].sequence == stop.sequence or not sim.schedules()[-1].output_enabled
         assert sim.transition(Transition.TRANSITION_ACTIVATE)
@@ -206,7 +207,7 @@ def test_sim_runtime_parameters_only_tighten(tmp_path):
         assert session.set_double('command_timeout', 0.3).successful
         session.stop_feeding()
         state = session.wait_state(lambda s: s.state == 'fault', 'latched by the shorter watchdog')
-        assert state.stop_reason == 'latched: watchdog: no command for 0.30 s'
+        assert state.stop_reason.startswith('latched: watchdog: no command for 0.30 s (')
         assert driver.stop(signal.SIGINT) == 0
     finally:
         session.close()

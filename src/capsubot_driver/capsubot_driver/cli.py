@@ -1,4 +1,4 @@
-"""`capsubot pwm` and `capsubot supply idn`: the driver's command-line tools.
+"""`capsubot pwm`, `capsubot driver activate` and `capsubot supply idn`: the driver's command-line tools.
 
 Heavy imports (rclpy, pyvisa) happen inside the subcommands so that
 `capsubot --help` stays fast.
@@ -12,7 +12,7 @@ from capsubot_common import names
 
 
 def add_subcommands(subparsers) -> None:
-    """Add `pwm` and `supply` to the `capsubot` parser."""
+    """Add `pwm`, `driver` and `supply` to the `capsubot` parser."""
     pwm = subparsers.add_parser(
         'pwm', help='publish a PWM command (period, duty, amplitude) to /capsubot/pwm',
         description='Publish one PwmCommand to /capsubot/pwm (or keep publishing it for '
@@ -31,6 +31,21 @@ def add_subcommands(subparsers) -> None:
                      help='s to wait for a subscriber (the driver) before giving up (default 5)')
     names.add_namespace_option(pwm, 'publish NS/capsubot/pwm, hear NS/capsubot/supply_state')
     pwm.set_defaults(func=run_pwm)
+
+    driver = subparsers.add_parser('driver', help="driver_node's lifecycle, without ros2cli")
+    driver_commands = driver.add_subparsers(dest='driver_command', required=True, metavar='ACTION')
+    activate = driver_commands.add_parser(
+        'activate', help='re-arm driver_node after a latch (configure first if it is unconfigured)',
+        description='Re-arm driver_node once its output latched off (watchdog, link or supply '
+                    'fault): the lifecycle transition activate (configure first if it is '
+                    'unconfigured) through its change_state service, as `ros2 lifecycle set '
+                    '/driver_node activate` does, then its supply_state. The output stays off '
+                    'until the next command. Exit 1 when a transition is refused (the reason from '
+                    'supply_state).')
+    names.add_namespace_option(activate, 'the driver_node of the suite under NS')
+    activate.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                          help='s to wait for the driver to answer (default 10)')
+    activate.set_defaults(func=run_driver_activate)
 
     supply = subparsers.add_parser('supply', help='programmable supply tools (SCPI over VISA)')
     supply_commands = supply.add_subparsers(dest='supply_command', required=True, metavar='TOOL')
@@ -94,11 +109,18 @@ class PwmSession:
 
     def __init__(self, node, executor, stop):
         from capsubot_common import ros_topics, topics
+
+        from .verdict import VerdictFollower
         self.node, self.executor, self.stop = node, executor, stop
         self.publisher = ros_topics.publisher(node, topics.PWM)
         self.states: list = []
-        ros_topics.subscription(node, topics.SUPPLY_STATE, self.states.append)
+        self.verdict = VerdictFollower()
+        ros_topics.subscription(node, topics.SUPPLY_STATE, self._on_state)
         self.sent: set = set()
+
+    def _on_state(self, state) -> None:
+        self.states.append(state)
+        self.verdict.observe(state)
 
     def publish(self, args, amplitude: float):
         from capsubot_msgs.msg import PwmCommand
@@ -106,6 +128,9 @@ class PwmSession:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(msg)
         self.sent.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        if amplitude > 0.0:
+            self.verdict.sent(msg.header.stamp, f'the command (T {args.period:g} s, tau {args.duty:g}, '
+                                                f'U {amplitude:g} V)')
         return msg.header.stamp
 
     def verdict(self, stamp, timeout: float = VERDICT_TIMEOUT):
@@ -164,6 +189,13 @@ class PwmSession:
             while time.monotonic() < end and not self.stop.is_set():
                 time.sleep(min(1.0 / args.rate, max(0.0, end - time.monotonic())))
                 self.executor.spin_once(timeout_sec=0.0)
+                if self.verdict.loss is not None:
+                    self.publish(args, 0.0)
+                    self.delivered(1.0)
+                    print(f'capsubot pwm: {self.verdict.loss.text(self.node.get_namespace())} '
+                          f'after {args.duration - (end - time.monotonic()):.3g} of {args.duration:g} s',
+                          file=sys.stderr)
+                    return 1
                 self.publish(args, args.amplitude)
             last = self.publish(args, 0.0)
             if self.stop.is_set():
@@ -182,6 +214,77 @@ class PwmSession:
               f'amplitude={args.amplitude:g} V'
               + (f' for {args.duration:g} s, then a stop' if args.duration > 0.0 else ''))
         return 0
+
+
+def run_driver_activate(args) -> int:
+    """Configure (if unconfigured) and activate driver_node; report its supply_state."""
+    if not (math.isfinite(args.timeout) and args.timeout > 0.0):
+        print('capsubot driver activate: --timeout must be > 0 s', file=sys.stderr)
+        return 2
+    from rclpy.node import Node
+
+    from capsubot_common.node_main import run_node
+
+    def create(start):
+        return Node('capsubot_driver_activate', namespace=args.namespace)
+
+    return run_node('capsubot driver activate', create,
+                    spin=lambda node, executor, stop: _activate(node, executor, args.timeout))
+
+
+def _activate(node, executor, timeout: float) -> int:
+    import time
+
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    from capsubot_common import ros_topics, topics
+
+    states: list = []
+    ros_topics.subscription(node, topics.SUPPLY_STATE, states.append)
+    driver = names.qualify(names.DRIVER_NODE, node.get_namespace())
+
+    def call(srv_type, service: str, request):
+        client = node.create_client(srv_type, f'{driver}/{service}')
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return None
+            future = client.call_async(request)
+            executor.spin_until_future_complete(future, timeout_sec=timeout)
+            return future.result() if future.done() else None
+        finally:
+            node.destroy_client(client)
+
+    def why() -> str:
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        state = states[-1] if states else None
+        reason = (state.fault or state.stop_reason) if state is not None else ''
+        return f': {reason}' if reason else ''
+
+    current = call(GetState, 'get_state', GetState.Request())
+    if current is None:
+        print(f'capsubot driver activate: {driver} does not answer (is it running?)', file=sys.stderr)
+        return 1
+    label = current.current_state.label
+    if label == 'active':
+        print(f'{driver} is already active')
+        return 0
+    steps = ([('configure', Transition.TRANSITION_CONFIGURE)] if label == 'unconfigured' else []) + [
+        ('activate', Transition.TRANSITION_ACTIVATE)]
+    if label not in ('unconfigured', 'inactive'):
+        print(f'capsubot driver activate: {driver} is {label}: it cannot be activated (start it anew)',
+              file=sys.stderr)
+        return 1
+    for name, transition in steps:
+        result = call(ChangeState, 'change_state', ChangeState.Request(
+            transition=Transition(id=transition, label=name)))
+        if not (result and result.success):
+            print(f'capsubot driver activate: {driver} refused to {name}{why()}', file=sys.stderr)
+            return 1
+    print(f'{driver} active: output off until commanded')
+    return 0
 
 
 def run_supply_idn(args) -> int:

@@ -6,7 +6,8 @@ to the output device is healthy and the device does what it was told. Any
 loss of supervision turns the output off at once and *latches* it off: the
 node deactivates itself (lifecycle `inactive`, supply_state `fault` with the
 reason in `stop_reason`), so commands are refused until someone activates it
-again (`ros2 lifecycle set /driver_node activate`, or `capsubot up` anew).
+again (`capsubot driver activate`, `ros2 lifecycle set /driver_node activate`, or
+`capsubot up` anew). A watchdog's reason names who published PWM commands then.
 Losses that latch: the command watchdog (the commander went silent while
 the output was on), a link fault, the supply changing its output by itself
 (its protection or watchdog), a clock jump, and instrument errors (a refused
@@ -53,6 +54,7 @@ from .driver_parameters import LIMIT_NAMES, PARAMETERS, limits, runtime_change_p
 from .driver_status import ERROR, OK, STALE, WARN, DriverReport
 from .scpi.instrument_profiles import InstrumentError
 from .scpi.transport import ConnectionFault
+from .verdict import rearm_command
 
 WATCHDOG_PERIOD = 0.02     # s of ROS time between watchdog checks
 STATUS_POLL_PERIOD = 0.02  # s (steady clock) between backend status polls
@@ -181,7 +183,7 @@ class DriverNode(GuardedLifecycleNode):
             return
         self._latched = reason
         self.get_logger().error(f'output latched off: {reason}; the driver deactivates itself, '
-                                'activate it again to re-arm')
+                                f're-arm it with `{rearm_command(self.get_namespace())}`')
         self._latch_event = event or self._force_off(schedule_reason, f'latched: {reason}')
         self._stop_reason = f'latched: {reason}'
         try:
@@ -310,7 +312,7 @@ class DriverNode(GuardedLifecycleNode):
             why = f'driver_node is {self._state}, not active: command ignored'
             if self._latched:
                 why = (f'driver_node is {self._state}: output latched off ({self._latched}); '
-                       'activate it to re-arm: command ignored')
+                       f're-arm it with `{rearm_command(self.get_namespace())}`: command ignored')
             elif self._configure_error and self._state == 'unconfigured':
                 why += f' (configure failed: {self._configure_error})'
             if msg.amplitude == 0.0:  # a stop while off needs no complaint
@@ -346,10 +348,19 @@ class DriverNode(GuardedLifecycleNode):
         event = self._core.check_watchdog(self._now_ns())
         if event is None:
             return
-        reason = self._core.stop_reason
+        reason = f'{self._core.stop_reason} ({self._commanders()})'
         self._stop_reason = reason
         self._emit(event)
         self._latch(reason, event.reason, event)
+
+    def _commanders(self) -> str:
+        """Who publishes PWM commands now: whose silence a watchdog stop is."""
+        topic = topics.PWM.qualified(self.get_namespace())
+        publishers = sorted({names.qualify(info.node_name, info.node_namespace)
+                             for info in self.get_publishers_info_by_topic(topic)})
+        if not publishers:
+            return f'no publisher on {topic} any more'
+        return f'publishing on {topic}: {", ".join(publishers)}'
 
     def _on_diagnostics(self, array: DiagnosticArray) -> None:
         if not isinstance(self._backend, SimBackend):
