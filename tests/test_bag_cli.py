@@ -17,6 +17,7 @@ from std_srvs.srv import Trigger
 from capsubot_bag import rosbag2
 from capsubot_msgs.msg import PwmCommand, Tracking, VoltageSchedule
 from support.processes import NodeProcess, executable, wait_for
+from support.ros.fake_driver import FakeDriver
 
 CAPSUBOT = str(executable('capsubot_bringup', 'capsubot'))
 
@@ -96,6 +97,7 @@ def test_play_replays_a_recording(tmp_path, ros_client):
 
 def test_sweep_publishes_each_point_kept_alive_then_stops(tmp_path, ros_client):
     ros_client.collect(PwmCommand, '/capsubot/pwm', 100)
+    FakeDriver(ros_client)
     sweep = subprocess.run(
         [CAPSUBOT, 'sweep', '--period', '0.08', '--duties', '0.2:0.4:0.1', '--amplitude', '6',
          '--dwell', '0.5', '--keepalive-rate', '20'],
@@ -114,6 +116,7 @@ def test_sweep_publishes_each_point_kept_alive_then_stops(tmp_path, ros_client):
 def test_sweep_dwells_in_simulated_seconds_with_sim_time(tmp_path, ros_client):
     """/clock runs 10 times faster than the wall clock here: dwells follow it."""
     ros_client.collect(PwmCommand, '/capsubot/pwm', 100)
+    FakeDriver(ros_client)
     clock = ros_client.publisher(Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
     stop = threading.Event()
 
@@ -145,6 +148,43 @@ def test_sweep_dwells_in_simulated_seconds_with_sim_time(tmp_path, ros_client):
     assert 500.0 < seconds[0] < 600.0, 'stamped with simulated time'
     assert seconds[1] - seconds[0] == pytest.approx(3.0, abs=0.3)
     assert seconds[2] - seconds[1] == pytest.approx(3.0, abs=0.3)
+
+
+def test_a_sweep_stops_when_the_driver_latches_and_names_the_lost_points(ros_client):
+    driver = FakeDriver(ros_client, latch_when=lambda command: round(command.duty, 9) == 0.3)
+    sweep = subprocess.run(
+        [CAPSUBOT, 'sweep', '--period', '0.08', '--duties', '0.2:0.5:0.1', '--amplitude', '6',
+         '--dwell', '0.5'], capture_output=True, text=True, timeout=60)
+    assert sweep.returncode == 1, sweep.stdout + sweep.stderr
+    assert ('lost point 2/4 (T 0.08 s, tau 0.3, U 6 V): driver_node is not active (fault): '
+            'latched: watchdog') in sweep.stdout
+    assert 're-arm it with `capsubot driver activate`' in sweep.stdout
+    assert 'not run: points 3-4' in sweep.stdout and 'point 3/4' not in sweep.stdout.split('lost')[0]
+    commands = driver.received()
+    assert commands[-1].amplitude == 0.0, 'it ends with a stop'
+    assert not any(round(c.duty, 9) == 0.4 for c in commands), 'nothing after the loss'
+
+
+def test_a_sweep_stops_at_a_rejected_point_and_does_not_start_against_a_latched_driver(ros_client):
+    def reject(command):
+        return 'period 0.08 s beyond max_period 0.07 s' if round(command.duty, 9) == 0.4 else ''
+    FakeDriver(ros_client, reject_when=reject)
+    plan = ['--period', '0.08', '--duties', '0.2:0.5:0.1', '--amplitude', '6', '--dwell', '0.3']
+    sweep = subprocess.run([CAPSUBOT, 'sweep', *plan], capture_output=True, text=True, timeout=60)
+    assert sweep.returncode == 1, sweep.stdout + sweep.stderr
+    assert 'lost point 3/4 (T 0.08 s, tau 0.4, U 6 V): driver_node rejected the command: period' in sweep.stdout
+    assert 'not run: point 4' in sweep.stdout and 're-arm' not in sweep.stdout
+
+
+def test_sweep_refuses_to_start_against_a_driver_that_is_not_active(ros_client):
+    driver = FakeDriver(ros_client)
+    driver.state, driver.stop_reason = 'fault', 'latched: link lost'
+    driver._publish(None, '')
+    sweep = subprocess.run([CAPSUBOT, 'sweep', '--period', '0.08', '--duties', '0.2,0.3', '--amplitude', '6',
+                            '--dwell', '0.3'], capture_output=True, text=True, timeout=60)
+    assert sweep.returncode == 1, sweep.stdout + sweep.stderr
+    assert 'driver_node is not active (fault): latched: link lost: nothing swept' in sweep.stdout
+    assert all(c.amplitude == 0.0 for c in driver.received())
 
 
 def test_sweep_refuses_a_bad_plan():

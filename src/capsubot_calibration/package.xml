@@ -11,6 +11,7 @@
   <exec_depend>capsubot_bag</exec_depend>
   <exec_depend>capsubot_common</exec_depend>
   <exec_depend>capsubot_controller</exec_depend>
+  <exec_depend>capsubot_driver</exec_depend>
   <exec_depend>capsubot_msgs</exec_depend>
   <exec_depend>capsubot_sim</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -4,8 +4,12 @@ Publishes geometry_msgs/Twist (linear.x in m/s) at a steady rate, so the
 controller's command timeout never fires while driving; at the end (or on
 Ctrl-C, SIGTERM, SIGHUP) it sends zero velocity and exits only once every
 matched subscriber (controller, recorder) has acknowledged it, or says that one
-did not. With --sim-time the profile's durations are simulated seconds (the
-node follows /clock). With --namespace NS it drives the robot of the suite
+did not. A profile starts once the controller listens (the node subscribing to
+cmd_vel that publishes controller_status), and a running recorder too; it follows
+the driver's verdict (capsubot_driver.verdict): the driver leaving its active state
+or rejecting a command ends the profile with exit code 1, naming the stretch lost.
+With --sim-time the profile's durations are simulated seconds (the node follows
+/clock). With --namespace NS it drives the robot of the suite
 under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
 when stopped by a signal).
 """
@@ -17,10 +21,11 @@ import termios
 import time
 import tty
 
-from capsubot_bringup.velocity_profile import Stretch, profile_duration, velocity_at
+from capsubot_bringup.velocity_profile import Stretch, profile_duration, stretch_at, stretch_label
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_driver.verdict import VerdictFollower, rearm_command
 
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
@@ -39,6 +44,8 @@ class CmdVelPublisher:
         self.publisher = ros_topics.publisher(node, topics.CMD_VEL)
         self.topic = self.publisher.topic_name
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self.verdict = VerdictFollower(any_rejection=True)  # the controller commands for us
+        ros_topics.subscription(node, topics.SUPPLY_STATE, self.verdict.observe)
 
     def now(self) -> float:
         """Seconds on the node's clock (simulated time with --sim-time)."""
@@ -56,17 +63,46 @@ class CmdVelPublisher:
             self.spin_for(0.05)
         return True
 
+    def missing_subscribers(self, nodes: list[str]) -> list[str]:
+        """Who of `nodes` does not subscribe to cmd_vel yet; without `nodes`, the controller (by
+        its role: a subscriber that publishes controller_status) and each recorder running in
+        the namespace."""
+        subscribers = {(info.node_name, info.node_namespace)
+                       for info in self.node.get_subscriptions_info_by_topic(self.topic)}
+        if nodes:
+            present = {name for name, _ in subscribers}
+            return [n for n in nodes if n not in present]
+        namespace = self.node.get_namespace()
+        status_topic = topics.CONTROLLER_STATUS.qualified(namespace)
+        controllers = {(info.node_name, info.node_namespace)
+                       for info in self.node.get_publishers_info_by_topic(status_topic)}
+        missing = [] if subscribers & controllers else ['the controller (publisher of '
+                                                        f'{status_topic})']
+        recorders = [(name, ns) for name, ns in self.node.get_node_names_and_namespaces()
+                     if name == 'recorder' and ns == namespace]
+        missing += [names.qualify(name, ns) for name, ns in recorders if (name, ns) not in subscribers]
+        if not missing and self.publisher.get_subscription_count() < len(subscribers & controllers) + len(recorders):
+            missing.append('DDS matching of the subscribers')
+        return missing
+
     def wait_for_subscribers(self, nodes: list[str], timeout: float) -> list[str]:
-        """Wait until cmd_vel has a subscriber (and one from each of `nodes`); return the missing."""
+        """Wait until cmd_vel has the subscribers missing_subscribers() names; return the missing."""
         deadline = time.monotonic() + timeout
         while True:
-            present = {info.node_name for info in
-                       self.node.get_subscriptions_info_by_topic(self.topic)}
-            missing = [n for n in nodes if n not in present] if nodes else (
-                [] if present else ['any subscriber'])
+            missing = self.missing_subscribers(nodes)
             if not missing or time.monotonic() > deadline or self.stop.is_set():
                 return missing
             self.spin_for(0.05)
+
+    def wait_for_active_driver(self, timeout: float) -> bool:
+        """True once the driver's latest supply_state says active (a late joiner gets older
+        states first); False after `timeout` s or on a stop request."""
+        deadline = time.monotonic() + timeout
+        while self.verdict.ready_problem():
+            if time.monotonic() > deadline or self.stop.is_set():
+                return False
+            self.spin_for(0.05)
+        return True
 
     def send(self, velocity: float) -> None:
         message = self._twist()
@@ -109,11 +145,11 @@ def _run_driver(drive, sim_time: bool, namespace: str, out) -> int:
 def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys.stdout,
                   wait_for: list[str] | None = None, wait_timeout: float = 30.0,
                   namespace: str = names.ROOT) -> int:
-    """Publish the profile's velocities at `rate` Hz; return an exit code.
+    """Publish the profile's velocities at `rate` Hz; return an exit code (1 when the driver
+    latched, was deactivated or rejected a command meanwhile, naming the stretch lost).
 
-    The profile starts once /cmd_vel has a subscriber, or one from each node
-    in `wait_for` (e.g. the controller and the recorder, so a recording holds
-    the whole profile).
+    The profile starts once the controller and a running recorder subscribe to cmd_vel
+    (CmdVelPublisher.missing_subscribers), or one from each node in `wait_for`.
     """
     def drive(driver: CmdVelPublisher) -> int:
         if not driver.wait_for_clock(timeout=wait_timeout):
@@ -125,19 +161,37 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             out.write(f'drive: {driver.topic} has no subscription from {", ".join(missing)} after '
                       f'{wait_timeout:.0f} s\n')
             return 1
+        namespace = driver.node.get_namespace()
+        state_topic = topics.SUPPLY_STATE.qualified(namespace)
+        if not driver.node.count_publishers(state_topic):
+            out.write(f'drive: no driver_node publishes {state_topic}: its verdict is not followed\n')
+        elif not driver.wait_for_active_driver(wait_timeout):
+            out.write(f'drive: {driver.verdict.ready_problem()}: nothing driven; re-arm it with '
+                      f'`{rearm_command(namespace)}`\n')
+            return 1
         start = driver.now()
         total = profile_duration(stretches)
         current = None
         while not driver.stop.is_set():
             elapsed = driver.now() - start
-            velocity = velocity_at(stretches, elapsed)
-            if velocity is None:
+            number = stretch_at(stretches, elapsed)
+            if number is None:
                 out.write('drive: profile done, sending 0 m/s\n')
                 break
-            if velocity != current:
+            velocity = stretches[number].velocity
+            if number != current:
                 out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
                 out.flush()
-                current = velocity
+                current = number
+                if driver.verdict.latest is not None:
+                    driver.verdict.begin(stretch_label(stretches, number))
+            if driver.verdict.loss is not None:
+                out.write(f'drive: {driver.verdict.loss.text(namespace)}\n')
+                if number + 1 < len(stretches):
+                    out.write(f'drive: not run: stretches {number + 2}-{len(stretches)} of the profile\n'
+                              if number + 2 < len(stretches) else
+                              f'drive: not run: stretch {len(stretches)} of the profile\n')
+                return 1
             driver.send(velocity)
             _sleep_on_clock(driver, 1.0 / rate)
         return 0

@@ -44,11 +44,23 @@ def profile_duration(stretches: list[Stretch]) -> float:
     return sum(s.duration for s in stretches)
 
 
-def velocity_at(stretches: list[Stretch], elapsed: float) -> float | None:
-    """Commanded velocity `elapsed` s into the profile; None once it is over."""
+def stretch_at(stretches: list[Stretch], elapsed: float) -> int | None:
+    """Index of the stretch `elapsed` s into the profile; None once it is over."""
     start = 0.0
-    for stretch in stretches:
+    for index, stretch in enumerate(stretches):
         if elapsed < start + stretch.duration:
-            return stretch.velocity
+            return index
         start += stretch.duration
     return None
+
+
+def velocity_at(stretches: list[Stretch], elapsed: float) -> float | None:
+    """Commanded velocity `elapsed` s into the profile; None once it is over."""
+    index = stretch_at(stretches, elapsed)
+    return None if index is None else stretches[index].velocity
+
+
+def stretch_label(stretches: list[Stretch], index: int) -> str:
+    """'stretch 2/3 (+0.015 m/s for 10 s)': a stretch as a step of the experiment."""
+    stretch = stretches[index]
+    return f'stretch {index + 1}/{len(stretches)} ({stretch.velocity:+.4g} m/s for {stretch.duration:g} s)'

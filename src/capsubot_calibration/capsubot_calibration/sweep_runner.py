@@ -1,12 +1,16 @@
 """Runs a sweep plan on the live suite: PwmCommand on /capsubot/pwm, one point after the other.
 
-The node (`sweep`) waits for a subscriber (the driver), then publishes each
-point's command and re-publishes it at `keepalive_rate` (Hz, node clock) so the
-driver's command watchdog (0.5 s) never stops the output, holds it for the
-point's dwell measured on the node clock (simulated seconds when use_sim_time
-is true, so the dwell follows the simulation however fast it runs), and ends
-with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM/SIGHUP, and
-exits only once every subscriber acknowledged it (or says it did not).
+The node (`sweep`) waits for a subscriber (the driver) and for the driver's
+supply_state saying it is active, then publishes each point's command and
+re-publishes it at `keepalive_rate` (Hz, node clock) so the driver's command
+watchdog never stops the output, holds it for the point's dwell measured on the
+node clock (simulated seconds when use_sim_time is true, so the dwell follows the
+simulation however fast it runs), and ends with a stop command (amplitude 0), also
+when interrupted by SIGINT/SIGTERM/SIGHUP, and exits only once every subscriber
+acknowledged it (or says it did not). It follows the driver's verdict
+(capsubot_driver.verdict): a rejected command, or the driver leaving its active state
+(a latch, a deactivation), ends the sweep at once with exit code 1, naming the point
+that was lost and those not run.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from rclpy.parameter import Parameter
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_driver.verdict import VerdictFollower, rearm_command
 from capsubot_msgs.msg import PwmCommand
 
 from .sweep import SweepPoint
@@ -38,12 +43,15 @@ class SweepRunner(Node):
             raise ValueError(f'keepalive rate {keepalive_rate} Hz must be > 0')
         self.publisher = ros_topics.publisher(self, topics.PWM, name=topic)
         self.current: SweepPoint | None = None
+        self.step = ''
         self.published = 0
+        self.verdict = VerdictFollower()
+        ros_topics.subscription(self, topics.SUPPLY_STATE, self.verdict.observe)
         self.create_timer(1.0 / keepalive_rate, self._keep_alive)
 
-    def command(self, point: SweepPoint) -> None:
-        """Publish `point` now and keep re-publishing it."""
-        self.current = point
+    def command(self, point: SweepPoint, step: str) -> None:
+        """Publish `point` (the sweep's `step`) now and keep re-publishing it."""
+        self.current, self.step = point, step
         self._publish(point)
 
     def stop(self) -> None:
@@ -61,6 +69,8 @@ class SweepRunner(Node):
         message.header.stamp = self.get_clock().now().to_msg()
         message.period, message.duty, message.amplitude = point.period, point.duty, point.amplitude
         self.publisher.publish(message)
+        if point.amplitude > 0.0:  # a stop's verdict is no step of the experiment
+            self.verdict.sent(message.header.stamp, self.step)
         self.published += 1
 
     def now_s(self) -> float:
@@ -70,7 +80,8 @@ class SweepRunner(Node):
 def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive_rate: float = 10.0,
               sim_time: bool = False, wait_for_subscriber_s: float = 10.0,
               report: Callable[[str], None] = print, namespace: str = names.ROOT) -> int:
-    """Run the plan; exit code 0 when done, 1 without a subscriber, 130 when interrupted
+    """Run the plan; exit code 0 when done, 1 without a subscriber or an active driver or when a
+    point was lost (the driver rejected it or left its active state), 130 when interrupted
     (SIGINT/SIGTERM/SIGHUP; capsubot_common.node_main, the handlers from before restored)."""
     def create(start) -> SweepRunner:
         return SweepRunner(topic, keepalive_rate, namespace=namespace,
@@ -82,18 +93,38 @@ def run_sweep(points: Sequence[SweepPoint], *, topic: str = PWM_TOPIC, keepalive
     return run_node('capsubot sweep', create, args=[], spin=sweep, restore_signals=True)
 
 
-def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_time: bool,
-           wait_for_subscriber_s: float, report: Callable[[str], None]) -> int:
+def point_label(number: int, total: int, point: SweepPoint) -> str:
+    return f'point {number}/{total} (T {point.period:.6g} s, tau {point.duty:.6g}, U {point.amplitude:.6g} V)'
+
+
+def _wait_for_driver(node: SweepRunner, executor, stop, timeout_s: float, report) -> int:
+    """0 once the driver listens and says it is active (a late joiner gets the states before the
+    latest too, oldest first); else the exit code, said why."""
     topic = node.publisher.topic_name  # fully qualified, for the reports
-    code = 0
-    deadline = time.monotonic() + wait_for_subscriber_s
-    while node.publisher.get_subscription_count() == 0:
+    state_topic = topics.SUPPLY_STATE.qualified(node.get_namespace())
+    deadline = time.monotonic() + timeout_s
+    while node.publisher.get_subscription_count() == 0 or node.verdict.ready_problem():
         if stop.is_set():
             return 130
         if time.monotonic() > deadline:
-            report(f'no subscriber on {topic} after {wait_for_subscriber_s:.0f} s: is the driver running?')
+            if node.publisher.get_subscription_count() == 0:
+                report(f'no subscriber on {topic} after {timeout_s:.0f} s: is the driver running?')
+            elif node.verdict.latest is None:
+                report(f'no {state_topic} from driver_node after {timeout_s:.0f} s: is the driver running?')
+            else:
+                report(f'{node.verdict.ready_problem()}: nothing swept; re-arm it with '
+                       f'`{rearm_command(node.get_namespace())}`')
             return 1
         executor.spin_once(timeout_sec=0.05)
+    return 0
+
+
+def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_time: bool,
+           wait_for_subscriber_s: float, report: Callable[[str], None]) -> int:
+    topic = node.publisher.topic_name  # fully qualified, for the reports
+    code = _wait_for_driver(node, executor, stop, wait_for_subscriber_s, report)
+    if code:
+        return code
     if sim_time:
         deadline = time.monotonic() + wait_for_subscriber_s
         while node.now_s() == 0.0 and not stop.is_set():
@@ -101,22 +132,34 @@ def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_
                 report('no /clock received: is the simulation running with publish_clock?')
                 return 1
             executor.spin_once(timeout_sec=0.05)
+    lost = None
     for number, point in enumerate(points, start=1):
-        report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
-               f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s')
-        node.command(point)
+        step = point_label(number, len(points), point)
+        report(f'{step} for {point.dwell:.6g} s')
+        node.command(point, step)
         start = node.now_s()
         while node.now_s() - start < point.dwell:
             if stop.is_set():
                 code = 130
                 break
+            if node.verdict.loss is not None:
+                lost = number
+                break
             executor.spin_once(timeout_sec=0.02)
-        if code:
+        if code or lost:
             break
     node.stop()
-    if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
+    delivered = wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S)
+    if lost:
+        report(node.verdict.loss.text(node.get_namespace()))
+        if lost < len(points):
+            report(f'not run: points {lost + 1}-{len(points)}' if lost + 1 < len(points)
+                   else f'not run: point {len(points)}')
+        code = 1
+    if not delivered:
         report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
                f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
         return code or 1
-    report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
+    report('stopped (amplitude 0)' if not code else
+           'interrupted: stopped (amplitude 0)' if code == 130 else 'stopped (amplitude 0) after the loss')
     return code
