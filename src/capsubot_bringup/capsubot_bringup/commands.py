@@ -30,7 +30,11 @@ def add_subcommands(subparsers) -> None:
                          'and caches one)')
     up.add_argument('--model', dest='model_file', default='', metavar='FILE',
                     help='model file of the robot (capsubot identify --out): model_file of the '
-                         'controller, and of the simulator with the sim backend')
+                         'controller, and of the simulator with the sim backend unless --sim-model')
+    up.add_argument('--sim-model', dest='sim_model_file', default='', metavar='FILE',
+                    help='sim backend: the robot the simulator plays (a model file, e.g. a '
+                         '"prototype" that differs from Table 1), while --model and --map say what '
+                         'the controller believes (default: --model)')
     up.add_argument('--closed-loop', action='store_true', default=None,
                     help='correct the map with the velocity measured from tracking '
                          '(default: the parameter files\' closed_loop)')
@@ -67,7 +71,8 @@ def add_subcommands(subparsers) -> None:
                        help='durations in simulated seconds (follow /clock)')
     drive.add_argument('--wait-for', action='append', default=[], metavar='NODE',
                        help='--profile: start once this node subscribes to /cmd_vel (repeatable; '
-                            'default: once anything does), e.g. --wait-for recorder')
+                            'default: the controller, the node that publishes capsubot/'
+                            'controller_status, and a recorder running in the namespace)')
     add_namespace_option(drive, 'the robot to drive: publish NS/cmd_vel')
     drive.set_defaults(func=_run_drive)
 
@@ -123,6 +128,7 @@ def _run_up(args: argparse.Namespace) -> int:
                             params_file=args.params, record=args.record, sim_time=args.sim_time,
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
                             closed_loop=args.closed_loop, model_file=args.model_file,
+                            sim_model_file=args.sim_model_file,
                             namespace=args.namespace, follow_clock=args.follow_clock,
                             channel=args.channel, shared_instrument=args.shared_instrument)
     except ValueError as error:

@@ -12,7 +12,8 @@ silently driving slower. What it watches:
 - schedules that reached the simulator after their start time (they start
   late, at the next period boundary or at once);
 - the driver's watchdog stopping the output (no PWM command for its
-  command_timeout: the controller fell behind);
+  command_timeout: the commander fell behind or stopped; the driver's stop
+  reason names who was publishing);
 - gaps in the controller's status stream, on the controller's own clock
   (it re-publishes its command at publish_rate: a gap is a controller
   starved of CPU);
@@ -96,7 +97,8 @@ class KeepUpMonitor:
         """A schedule the driver published."""
         if not output_enabled and reason == 'watchdog':
             self._note('watchdog', 1.0, 'the driver\'s watchdog stopped the output: no PWM command '
-                                        'within its command_timeout (the controller fell behind)')
+                                        'within its command_timeout (its commander fell behind or '
+                                        'stopped)')
 
     def controller_status(self, stamp_ns: int, message: str) -> None:
         """A controller status: its stamp (ns, the controller's clock) and message."""

@@ -122,6 +122,7 @@ class UpOptions:
     map_file: str = ''
     closed_loop: bool | None = None
     model_file: str = ''
+    sim_model_file: str = ''  # the robot the simulator plays, when not model_file
     namespace: str = names.ROOT
     # Simulated time from the clock of a suite already running on the domain (its simulator
     # publishes /clock); ours follows it. real_time_factor is then the owner's (for timings).
@@ -144,6 +145,9 @@ class UpOptions:
         if self.backend == 'scpi' and not self.resource:
             raise ValueError('resource: the scpi backend needs a VISA resource string, '
                              'e.g. TCPIP::192.0.2.10::5025::SOCKET')
+        if self.sim_model_file and self.backend != 'sim':
+            raise ValueError('sim_model: only the simulator (sim backend) plays a model file; a '
+                             'real supply drives the robot itself')
         if self.sim_time and self.backend != 'sim':
             raise ValueError('sim_time: simulated time needs the sim backend (the simulator '
                              'publishes /clock); a real supply runs on the wall clock')
@@ -216,7 +220,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     real_time_factor) and the backend, which must agree across the nodes,
     the driver's autostart (off: `capsubot up` activates it), and
     closed_loop, map_file, model_file (controller, and simulator with the
-    sim backend) and resource only where the options give them.
+    sim backend unless sim_model_file gives the simulator's) and resource only
+    where the options give them.
     """
     user_sections = (check_params_file(options.params_file, options.namespace)
                      if options.params_file else [])
@@ -254,8 +259,10 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         # One clock per domain: a follower's simulator advances to the owner's /clock.
         clock = ({'publish_clock': False, 'use_sim_time': True} if options.follow_clock else
                  {'publish_clock': options.sim_time, 'real_time_factor': float(options.real_time_factor)})
+        played = ({'model_file': str(pathlib.Path(options.sim_model_file).resolve())}
+                  if options.sim_model_file else model)
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
-                              {**clock, **model},
+                              {**clock, **played},
                               ready_subscriptions=(names.qualify(names.SCHEDULE, namespace),),
                               namespace=namespace))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}

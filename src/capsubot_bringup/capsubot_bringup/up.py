@@ -3,8 +3,9 @@
 Starts recorder (if asked), simulator (sim backend), driver and controller
 with their parameter files (see plan.py), waits until each node is on the
 graph, configures and activates the driver through its lifecycle services
-and counts the suite ready only once the driver reports (supply_state) the
-supply connected and itself active. It echoes every node's output prefixed
+and counts the suite ready only once every node is usable: the driver reports
+(supply_state) the supply connected and itself active, and the controller's
+status says it has a map to drive by (else the start fails with its reason). It echoes every node's output prefixed
 by its name and reports the driver latching its output off. On Ctrl-C,
 SIGTERM or SIGHUP (terminal closed), or when any node dies, it stops them in
 a safe order: controller, driver (deactivated first, so the supply output
@@ -29,6 +30,8 @@ from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 from capsubot_common.signals import StopFlag
+from capsubot_controller.defaults import NO_USABLE_MAP
+from capsubot_driver.verdict import rearm_command
 
 STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
 # A node that is not ready yet is waited for as long as it works: it prints
@@ -41,8 +44,11 @@ WAITING_REPORT_INTERVAL = 10.0  # s between "still waiting for" lines
 SIMULATOR_DIAGNOSTIC = 'capsubot_sim: simulator'  # the status name sim_node publishes
 KEEP_UP_DIAGNOSTIC = 'capsubot_up: keeping up with the clock'
 KEEP_UP_PUBLISH_INTERVAL = 1.0  # s between /diagnostics verdicts
-KEEP_UP_LOG_INTERVAL = 10.0  # s: each kind of problem is logged at most this often
+KEEP_UP_LOG_INTERVAL = 60.0  # s: after its first time, each kind of problem is logged at most
+                             # this often, with how often it came meanwhile (the summary at the
+                             # end has them all)
 SUPPLY_READY_TIMEOUT = 10.0  # s for the driver to report the supply connected once active
+CONTROLLER_STATUS_TIMEOUT = 30.0  # s for the controller's first status once the clock runs
 
 
 def executable_path(spec: NodeSpec) -> pathlib.Path:
@@ -87,7 +93,9 @@ class SuiteSession:
         self.node, self.executor = node, executor
         self.namespace = node.get_namespace()
         self.supply_states: list = []
+        self.controller_statuses: list = []
         ros_topics.subscription(node, topics.SUPPLY_STATE, self.supply_states.append)
+        ros_topics.subscription(node, topics.CONTROLLER_STATUS, self.controller_statuses.append)
 
     def spin(self, timeout: float = 0.0) -> None:
         self.executor.spin_once(timeout_sec=timeout)
@@ -106,6 +114,16 @@ class SuiteSession:
                     return state
             self.spin(0.05)
         return None
+
+    def controller_problem(self, timeout: float) -> str:
+        """Why the controller is not usable ('' once its status says it has a map)."""
+        deadline = time.monotonic() + timeout
+        while not self.controller_statuses:
+            if time.monotonic() > deadline:
+                return f'published no status within {timeout:.0f} s'
+            self.spin(0.05)
+        message = self.controller_statuses[-1].message
+        return message if message.startswith(NO_USABLE_MAP) else ''
 
     def node_ready(self, spec: NodeSpec) -> bool:
         """On the graph, and subscribed to each input topic the spec names (the recorder:
@@ -259,6 +277,11 @@ def _run_suite(session: SuiteSession, specs: list[NodeSpec], options: UpOptions,
                 if failed:
                     break
         if not (dead or failed or stop_requested.is_set()):
+            problem = session.controller_problem(CONTROLLER_STATUS_TIMEOUT)
+            if problem:
+                say(f'controller_node is not usable: {problem}; stopping the suite')
+                failed = True
+        if not (dead or failed or stop_requested.is_set()):
             say('suite ready (Ctrl-C stops it: output off, recording closed)')
             session.watch_keeping_up(monitor)  # from now on: start-up is not falling behind
             watching = True
@@ -301,7 +324,7 @@ def _watch(supervisor: Supervisor, session: SuiteSession, monitor: KeepUpMonitor
     output off, and serve the keep-up monitor (log each new problem, publish its verdict)."""
     reported = ['']
     next_publish = [time.monotonic()]
-    last_said: dict[str, float] = {}
+    last_said: dict[str, tuple[float, int]] = {}  # problem key: (when, its count then)
 
     def should_stop() -> bool:
         session.spin(0.1)  # returns after one callback: called again at once while work waits
@@ -310,13 +333,16 @@ def _watch(supervisor: Supervisor, session: SuiteSession, monitor: KeepUpMonitor
         if latched != reported[0]:
             reported[0] = latched
             if latched:
-                say(f'driver_node {latched}; output off until re-armed: ros2 lifecycle set '
-                    f'{names.qualify(names.DRIVER_NODE, session.namespace)} activate')
+                say(f'driver_node {latched}; output off until re-armed: '
+                    f'{rearm_command(session.namespace)}')
         now = time.monotonic()
         for problem in monitor.take_new():
-            if now - last_said.get(problem.key, -math.inf) >= KEEP_UP_LOG_INTERVAL:
-                last_said[problem.key] = now
-                say(f'warning: cannot keep up: {problem.text} ({problem.count} so far)')
+            when, count = last_said.get(problem.key, (-math.inf, 0))
+            if now - when >= KEEP_UP_LOG_INTERVAL:
+                last_said[problem.key] = (now, problem.count)
+                since = (f', {problem.count - count} in the last {now - when:.0f} s'
+                         if count else '')
+                say(f'warning: cannot keep up: {problem.text} ({problem.count} so far{since})')
         if now >= next_publish[0]:
             next_publish[0] = now + KEEP_UP_PUBLISH_INTERVAL
             session.publish_keep_up(monitor)

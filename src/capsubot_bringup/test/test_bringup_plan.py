@@ -190,6 +190,18 @@ def test_a_model_file_goes_to_the_controller_and_the_simulator(tmp_path):
     assert all('model_file' not in spec.parameters for spec in plan(UpOptions(), CONFIG))
 
 
+def test_the_simulator_can_play_another_robot_than_the_controller_believes(tmp_path):
+    believed, played = tmp_path / 'robot.yaml', tmp_path / 'prototype.yaml'
+    specs = {spec.name: spec for spec in plan(UpOptions(model_file=str(believed), sim_model_file=str(played)),
+                                              CONFIG)}
+    assert specs['controller_node'].parameters['model_file'] == str(believed.resolve())
+    assert specs['sim_node'].parameters['model_file'] == str(played.resolve())
+    only_played = {spec.name: spec for spec in plan(UpOptions(sim_model_file=str(played)), CONFIG)}
+    assert 'model_file' not in only_played['controller_node'].parameters
+    with pytest.raises(ValueError, match='sim_model'):
+        UpOptions(backend='scpi', resource='TCPIP::h::5025::SOCKET', sim_model_file=str(played))
+
+
 def test_in_a_namespace_every_node_starts_under_it_and_the_recorder_keeps_to_its_robot():
     import re
 

@@ -41,7 +41,7 @@ from capsubot_common import ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
-from capsubot_controller import closed_loop
+from capsubot_controller import closed_loop, defaults
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import Choice, VelocityChooser
 from capsubot_controller.controller_parameters import PARAMETERS
@@ -119,7 +119,7 @@ class ControllerNode(Node):
         try:
             self._install_map(self._load_map(values['map_file']))
         except (vm.MapFileError, ValueError, OSError) as error:
-            self.map_problem = f'no usable map: {error}'
+            self.map_problem = f'{defaults.NO_USABLE_MAP}: {error}'
             self.get_logger().error(self.map_problem + ' (fix map_file or call ~/reload_map)')
 
         self.commanded: float | None = None

@@ -8,3 +8,7 @@ DEFAULT_AMPLITUDE = 12.0        # V
 POLICIES = ('nearest', 'fixed_period')
 DEFAULT_TOLERANCE = 1e-4   # m/s, near-equal band for the energy tie-break
 DEFAULT_HYSTERESIS = 2e-4  # m/s, keep the current point while within this of the target
+
+NO_USABLE_MAP = 'no usable map'
+"""How the controller's status message begins while it has no map to drive by (`capsubot up`
+refuses to call such a suite ready)."""
