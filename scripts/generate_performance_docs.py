@@ -339,6 +339,24 @@ def latched_history(data: dict) -> Section:
                            'keeps it; the baseline is the depth 1 the latched topics had.')
 
 
+def calibration_recipe(data: dict) -> Section:
+    parameters = field(data, 'parameters')
+    drive = field(data, 'drive')
+    worst = max(abs(p['relative_error']) for p in parameters.values() if p['relative_error'] is not None)
+    identified = all(p['identified'] is not None for p in parameters.values())
+    driven = max(abs(d['relative_error']) for d in drive)
+    table1 = min(abs(d['table1_relative_error']) for d in drive)
+    rows = [(f"calibration recipe in simulated time: {', '.join(parameters)} of a prototype identified "
+             f"from {field(data, 'points')} points", f'**within {100 * worst:.2g} %**' if identified
+             else 'not all identified', 'all identified, within 1 %', met(identified and worst < 0.01)),
+            ('the prototype driven by the identified map (velocity error)',
+             f'**within {100 * driven:.2g} %** (Table 1 would be {100 * table1:.2g} % or more off there)',
+             'within 3 %', met(driven < 0.03))]
+    detail = ('The run of `scripts/calibration_recipe.sh`; its commands and figures are in '
+              '[calibration](calibration.md#the-recipe).')
+    return rows, detail
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
@@ -352,6 +370,7 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     'recorder': ('Recorder', 'bench/bench_recorder.py', recorder),
     'latched_history': ('Latched topics and a stalled recorder', 'bench/bench_latched_history.py',
                         latched_history),
+    'calibration_recipe': ('Calibration recipe', 'scripts/calibration_recipe.sh', calibration_recipe),
     'tracker': ('Marker tracker', 'bench/bench_tracker.py', tracker),
 }
 
