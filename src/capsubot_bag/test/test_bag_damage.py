@@ -188,3 +188,11 @@ def test_the_demo_table_and_analyze_measure_a_bag_alike(tmp_path, typestore):
     for row in demo.rows:
         assert row['velocity_m_s'] == measured[row['stretch']], 'one measurement per bag'
         assert analysis['stretches'][row['stretch']]['commanded_m_s'] == row['commanded_m_s']
+
+
+def test_the_schedule_that_ends_a_velocity_stretch_is_not_one_of_its_points():
+    recording = _velocity_recording()
+    recording.commands[1] = Command(3.98, 0.05, 0.5, 0.0, False, 2, 'stop')  # the stop before its status
+    [moving] = [s for s in split_stretches(recording, settle=0.5) if s.commanded == 0.01]
+    assert (moving.end, moving.ended_by) == (3.98, 'output off (stop)')
+    assert moving.command is recording.commands[0] and moving.estimate.periods > 0 and not moving.flags

@@ -311,10 +311,10 @@ def _end_at_output_off(span: _Span, changes: Sequence[tuple[float, bool, str]], 
 
 
 def _schedules_in(recording: Recording, start: float, end: float) -> list[Command]:
-    """The merged schedules in effect at some time in [start, end] (s)."""
+    """The merged schedules in effect at some time in [start, end) (s)."""
     merged = merge_commands(recording.commands)
     return [c for i, c in enumerate(merged)
-            if c.start <= end and (i + 1 == len(merged) or merged[i + 1].start > start)]
+            if c.start < end and (i + 1 == len(merged) or merged[i + 1].start > start)]
 
 
 def _mark_velocity_span(recording: Recording, span: _Span) -> None:
