@@ -51,8 +51,15 @@ def test_pwm_command_reaches_the_driver_and_a_rejection_is_reported(tmp_path):
         result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '12')
         assert result.returncode == 1
         assert 'rejected the command: driver_node is inactive: output latched off' in result.stderr
+        assert 're-arm it with `capsubot driver activate`' in result.stderr
         result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '99')
         assert result.returncode == 1 and 'rejected' in result.stderr
+        # Re-armed without ros2cli: commands are accepted again.
+        result = run('driver', 'activate')
+        assert result.returncode == 0 and result.stdout.startswith('/driver_node active'), result.stderr
+        assert run('driver', 'activate').stdout.startswith('/driver_node is already active')
+        result = run('pwm', '--period', '0.06', '--duty', '0.7', '--amplitude', '12')
+        assert result.returncode == 0, result.stderr
     finally:
         driver.stop()
 

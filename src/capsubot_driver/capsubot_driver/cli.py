@@ -114,13 +114,13 @@ class PwmSession:
         self.node, self.executor, self.stop = node, executor, stop
         self.publisher = ros_topics.publisher(node, topics.PWM)
         self.states: list = []
-        self.verdict = VerdictFollower()
+        self.follower = VerdictFollower()
         ros_topics.subscription(node, topics.SUPPLY_STATE, self._on_state)
         self.sent: set = set()
 
     def _on_state(self, state) -> None:
         self.states.append(state)
-        self.verdict.observe(state)
+        self.follower.observe(state)
 
     def publish(self, args, amplitude: float):
         from capsubot_msgs.msg import PwmCommand
@@ -129,7 +129,7 @@ class PwmSession:
         self.publisher.publish(msg)
         self.sent.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
         if amplitude > 0.0:
-            self.verdict.sent(msg.header.stamp, f'the command (T {args.period:g} s, tau {args.duty:g}, '
+            self.follower.sent(msg.header.stamp, f'the command (T {args.period:g} s, tau {args.duty:g}, '
                                                 f'U {amplitude:g} V)')
         return msg.header.stamp
 
@@ -189,10 +189,10 @@ class PwmSession:
             while time.monotonic() < end and not self.stop.is_set():
                 time.sleep(min(1.0 / args.rate, max(0.0, end - time.monotonic())))
                 self.executor.spin_once(timeout_sec=0.0)
-                if self.verdict.loss is not None:
+                if self.follower.loss is not None:
                     self.publish(args, 0.0)
                     self.delivered(1.0)
-                    print(f'capsubot pwm: {self.verdict.loss.text(self.node.get_namespace())} '
+                    print(f'capsubot pwm: {self.follower.loss.text(self.node.get_namespace())} '
                           f'after {args.duration - (end - time.monotonic()):.3g} of {args.duration:g} s',
                           file=sys.stderr)
                     return 1
