@@ -23,5 +23,5 @@ def test_demo_runs_and_reports_each_stretch(tmp_path):
     assert commanded[:3] == [0.012, 0.0, -0.012]
     for row in rows[:3]:
         if row['commanded_m_s'] != 0.0:
-            assert row['measured_m_s'] == pytest.approx(row['commanded_m_s'], rel=0.05)
+            assert row['velocity_m_s'] == pytest.approx(row['commanded_m_s'], rel=0.05)
     assert (out / 'tracking.png').stat().st_size > 10_000

@@ -85,4 +85,8 @@ def run(args: argparse.Namespace, out=sys.stdout) -> int:
     out.write(f'demo: bag   {bag}\n')
     for path in report.files:
         out.write(f'demo: wrote {path}\n')
+    if report.damaged:
+        out.write(f'demo: the recording is damaged: stretch(es) {", ".join(map(str, report.damaged))} '
+                  'could not be measured (see the damaged column; capsubot analyze says what is missing)\n')
+        return 1
     return 0
