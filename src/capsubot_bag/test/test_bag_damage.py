@@ -28,10 +28,16 @@ def _duty_rows(report):
 def test_gaps_are_located_by_their_numbers_with_one_or_several_publishers():
     [gap] = sequence_gaps('/t', [(1.0, 4), (2.0, 5), (3.0, 8), (4.0, 9)])
     assert (gap.after_s, gap.before_s, gap.missing, gap.numbers()) == (2.0, 3.0, 2, '6-7')
+    # 6 (stamped 3.0) was recorded after 8: re-sent after a loss, it fills its place
+    [gap] = sequence_gaps('/t', [(1.0, 4), (2.0, 5), (5.0, 8), (3.0, 6), (6.0, 9)])
+    assert (gap.after_s, gap.before_s, gap.numbers()) == (3.0, 5.0, '7')
     assert sequence_gaps('/t', [(1.0, 0), (2.0, 0)]) == [], 'no numbers: nothing located'
-    # a publisher after another (numbers repeat): a number not above the last begins a run
-    gaps = sequence_gaps('/t', [(1.0, 1), (2.0, 2), (3.0, 3), (4.0, 1), (5.0, 2), (6.0, 4)])
-    assert [(g.after_s, g.before_s, g.numbers()) for g in gaps] == [(5.0, 6.0, '3')]
+    # two publishers interleaved (numbers repeat): each number extends its run, as the recorder counts
+    gaps = sequence_gaps('/t', [(1.0, 100), (1.1, 1), (2.0, 101), (2.1, 3), (3.0, 103), (3.1, 4)])
+    assert [(g.after_s, g.before_s, g.numbers()) for g in gaps] == [(1.1, 2.1, '2'), (2.0, 3.0, '102')]
+    from capsubot_bag.recording import PublisherSequences
+    counted = PublisherSequences()
+    assert sum(counted.missed(n) for n in (100, 1, 101, 3, 103, 4)) == sum(g.missing for g in gaps)
 
 
 def test_a_lost_schedule_damages_the_stretch_it_ended_and_nothing_is_merged(tmp_path, synthetic_sweep):

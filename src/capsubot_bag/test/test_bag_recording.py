@@ -180,6 +180,20 @@ def test_gaps_in_publication_sequence_numbers_count_as_missed(tmp_path, typestor
     assert counters.sent_before_matching == 39, 'numbers 1-39 were sent before the recorder matched'
 
 
+def test_a_message_re_sent_after_a_loss_is_counted_in_the_order_dds_delivered_it(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer)
+    counters = writer.add_topic(_topic())
+    # Taken in order 1, 2, 3, 4, but 3 was re-sent and received last: it is not lost.
+    taken = [(counters, _string(typestore, str(n)), _info(received, n))
+             for n, received in ((1, 1_000), (2, 2_000), (3, 9_000), (4, 4_000))]
+    intake.receive(taken, 10_000)
+    writer.close()
+    assert counters.missed_in_dds == 0 and counters.sent_before_matching == 0
+    assert [m.sequence for m in rosbag2.read_messages(tmp_path / 'bag')] == [1, 2, 4, 3], \
+        'written in reception order, each with its publication number'
+
+
 @pytest.mark.parametrize('numbers, missed', [
     ([1, 2, 3, 4], 0),
     ([10, 11, 13], 1),

@@ -4,11 +4,10 @@ Two numberings locate a loss: the driver's own count in every VoltageSchedule (`
 +1 per schedule), and the publisher's publication sequence number, which the recorder
 stores with each message (the MCAP message's `sequence`; 0 where the recorder did not,
 as rosbag2 does not). A gap is the run of numbers between two messages that arrived:
-what was published then is unknown. With one publisher per topic (the suite's topics)
-the numbers are unique and the gaps exact; where numbers repeat (a publisher restarted, or
-one after another) a number not above the last begins a new run and only the jumps within
-a run are gaps (two publishers at once would show false gaps: such a stream cannot be
-told apart anyway).
+what was published then is unknown. Each number extends the run whose last number is the
+largest below it, as the recorder counts its losses (capsubot_bag.recording.
+PublisherSequences), so what the numbers locate and what the recorder counted agree: exact
+for one publisher per topic (the suite's topics), an estimate with several at once.
 """
 from __future__ import annotations
 
@@ -45,19 +44,30 @@ class Gap:
 
 def sequence_gaps(topic: str, messages: Sequence[tuple[float, int]]) -> list[Gap]:
     """The gaps in a stream of (time s, sequence number) in recording order; [] when the
-    stream has no numbers (all 0)."""
-    numbered = [(t, n) for t, n in messages if n > 0]
-    if not numbered:
-        return []
-    numbers = [n for _, n in numbered]
-    if len(set(numbers)) == len(numbers):
-        ordered = sorted(numbered, key=lambda item: item[1])
-        return [Gap(topic, before[0], after[0], after[1] - before[1] - 1, before[1] + 1)
-                for before, after in zip(ordered, ordered[1:], strict=False) if after[1] > before[1] + 1]
-    gaps = []
-    last_t, last = numbered[0]
-    for t, number in numbered[1:]:
+    stream has no numbers (all 0). A number that arrives after its successors (a message
+    re-sent after a loss, recorded by its later reception) fills its place in a gap."""
+    gaps: list[Gap] = []
+    runs: list[tuple[float, int]] = []  # (time, number) of the last message of each run
+    for t, number in messages:
+        if number <= 0:
+            continue
+        hole = next((g for g in gaps if g.first_missing <= number < g.first_missing + g.missing), None)
+        if hole is not None:
+            gaps.remove(hole)
+            before = number - hole.first_missing
+            after = hole.missing - before - 1
+            if before:
+                gaps.append(dataclasses.replace(hole, before_s=t, missing=before))
+            if after:
+                gaps.append(dataclasses.replace(hole, after_s=t, missing=after, first_missing=number + 1))
+            continue
+        below = [index for index, (_, last) in enumerate(runs) if last < number]
+        if not below:
+            runs.append((t, number))
+            continue
+        best = max(below, key=lambda index: runs[index][1])
+        last_t, last = runs[best]
         if number > last + 1:
             gaps.append(Gap(topic, last_t, t, number - last - 1, last + 1))
-        last_t, last = t, number
-    return gaps
+        runs[best] = (t, number)
+    return sorted(gaps, key=lambda g: (g.after_s, g.first_missing))

@@ -162,20 +162,15 @@ class Intake:
         writer.intake = self
 
     def receive(self, taken: list[tuple[TopicCounters, bytes, Mapping]], now_ns: int) -> None:
-        """Handle messages taken at wall time `now_ns`: (counters, serialized message, MessageInfo)."""
-        if len(taken) > 1:
-            taken.sort(key=_reception_time)
-        writer = self.writer
-        queue = writer._queue
-        limit = writer.max_queue
+        """Handle messages taken at wall time `now_ns`: (counters, serialized message, MessageInfo),
+        in the order they were taken (DDS delivers a reliable publisher's messages in its
+        order, a sample re-sent after a loss included; its reception time is later than its
+        successors', so the numbers are counted before the messages are put in reception order)."""
         sequences = self._sequences
-        simulated = self.simulated
-        for counters, data, info in taken:
+        for counters, _, info in taken:
             counters.received += 1
             number = info['publication_sequence_number']
-            if number is None:
-                number = 0
-            else:
+            if number is not None:
                 runs = sequences.get(counters.topic)
                 if runs is None:
                     runs = sequences[counters.topic] = PublisherSequences()
@@ -183,6 +178,14 @@ class Intake:
                 if skipped:
                     counters.missed_in_dds += skipped
                 counters.sent_before_matching = runs.before_first
+        if len(taken) > 1:
+            taken.sort(key=_reception_time)
+        writer = self.writer
+        queue = writer._queue
+        limit = writer.max_queue
+        simulated = self.simulated
+        for counters, data, info in taken:
+            number = info['publication_sequence_number'] or 0
             received = info['received_timestamp'] or now_ns
             if now_ns - received > counters.max_delay_ns:
                 counters.max_delay_ns = now_ns - received
