@@ -295,3 +295,12 @@ def test_the_player_protects_command_and_driver_topics_in_any_namespace():
         assert protected(topic), topic
     for topic in ('/a/capsubot/state', '/capsubot/tracking', '/my_cmd_vel', '/clock', '/rosout'):
         assert not protected(topic), topic
+
+
+def test_what_a_best_effort_topic_loses_in_transport_is_expected_the_rest_is_not():
+    clock = recording.TopicCounters('/clock', 'rosgraph_msgs/msg/Clock', missed_in_dds=12, queue_full=1,
+                                    best_effort=True)
+    assert (clock.dropped, clock.expected_losses, clock.unexpected_drops) == (13, 12, 1)
+    schedule = recording.TopicCounters('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule', missed_in_dds=2)
+    assert (schedule.expected_losses, schedule.unexpected_drops) == (0, 2)
+    assert clock.as_dict()['best_effort'] is True and schedule.as_dict()['best_effort'] is False
