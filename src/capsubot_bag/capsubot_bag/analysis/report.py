@@ -128,8 +128,9 @@ def summary_text(report: dict) -> str:
 
 
 def damage_text(report: dict) -> str:
-    """What the recording misses that the stretches depend on: gaps, damaged stretches, and
-    whether the fits were refused or left the damaged out."""
+    """What the recording misses that the stretches depend on (gaps, damaged stretches, and
+    whether the fits were refused or left the damaged out), and where the driver's output went
+    off without a command."""
     parts = []
     for topic, gaps in report.get('gaps', {}).items():
         for gap in gaps:
@@ -139,7 +140,8 @@ def damage_text(report: dict) -> str:
     for topic, lost in report.get('unlocated_losses', {}).items():
         parts.append(f'- {topic}: {lost} message(s) lost that no number locates (the recorder counted them)\n')
     for event in report.get('output_events', []):
-        parts.append(f'- the output went off at {event["time_s"]:.3f} s: {event["reason"]}\n')
+        parts.append(f'- the driver left its active state (output off) at {event["time_s"]:.3f} s: '
+                     f'{event["reason"]}\n')
     damaged = report.get('damaged_stretches', [])
     for stretch in damaged:
         parts.append(f'- stretch {stretch["stretch"]} ({stretch["start_s"]:.3f}-{stretch["end_s"]:.3f} s) '
