@@ -323,6 +323,40 @@ def tracker(data: dict) -> Section:
     return rows, detail
 
 
+def latched_history(data: dict) -> Section:
+    cases = {case['depth']: case for case in field(data, 'cases')}
+    goal = field(data, 'goal_depth')
+    suite, baseline = cases[goal], cases[min(cases)]
+    rows = [(f"latched topic at {field(data, 'rate_hz'):g} Hz, recorder stopped "
+             f"{field(data, 'stopped_s'):g} s: lost with writer depth {goal} (the schedule's and "
+             'supply state\'s)', f"**{suite['missed_in_dds']} of {suite['published']}** "
+                                   f"(depth {baseline['depth']}: {baseline['missed_in_dds']})",
+             'none lost', met(suite['missed_in_dds'] == 0))]
+    detail = table(['writer depth', 'published', 'published while stopped', 'in the bag', 'missed in DDS'],
+                   [[str(c['depth']), str(c['published']), str(c['published_while_stopped']),
+                     str(c['in_bag']), str(c['missed_in_dds'])] for c in cases.values()])
+    return rows, detail + ('\n\nA sample the recorder has not taken is re-sent only while the writer '
+                           'keeps it; the baseline is the depth 1 the latched topics had.')
+
+
+def calibration_recipe(data: dict) -> Section:
+    parameters = field(data, 'parameters')
+    drive = field(data, 'drive')
+    worst = max(abs(p['relative_error']) for p in parameters.values() if p['relative_error'] is not None)
+    identified = all(p['identified'] is not None for p in parameters.values())
+    driven = max(abs(d['relative_error']) for d in drive)
+    table1 = min(abs(d['table1_relative_error']) for d in drive)
+    rows = [(f"calibration recipe in simulated time: {', '.join(parameters)} of a prototype identified "
+             f"from {field(data, 'points')} points", f'**within {100 * worst:.2g} %**' if identified
+             else 'not all identified', 'all identified, within 1 %', met(identified and worst < 0.01)),
+            ('the prototype driven by the identified map (velocity error)',
+             f'**within {100 * driven:.2g} %** (Table 1 would be {100 * table1:.2g} % or more off there)',
+             'within 3 %', met(driven < 0.03))]
+    detail = ('The run of `scripts/calibration_recipe.sh`; its commands and figures are in '
+              '[calibration](calibration.md#the-recipe).')
+    return rows, detail
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
@@ -334,6 +368,9 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     'sim': ('Simulator', 'bench/bench_sim.py', simulator),
     'driver_latency': ('Driver latency', 'bench/bench_driver_latency.py', driver_latency),
     'recorder': ('Recorder', 'bench/bench_recorder.py', recorder),
+    'latched_history': ('Latched topics and a stalled recorder', 'bench/bench_latched_history.py',
+                        latched_history),
+    'calibration_recipe': ('Calibration recipe', 'scripts/calibration_recipe.sh', calibration_recipe),
     'tracker': ('Marker tracker', 'bench/bench_tracker.py', tracker),
 }
 

@@ -180,6 +180,20 @@ def test_gaps_in_publication_sequence_numbers_count_as_missed(tmp_path, typestor
     assert counters.sent_before_matching == 39, 'numbers 1-39 were sent before the recorder matched'
 
 
+def test_a_message_re_sent_after_a_loss_is_counted_in_the_order_dds_delivered_it(tmp_path, typestore):
+    writer = recording.QueuedBagWriter(rosbag2.BagWriter(tmp_path / 'bag')).start()
+    intake = recording.Intake(writer)
+    counters = writer.add_topic(_topic())
+    # Taken in order 1, 2, 3, 4, but 3 was re-sent and received last: it is not lost.
+    taken = [(counters, _string(typestore, str(n)), _info(received, n))
+             for n, received in ((1, 1_000), (2, 2_000), (3, 9_000), (4, 4_000))]
+    intake.receive(taken, 10_000)
+    writer.close()
+    assert counters.missed_in_dds == 0 and counters.sent_before_matching == 0
+    assert [m.sequence for m in rosbag2.read_messages(tmp_path / 'bag')] == [1, 2, 4, 3], \
+        'written in reception order, each with its publication number'
+
+
 @pytest.mark.parametrize('numbers, missed', [
     ([1, 2, 3, 4], 0),
     ([10, 11, 13], 1),
@@ -281,3 +295,12 @@ def test_the_player_protects_command_and_driver_topics_in_any_namespace():
         assert protected(topic), topic
     for topic in ('/a/capsubot/state', '/capsubot/tracking', '/my_cmd_vel', '/clock', '/rosout'):
         assert not protected(topic), topic
+
+
+def test_what_a_best_effort_topic_loses_in_transport_is_expected_the_rest_is_not():
+    clock = recording.TopicCounters('/clock', 'rosgraph_msgs/msg/Clock', missed_in_dds=12, queue_full=1,
+                                    best_effort=True)
+    assert (clock.dropped, clock.expected_losses, clock.unexpected_drops) == (13, 12, 1)
+    schedule = recording.TopicCounters('/capsubot/schedule', 'capsubot_msgs/msg/VoltageSchedule', missed_in_dds=2)
+    assert (schedule.expected_losses, schedule.unexpected_drops) == (0, 2)
+    assert clock.as_dict()['best_effort'] is True and schedule.as_dict()['best_effort'] is False
