@@ -139,7 +139,8 @@ def test_flush_interval_puts_a_partial_chunk_on_disk(tmp_path, typestore):
     counters = writer.add_topic(_topic())
     writer.put(counters, 7, _string(typestore, 'early'))
     deadline = time.monotonic() + 10.0
-    while not list(rosbag2.read_messages(tmp_path / 'bag')) and time.monotonic() < deadline:
+    # The data is on disk while flush() returns; the counter goes up just after: wait for both.
+    while not (writer.flushes and list(rosbag2.read_messages(tmp_path / 'bag'))) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert [m.log_time for m in rosbag2.read_messages(tmp_path / 'bag')] == [7]
     assert writer.flushes >= 1
