@@ -28,6 +28,7 @@ def test_every_parameter_has_a_description_and_numbers_a_range():
 def test_every_duration_is_a_double_in_seconds():
     for name in ('command_timeout', 'schedule_lead_time', 'instrument_watchdog_delay',
                  'reconnect_initial_backoff', 'reconnect_max_backoff', 'visa_timeout',
+                 'supervision_deadline',
                  'visa_open_timeout', 'query_delay', 'step', 'min_period', 'max_period'):
         assert PARAMETERS[name].type == 'double' and PARAMETERS[name].unit == 's', name
 
@@ -36,5 +37,5 @@ def test_default_timings_fit_the_instrument_watchdog():
     from capsubot_driver.core import watchdog_timing_problem
     value = PARAMETERS.defaults()
     assert watchdog_timing_problem(value['instrument_watchdog_delay'], 1.0 / value['readback_rate'],
-                                   value['visa_timeout'], value['query_delay']) == ''
+                                   value['supervision_deadline'], value['query_delay']) == ''
     assert value['instrument_watchdog_delay'] > 0 and not value['unsafe_disable_instrument_watchdog']

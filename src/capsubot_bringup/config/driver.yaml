@@ -49,10 +49,17 @@
     # Reconnection after a fault: first wait, doubled per failure up to the max (s).
     reconnect_initial_backoff: 0.2
     reconnect_max_backoff: 5.0
-    # VISA session: I/O and open timeouts (s), terminations, query delay (s).
-    # 1/readback_rate + visa_timeout + query_delay must stay below
-    # instrument_watchdog_delay: a supply that stops answering is then off
-    # within the watchdog delay.
+    # Supervision deadline (s): while the output may be on, how stale the last
+    # confirmed reply of the supply may be (counted from when it was asked). A
+    # supply that answers later, or not at all, is a lost link: the output is
+    # turned off on a fresh connection and latched, whatever visa_timeout is.
+    # It must exceed 1/readback_rate + query_delay + 0.1 s, and
+    # 1/readback_rate + supervision_deadline must stay below
+    # instrument_watchdog_delay: the driver then turns off a slow or silent
+    # supply before the supply's own watchdog would.
+    supervision_deadline: 0.5
+    # VISA session: I/O and open timeouts (s), terminations, query delay (s);
+    # while the output may be on, supervision_deadline cuts the I/O timeout short.
     visa_timeout: 0.5
     visa_open_timeout: 1.0
     read_termination: "\\n"

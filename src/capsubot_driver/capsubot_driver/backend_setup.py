@@ -4,8 +4,8 @@ The sim backend hands the schedule to the simulator of the node's namespace. The
 backend is checked first, so that configure fails with the reason and nothing reaches the
 supply: the parameter rules (driver_parameters.scpi_configuration_problem), the resource
 string, and the instrument watchdog, which is mandatory (delay 0 only with
-unsafe_disable_instrument_watchdog) and must be kept fed and meaningful by the read-back and
-I/O timings (core.watchdog_timing_problem).
+unsafe_disable_instrument_watchdog) and must be kept fed and meaningful by the read-back rate
+and the supervision deadline (core.watchdog_timing_problem).
 """
 from __future__ import annotations
 
@@ -26,13 +26,11 @@ def watchdog_problem(values: Mapping[str, Any], profile) -> str:
     """Why the instrument watchdog settings are refused, '' when they are fine (delay 0 with
     the unsafe override is fine: the caller warns)."""
     delay = values['instrument_watchdog_delay']
-    if delay == 0.0:
-        if values['unsafe_disable_instrument_watchdog']:
-            return ''
+    if delay == 0.0 and not values['unsafe_disable_instrument_watchdog']:
         return ('instrument_watchdog_delay 0 would leave the supply on if the driver dies: give '
                 'a delay (e.g. 1.0 s) or set unsafe_disable_instrument_watchdog true')
     return profile.watchdog_problem(delay) or watchdog_timing_problem(
-        delay, 1.0 / values['readback_rate'], values['visa_timeout'], values['query_delay'])
+        delay, 1.0 / values['readback_rate'], values['supervision_deadline'], values['query_delay'])
 
 
 def build_backend(values: Mapping[str, Any], schedule_topic: str, log: Callable[[str], None],
@@ -66,4 +64,5 @@ def build_backend(values: Mapping[str, Any], schedule_topic: str, log: Callable[
                         shared_instrument=values['shared_instrument'])
     return ScpiBackend(transport, profile, setup, readback_period=1.0 / values['readback_rate'],
                        reconnect_initial=values['reconnect_initial_backoff'],
-                       reconnect_max=values['reconnect_max_backoff'], log=log, warn=warn)
+                       reconnect_max=values['reconnect_max_backoff'],
+                       supervision_deadline=values['supervision_deadline'], log=log, warn=warn)

@@ -34,6 +34,9 @@ from dataclasses import dataclass
 from .schedule import PwmSchedule, next_boundary_ns, quantise, seconds_to_ns
 
 MIN_AMPLITUDE = 0.001  # V: the smallest non-zero amplitude accepted
+# s: the least time a read-back must have for its reply within the supervision deadline (a
+# real N6700 takes ~20 ms per MEAS; the read-back asks two and the status, over a LAN).
+MIN_REPLY_BUDGET = 0.1
 
 
 class CommandRejected(ValueError):
@@ -236,23 +239,32 @@ class DriverCore:
         return event
 
 
-def watchdog_timing_problem(delay: float, readback_period: float, visa_timeout: float,
+def watchdog_timing_problem(delay: float, readback_period: float, supervision_deadline: float,
                             query_delay: float = 0.0) -> str:
     """Why these SCPI timings (s) do not fit the instrument's I/O watchdog `delay` (s), or ''.
 
-    The read-backs must feed the watchdog at least twice per delay, and a
-    supply that stops answering must be noticed (one read-back period plus one
-    I/O timeout) within the delay, so that the driver turns it off no later
-    than the watchdog would. delay 0 (watchdog not armed) is checked elsewhere.
+    Every read-back must have time to be answered within the supervision
+    deadline (at least MIN_REPLY_BUDGET after the read-back period and the
+    query delay); the read-backs must feed the watchdog at least twice per
+    delay; and a supply that slows down or goes silent must be noticed (at
+    worst one read-back period plus the deadline) within the delay, so that
+    the driver turns it off on a fresh connection before the supply's own
+    watchdog would. visa_timeout plays no part: the deadline cuts it short.
+    delay 0 (watchdog not armed) is checked elsewhere.
     """
-    if delay <= 0.0:
-        return ''
-    if readback_period > delay / 2:
+    if 0.0 < delay < 2 * readback_period:
         return (f'readback_rate {1.0 / readback_period:g} Hz too slow to keep the instrument '
                 f'watchdog ({delay:g} s) fed: needs >= {2.0 / delay:g} Hz')
-    detection = readback_period + visa_timeout + query_delay
+    needed = readback_period + query_delay + MIN_REPLY_BUDGET
+    if supervision_deadline < needed:
+        return (f'supervision_deadline {supervision_deadline:g} s leaves a read-back no time to be '
+                f'answered: it needs >= 1/readback_rate + query_delay + {MIN_REPLY_BUDGET:g} s '
+                f'= {needed:g} s')
+    if delay <= 0.0:
+        return ''
+    detection = readback_period + supervision_deadline
     if detection >= delay:
-        return (f'1/readback_rate + visa_timeout + query_delay = {detection:g} s must be below '
-                f'instrument_watchdog_delay {delay:g} s, so that a supply that stops answering '
-                'is turned off within the watchdog delay')
+        return (f'1/readback_rate + supervision_deadline = {detection:g} s must be below '
+                f'instrument_watchdog_delay {delay:g} s, so that the driver turns off a supply '
+                'that answers too late (or not at all) before its own watchdog would')
     return ''

@@ -14,6 +14,7 @@ from typing import Any
 
 from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, ParameterSpec, ParameterTable, RetiredName
 
+from .backends.supervision import DEFAULT_SUPERVISION_DEADLINE
 from .core import Limits
 from .scpi.instrument_profiles import profile_names
 
@@ -75,8 +76,15 @@ PARAMETERS = ParameterTable('driver_node', 'capsubot_driver', (
                   read_only=True),
     ParameterSpec('reconnect_max_backoff', DOUBLE, 5.0, 's', 'longest wait between '
                   'reconnection attempts', range=(0.01, 600.0), read_only=True),
-    ParameterSpec('visa_timeout', DOUBLE, 0.5, 's', 'I/O timeout of each SCPI read/write; with '
-                  '1/readback_rate it must stay below instrument_watchdog_delay',
+    ParameterSpec('supervision_deadline', DOUBLE, DEFAULT_SUPERVISION_DEADLINE, 's',
+                  'while the output may be on, how stale the last confirmed reply of the supply '
+                  '(read-back or error check, counted from when it was asked) may be: a supply '
+                  'that answers later, or not at all, is a lost link (output off on a fresh '
+                  'connection, latched), whatever visa_timeout is; 1/readback_rate + '
+                  'supervision_deadline must stay below instrument_watchdog_delay',
+                  range=(0.05, 60.0), read_only=True),
+    ParameterSpec('visa_timeout', DOUBLE, 0.5, 's', 'I/O timeout of each SCPI read/write (while '
+                  'the output may be on, supervision_deadline cuts it short)',
                   range=(0.01, 60.0), read_only=True),
     ParameterSpec('visa_open_timeout', DOUBLE, 1.0, 's', 'timeout to open the VISA session',
                   range=(0.01, 60.0), read_only=True),

@@ -178,12 +178,14 @@ def test_invalid_limits_are_refused(limits):
 
 
 @pytest.mark.parametrize('timings, problem', [
+    # (instrument_watchdog_delay, 1/readback_rate, supervision_deadline[, query_delay])
     ((1.0, 0.2, 0.5), ''),
     ((1.0, 0.2, 0.79, 0.0), ''),
     ((0.0, 5.0, 30.0), ''),  # not armed: checked by the node (override needed)
-    ((1.0, 0.6, 0.1), 'too slow to keep the instrument watchdog'),
-    ((1.0, 0.2, 0.8), 'must be below instrument_watchdog_delay 1 s'),
-    ((1.0, 0.2, 0.5, 0.3), 'query_delay = 1 s must be below'),
+    ((0.0, 0.2, 0.25), 'leaves a read-back no time to be answered'),  # armed or not
+    ((1.0, 0.6, 0.8), 'too slow to keep the instrument watchdog'),
+    ((1.0, 0.2, 0.8), '1/readback_rate + supervision_deadline = 1 s must be below'),
+    ((1.0, 0.2, 0.5, 0.3), 'needs >= 1/readback_rate + query_delay + 0.1 s = 0.6 s'),
     ((2.0, 0.5, 1.0), ''),
 ])
 def test_scpi_timings_are_checked_against_the_instrument_watchdog(timings, problem):

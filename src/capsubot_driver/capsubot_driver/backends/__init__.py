@@ -15,12 +15,16 @@ The node calls `apply(event)` (non-blocking), polls `status()` and calls
 `close(timeout)` on the way out, which turns the output off.
 
 Faults are counted in `status().fault_count`, with `fault_kind` saying what
-happened: 'link' (connection lost), 'instrument' (the executor refused a
-command: SCPI error queue, simulator rejection), 'protection' (the output
-went off, or on, without the driver asking). The node decides what a fault
-means for the lifecycle (core safety model: see driver_node.py).
+happened: 'link' (connection lost, or replies later than the supervision
+deadline), 'instrument' (the executor refused a command: SCPI error queue,
+simulator rejection), 'protection' (the output went off, or on, without the
+driver asking), 'supervision' (the driver itself did not run in time: the
+output was read back, then turned off). The node decides what a fault means
+for the lifecycle (core safety model: see driver_node.py).
 
-The modules: `base` (the interface and BackendStatus), `sim` and `scpi`.
+The modules: `base` (the interface and BackendStatus), `sim` and `scpi`,
+`supervision` (the supervision deadline) and `list_timing` (when lists are
+loaded, triggered and re-armed; what counts as late).
 """
 from .base import BackendStatus, OutputBackend
 from .scpi import ScpiBackend

@@ -29,11 +29,15 @@ class BackendStatus:
     fault_kind: str = ''
     consecutive_errors: int = 0
     instrument_errors: tuple[str, ...] = field(default_factory=tuple)
-    trigger_lateness: float = math.nan
+    trigger_lateness: float = math.nan  # s after the planned start the last trigger was sent
     late_schedules: int = 0
+    late_cause: str = ''  # why the last late schedule started late
     reconnect_attempts: int = 0
     output_known: bool = True
     output_note: str = ''
+    # monotonic ns after which the output state is unknown without a new confirmed reply
+    # (None: not supervised, the output is off); not compared: it moves with every reply
+    supervised_until_ns: int | None = field(default=None, compare=False)
 
 
 class OutputBackend(ABC):

@@ -1,5 +1,6 @@
 """ScpiBackend: a programmable supply over SCPI runs each schedule as a list, driven from a worker
-thread of its own (no rclpy); see the package docstring for the faults it counts."""
+thread of its own (no rclpy); see the package docstring for the faults it counts, and
+supervision.py for the supervision deadline."""
 from __future__ import annotations
 
 import math
@@ -14,31 +15,20 @@ from ..schedule import PwmSchedule
 from ..scpi.instrument_profiles import InstrumentError, SupplyProfile, SupplySetup
 from ..scpi.transport import ConnectionFault
 from .base import BackendStatus, OutputBackend
+from .list_timing import (
+    LATENESS_TOLERANCE_NS,
+    READBACK_GUARD_NS,
+    change_times,
+    late_start,
+    rearm_boundary_ns,
+    shared_list_count,
+)
+from .supervision import DEFAULT_SUPERVISION_DEADLINE, Supervision, SupervisionLapse
 
-# No read-back is started closer than this to a timed list change or trigger
-# (a real N6700 MEAS takes ~20 ms with its default sense settings).
-READBACK_GUARD_NS = 50_000_000
-# A trigger later than planned by more than this is remembered as the list's
-# phase offset, which the next change follows (so it never cuts a pulse).
-LATENESS_TOLERANCE_NS = 200_000
 # After a link fault with the output state unknown, the worker stays silent
 # for the instrument's watchdog delay plus this, so the supply turns its
 # output off by itself before any reconnection attempt can feed the watchdog.
 WATCHDOG_QUIET_MARGIN_S = 0.5
-MAX_LIST_COUNT = 4096  # LIST:COUN of the N6700
-
-
-def shared_list_count(pwm: PwmSchedule, deadman_s: float) -> int:
-    """LIST:COUN of a list on an instrument shared by several drivers: the list runs out
-    (output back to 0 V) within `deadman_s` of its trigger, and has at least two periods so
-    that the re-arm on a boundary always has a period to spare."""
-    return max(2, min(MAX_LIST_COUNT, int(round(deadman_s * 1e9)) // pwm.period_ns))
-
-
-def rearm_boundary_ns(start_ns: int, pwm: PwmSchedule, count: int) -> int:
-    """The period boundary at which a finite list triggered at `start_ns` is triggered again
-    (half-way: the other half is the slack for a driver that is late)."""
-    return start_ns + max(1, count // 2) * pwm.period_ns
 
 
 class ScpiBackend(OutputBackend):
@@ -61,7 +51,9 @@ class ScpiBackend(OutputBackend):
 
     def __init__(self, transport, profile: SupplyProfile, setup: SupplySetup, *,
                  readback_period: float, reconnect_initial: float = 0.2,
-                 reconnect_max: float = 5.0, clock_ns: Callable[[], int] = time.time_ns,
+                 reconnect_max: float = 5.0,
+                 supervision_deadline: float = DEFAULT_SUPERVISION_DEADLINE,
+                 clock_ns: Callable[[], int] = time.time_ns,
                  log: Callable[[str], None] | None = None,
                  warn: Callable[[str], None] | None = None):
         if not readback_period > 0.0:
@@ -69,6 +61,7 @@ class ScpiBackend(OutputBackend):
         if not 0.0 < reconnect_initial <= reconnect_max:
             raise ValueError(f'reconnect back-off must satisfy 0 < initial ({reconnect_initial!r} s)'
                              f' <= max ({reconnect_max!r} s)')
+        self.supervision = Supervision(supervision_deadline, readback_period)
         self.transport = transport
         self.profile = profile
         self.setup = setup
@@ -132,7 +125,8 @@ class ScpiBackend(OutputBackend):
 
     def status(self) -> BackendStatus:
         with self._status_lock:
-            return self._status
+            status = self._status
+        return self.supervision.stale(status, time.monotonic_ns())
 
     def close(self, timeout: float) -> bool:
         with self._cond:
@@ -156,10 +150,7 @@ class ScpiBackend(OutputBackend):
                 if self._closing:
                     break
             try:
-                if not self._connected:
-                    self._try_connect()
-                else:
-                    self._service()
+                self._step()
             except ConnectionFault as error:
                 self._connection_lost(str(error))
             except InstrumentError as error:
@@ -168,6 +159,61 @@ class ScpiBackend(OutputBackend):
                 self.log(f'unexpected error in the SCPI worker: {traceback.format_exc()}')
                 self._connection_lost(f'unexpected {type(error).__name__}: {error}')
         self._final_off()
+
+    def _step(self) -> None:
+        if not self._connected:
+            self._try_connect()
+            return
+        try:
+            self._service()
+        except SupervisionLapse as lapse:
+            self._lapsed(lapse.age_s)
+
+    def _ask(self, operation: Callable, *args):
+        """Run a profile operation that ends in a reply; while the output may be on, its
+        replies must come by the supervision deadline. An answered one confirms the link
+        from the time it was sent."""
+        sent_ns = time.monotonic_ns()
+        self.transport.reply_deadline_ns = self.supervision.reply_deadline_ns(self._possibly_on)
+        result = operation(*args)
+        self.supervision.confirm(sent_ns)
+        self._supervise()
+        return result
+
+    def _supervise(self) -> None:
+        """Publish until when the output state is known (None: the output is off)."""
+        with self._status_lock:
+            self._status = replace(self._status, supervised_until_ns=(
+                self.supervision.reply_deadline_ns(self._possibly_on)))
+
+    def _lapsed(self, age_s: float) -> None:
+        """Supervision lapsed while the output may have been on: read back what it does, then
+        turn it off and report both (a link fault on the way is handled as one)."""
+        self.transport.reply_deadline_ns = None
+        self.supervision.confirm(time.monotonic_ns())
+        readback = self.profile.read_back()
+        self.profile.stop()
+        reason = self.supervision.lapse_reason(age_s, readback.output_disabled, self._output_on)
+        self._stopped_by_worker()
+        self.warn(reason)
+        self._update(measured_voltage=readback.voltage, measured_current=readback.current,
+                     output_known=True, output_note='off (turned off after the lapse)')
+        self._record_fault(reason, 'supervision')
+
+    def _stopped_by_worker(self) -> None:
+        """The worker turned the output off by itself (a fault): a pending schedule that turns
+        it on is dropped (it never resumes by itself), a pending off is done."""
+        with self._cond:
+            pending = self._desired
+            if pending is not None and pending.pwm is not None:
+                self._desired = pending = None
+        self._applied = pending
+        self._running = None
+        self._output_on = False
+        self._possibly_on = False
+        self._supervise()
+        if pending is not None:
+            self._update(applied_sequence=pending.sequence)
 
     def _sleep_until_mono(self, target_ns: int) -> bool:
         """Wait (interruptibly by close) until monotonic `target_ns`; False when closing."""
@@ -212,9 +258,10 @@ class ScpiBackend(OutputBackend):
             self._applied = self._desired
             self._limits_pending = None  # connect_safe programmed the current limits
         self._next_readback_ns = 0
+        self.supervision.confirm(time.monotonic_ns())  # connect_safe was answered just now
         self._update(connected=True, identity=identity, fault='', output_enabled=False,
                      running=False, reconnect_attempts=0, output_known=True,
-                     output_note='off (forced off on connection)')
+                     output_note='off (forced off on connection)', supervised_until_ns=None)
 
     def _schedule_reconnect(self) -> None:
         self._backoff_used = self._backoff
@@ -224,6 +271,7 @@ class ScpiBackend(OutputBackend):
     def _connection_lost(self, reason: str) -> None:
         """Output off on a fresh connection if possible, else let the instrument's watchdog expire."""
         self.transport.close()
+        self.transport.reply_deadline_ns = None
         self._connected = False
         self._running = None
         self._output_on = False
@@ -233,7 +281,8 @@ class ScpiBackend(OutputBackend):
         status = self.status()
         self._update(connected=False, output_enabled=False, running=False, fault=reason,
                      last_fault=reason, fault_kind='link', fault_count=status.fault_count + 1,
-                     measured_voltage=math.nan, measured_current=math.nan)
+                     measured_voltage=math.nan, measured_current=math.nan,
+                     supervised_until_ns=None)
         self.log(f'connection fault: {reason}')
         if self._possibly_on and not self._best_effort_off():
             delay = self.setup.watchdog_delay
@@ -277,20 +326,20 @@ class ScpiBackend(OutputBackend):
     def _instrument_error(self, error: InstrumentError) -> None:
         reason = str(error)
         self.log(f'{reason}; turning the output off')
-        with self._cond:
-            self._desired = None
-        self._running = None
-        self._applied = None
         try:
-            self.profile.stop()
-            self._possibly_on = False
+            self._ask(self.profile.stop)
+            self._stopped_by_worker()
         except ConnectionFault as fault:
             self._record_fault(reason, 'instrument', count_error=True)
             self._connection_lost(str(fault))
             return
         except InstrumentError as stop_error:
             self.log(f'{stop_error} (while turning the output off)')
-        self._output_on = False
+            with self._cond:
+                self._desired = None
+            self._running = None
+            self._applied = None
+            self._output_on = False
         self._record_fault(reason, 'instrument', count_error=True)
 
     def _record_fault(self, reason: str, kind: str, count_error: bool = False) -> None:
@@ -302,16 +351,18 @@ class ScpiBackend(OutputBackend):
                      instrument_errors=errors[-10:])
 
     def _service(self) -> None:
+        self.supervision.check(time.monotonic_ns(), self._possibly_on)
         with self._cond:
             desired = self._desired
             limits, self._limits_pending = self._limits_pending, None
         if desired is not None and desired is not self._applied:
             if desired.pwm is None:
-                self.profile.stop()
+                self._ask(self.profile.stop)
                 self._running = None
                 self._output_on = False
                 self._possibly_on = False
                 self._applied = desired
+                self._supervise()
                 self._update(output_enabled=False, running=False,
                              applied_sequence=desired.sequence)
             else:
@@ -321,7 +372,7 @@ class ScpiBackend(OutputBackend):
                     self._limits_pending = self._limits_pending or limits
             return
         if limits is not None:
-            self.profile.set_limits(limits[0], limits[1], self.setup.ovp_margin)
+            self._ask(self.profile.set_limits, limits[0], limits[1], self.setup.ovp_margin)
             self.log(f'limits programmed: CURR {limits[1]:g} A, VOLT:PROT '
                      f'{limits[0] + self.setup.ovp_margin:g} V')
             return
@@ -349,7 +400,7 @@ class ScpiBackend(OutputBackend):
         return self._rearm_at_ns - self._running.period_ns
 
     def _read_back(self) -> None:
-        readback = self.profile.read_back()
+        readback = self._ask(self.profile.read_back)
         self._next_readback_ns = self.clock_ns() + self.readback_period_ns
         self._update(measured_voltage=readback.voltage, measured_current=readback.current,
                      current_limited=readback.current_limited,
@@ -362,13 +413,8 @@ class ScpiBackend(OutputBackend):
                   'over-current, watchdog or front panel)' if self._output_on else
                   'the supply output is on although the driver commanded it off')
         self.warn(f'{reason}; turning the output off')
-        with self._cond:
-            self._desired = None
-        self._running = None
-        self._applied = None
-        self.profile.stop()
-        self._output_on = False
-        self._possibly_on = False
+        self._ask(self.profile.stop)
+        self._stopped_by_worker()
         self._record_fault(reason, 'protection')
 
     def _wait_until(self, target_ns: int, event: ScheduleEvent) -> bool:
@@ -377,6 +423,7 @@ class ScpiBackend(OutputBackend):
             with self._cond:
                 if self._closing or self._desired is not event:
                     return False
+            self.supervision.check(time.monotonic_ns(), self._possibly_on)
             now = self.clock_ns()
             remaining = target_ns - now
             if remaining <= 0:
@@ -392,49 +439,45 @@ class ScpiBackend(OutputBackend):
                     self._cond.wait(max(wake, 0) / 1e9)
 
     def _change(self, event: ScheduleEvent, pwm: PwmSchedule) -> None:
-        """Abort during the running list's last off-time, load, trigger on the boundary.
-
-        The instrument's list runs `_phase_offset_ns` behind the published
-        schedule when its last trigger was late; the abort follows the
-        instrument's actual phase (never cutting a pulse) and the trigger goes
-        out at the planned start whenever the abort is done by then, so a late
-        trigger shifts the phase only until the next change. `pwm`: the event's (not None).
-        """
+        """Abort during the running list's last off-time, load, trigger on the boundary
+        (list_timing.change_times); a late trigger shifts the phase only until the next
+        change. `pwm`: the event's (not None)."""
+        received_ns = self.clock_ns()
         running = self._running
-        if running is not None:
-            off_ns = running.period_ns - running.on_ns
-            actual_boundary = event.start_ns + self._phase_offset_ns
-            prepare_at = actual_boundary - off_ns + min(running.step_ns, off_ns // 2)
-            trigger_at = max(event.start_ns, prepare_at)
-        else:
-            prepare_at = self.clock_ns()
-            trigger_at = event.start_ns
+        prepare_at, trigger_at = change_times(event.start_ns, running, self._phase_offset_ns,
+                                              received_ns)
         if not self._wait_until(prepare_at, event):
             return
         self._possibly_on = True
         count = (shared_list_count(pwm, self.setup.watchdog_delay)
                  if self.setup.shared_instrument else None)
-        self.profile.load(pwm, output_on=self._output_on, count=count)
+        self._ask(self.profile.load, pwm, self._output_on, count)
+        loaded_ns = self.clock_ns()
         self._running = None
         self._rearm_at_ns = None
         self._output_on = True
         self._update(output_enabled=True, running=False)
         if not self._wait_until(trigger_at, event):
             return
-        self.profile.trigger()
-        lateness = self.clock_ns() - event.start_ns
+        sent_ns = self.clock_ns()
+        self._ask(self.profile.trigger)
+        lateness = sent_ns - event.start_ns
         self._phase_offset_ns = lateness if lateness > LATENESS_TOLERANCE_NS else 0
         self._running = pwm
         self._applied = event
         if count is not None:
             self._rearm_at_ns = rearm_boundary_ns(event.start_ns, pwm, count)
-        late = self.status().late_schedules + (1 if lateness > LATENESS_TOLERANCE_NS else 0)
+        status = self.status()
+        cause = late_start(event.start_ns, received_ns, loaded_ns, sent_ns, pwm.step_ns,
+                           change=running is not None)
         self._update(running=True, applied_sequence=event.sequence, trigger_lateness=lateness / 1e9,
-                     late_schedules=late, consecutive_errors=0, fault='')
+                     late_schedules=status.late_schedules + (1 if cause else 0),
+                     late_cause=cause or status.late_cause, consecutive_errors=0, fault='')
         self._next_readback_ns = max(self._next_readback_ns, self.clock_ns() + READBACK_GUARD_NS)
 
     def _final_off(self) -> None:
         """Output off (on a fresh session if the link is down); disarm the watchdog once off."""
+        self.transport.reply_deadline_ns = None  # the last off waits its full visa_timeout
         try:
             if not self._connected:
                 self.transport.open()
@@ -454,6 +497,6 @@ class ScpiBackend(OutputBackend):
             self.transport.close()
             self._connected = False
             self._update(connected=False, output_enabled=False, running=False,
-                         output_known=self._off_confirmed,
+                         supervised_until_ns=None, output_known=self._off_confirmed,
                          output_note='off (confirmed on close)' if self._off_confirmed else
                          'unknown: not confirmed on close')

@@ -21,6 +21,11 @@ interface pyvisa-py cannot drive here) from a link fault before anything is
 opened, so the driver refuses to configure instead of retrying for ever.
 `last_io_ns` is when I/O last reached the instrument (monotonic clock), which
 the backend needs to let the instrument's own I/O watchdog expire.
+
+`reply_deadline_ns` (monotonic, None: off) is the backend's supervision
+deadline: while it is set, every read and write waits at most until then
+(and never longer than `timeout`), and a reply that misses it is a
+ConnectionFault saying so, however much of `timeout` was left.
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ import time
 from dataclasses import dataclass
 
 import pyvisa
+import pyvisa.constants
 import pyvisa.errors
 
 
@@ -118,7 +124,9 @@ class VisaTransport:
         self._resource_manager = resource_manager
         self._resource = None
         self._lock = threading.Lock()
+        self._timeout_ms: int | None = None  # what the open session's timeout is set to
         self.last_io_ns = 0  # time.monotonic_ns() of the last I/O attempt (0: none yet)
+        self.reply_deadline_ns: int | None = None  # see the module docstring
 
     @property
     def is_open(self) -> bool:
@@ -137,6 +145,7 @@ class VisaTransport:
                 resource.write_termination = self.settings.write_termination
                 resource.timeout = round(self.settings.timeout * 1000)
                 resource.query_delay = self.settings.query_delay
+                self._timeout_ms = resource.timeout
             except self._RECOVERABLE as error:
                 raise ConnectionFault(f'cannot open {self.settings.resource}: {error}') from error
             except ValueError as error:  # malformed resource string
@@ -149,11 +158,12 @@ class VisaTransport:
         """Send one SCPI message (raises ConnectionFault)."""
         with self._lock:
             resource = self._require_open()
+            by_deadline = self._set_timeout(resource, 0.0)
             try:
                 resource.write(command)
             except self._RECOVERABLE as error:
                 self._close_locked()
-                raise ConnectionFault(f'write {command!r} failed: {error}') from error
+                raise self._fault('write', command, error, by_deadline) from error
             finally:
                 self.last_io_ns = time.monotonic_ns()
 
@@ -161,13 +171,36 @@ class VisaTransport:
         """Send a query and return its reply without the termination (raises ConnectionFault)."""
         with self._lock:
             resource = self._require_open()
+            by_deadline = self._set_timeout(resource, self.settings.query_delay)
             try:
                 return resource.query(command).strip()
             except self._RECOVERABLE as error:
                 self._close_locked()
-                raise ConnectionFault(f'query {command!r} failed: {error}') from error
+                raise self._fault('query', command, error, by_deadline) from error
             finally:
                 self.last_io_ns = time.monotonic_ns()
+
+    def _set_timeout(self, resource, query_delay: float) -> bool:
+        """Give the session the I/O timeout of this call: `timeout`, or less when the reply
+        deadline comes first (less `query_delay`, slept before the read); True in that case."""
+        timeout_ms = round(self.settings.timeout * 1000)
+        by_deadline = False
+        if self.reply_deadline_ns is not None:
+            remaining_ms = (self.reply_deadline_ns - time.monotonic_ns()) / 1e6 - query_delay * 1e3
+            if remaining_ms < timeout_ms:
+                timeout_ms, by_deadline = max(1, round(remaining_ms)), True
+        if timeout_ms != self._timeout_ms:
+            resource.timeout = timeout_ms
+            self._timeout_ms = timeout_ms
+        return by_deadline
+
+    @staticmethod
+    def _fault(action: str, command: str, error: Exception, by_deadline: bool) -> ConnectionFault:
+        timed_out = getattr(error, 'error_code', None) == pyvisa.constants.StatusCode.error_timeout
+        if by_deadline and timed_out:
+            return ConnectionFault(f'no reply to {command!r} by the supervision deadline: the '
+                                   'supply answers too late to be supervised')
+        return ConnectionFault(f'{action} {command!r} failed: {error}')
 
     def fail(self, reason: str) -> ConnectionFault:
         """Close the session after a protocol-level problem (e.g. a stale reply); returns the fault."""
@@ -186,6 +219,7 @@ class VisaTransport:
 
     def _close_locked(self) -> None:
         resource, self._resource = self._resource, None
+        self._timeout_ms = None
         if resource is not None:
             try:
                 resource.close()
