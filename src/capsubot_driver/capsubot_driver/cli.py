@@ -187,9 +187,10 @@ class PwmSession:
 def run_supply_idn(args) -> int:
     """Open the resource, print *IDN? and the error queue; exit 1 on a connection fault."""
     from .scpi.instrument_profiles import InstrumentError, drain_errors
-    from .scpi.transport import ConnectionFault, VisaSettings, VisaTransport, decode_escapes
+    from .scpi.transport import ConnectionFault, VisaSettings, VisaTransport, check_resource, decode_escapes
 
     try:
+        check_resource(args.resource)
         settings = VisaSettings(resource=args.resource, timeout=args.timeout,
                                 open_timeout=args.timeout,
                                 read_termination=decode_escapes(args.read_termination),

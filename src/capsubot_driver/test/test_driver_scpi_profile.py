@@ -216,6 +216,13 @@ def test_visa_settings_validate_and_terminations_decode():
     ('TCPIP::host::x::SOCKET', 'port must be 1..65535'),
     ('GPIB0::5::INSTR', 'not supported by the pyvisa-py backend'),
     ('192.0.2.10:5025', 'is not a VISA resource string'),
+    # Parsed by pyvisa, but as something else than was meant:
+    ('TCPIP0::127.0.0.1:5025:SOCKET', r"malformed: the host '127.0.0.1:5025:SOCKET' is not a "
+     r"host name.*accepted forms: TCPIP\[board\]::HOST::PORT::SOCKET"),
+    ('TCPIP0::127.0.0.1::5025', r"malformed: '5025' stands where a VXI-11/HiSLIP device name.*"
+     r"TCPIP::127.0.0.1::5025::SOCKET.*accepted forms"),
+    ('TCPIP::192.0.2.10::hislip0::INSTR', ''),
+    ('TCPIP0::supply-3.lab.example::5025::SOCKET', ''),
 ])
 def test_resource_strings_are_checked_before_anything_opens(resource, problem):
     from capsubot_driver.scpi.transport import check_resource

@@ -18,9 +18,12 @@ ending in a query (`...;:SYST:ERR?`): one segment, one reply.
 
 `check_resource` tells a configuration error (a malformed resource string, an
 interface pyvisa-py cannot drive here) from a link fault before anything is
-opened, so the driver refuses to configure instead of retrying for ever.
-`last_io_ns` is when I/O last reached the instrument (monotonic clock), which
-the backend needs to let the instrument's own I/O watchdog expire.
+opened, so the driver refuses to configure instead of retrying for ever; a
+string pyvisa parses into something else than was meant (`host:5025:SOCKET`,
+a port where a VXI-11 device name goes) is malformed too, and the message shows
+the accepted forms. `last_io_ns` is when I/O last reached the instrument
+(monotonic clock), which the backend needs to let the instrument's own I/O
+watchdog expire.
 
 `reply_deadline_ns` (monotonic, None: off) is the backend's supervision
 deadline: while it is set, every read and write waits at most until then
@@ -30,6 +33,7 @@ ConnectionFault saying so, however much of `timeout` was left.
 from __future__ import annotations
 
 import importlib.util
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -45,8 +49,31 @@ class ConnectionFault(Exception):
 
 RESOURCE_EXAMPLES = ("'TCPIP::192.168.1.10::5025::SOCKET', 'TCPIP::192.168.1.10::inst0::INSTR', "
                      "'USB0::0x2A8D::0x0102::MY12345678::INSTR', 'ASRL/dev/ttyUSB0::INSTR'")
+RESOURCE_FORMS = ('TCPIP[board]::HOST::PORT::SOCKET (raw SCPI socket, port 5025 on Keysight), '
+                  'TCPIP[board]::HOST[::inst0|hislip0]::INSTR (VXI-11, HiSLIP), '
+                  'USB[board]::VENDOR::PRODUCT::SERIAL[::INTERFACE]::INSTR, ASRL<port>::INSTR; '
+                  f'e.g. {RESOURCE_EXAMPLES}')
 # Python modules pyvisa-py needs per interface (distribution name for the message).
 _INTERFACE_MODULES = {'ASRL': (('serial', 'pyserial'),), 'USB': (('usb', 'pyusb'),)}
+_HOST = re.compile(r'[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?\Z')
+
+
+def malformed_resource(resource: str, why: str) -> ValueError:
+    """The error for a resource string that is not what was meant, with the accepted forms."""
+    return ValueError(f'resource {resource!r} is malformed: {why}; accepted forms: {RESOURCE_FORMS}')
+
+
+def _tcpip_problem(parsed) -> str:
+    """Why a parsed TCPIP resource is not what anyone means ('' when it is fine)."""
+    host = str(getattr(parsed, 'host_address', ''))
+    if not _HOST.match(host):
+        return (f'the host {host!r} is not a host name or IPv4 address (the parts of a resource '
+                "are separated by '::', e.g. HOST::5025::SOCKET)")
+    device = str(getattr(parsed, 'lan_device_name', ''))
+    if device.isdigit():
+        return (f'{device!r} stands where a VXI-11/HiSLIP device name (inst0, hislip0) goes; '
+                f'a socket port needs the SOCKET suffix (TCPIP::{host}::{device}::SOCKET)')
+    return ''
 
 
 def check_resource(resource: str) -> None:
@@ -61,8 +88,12 @@ def check_resource(resource: str) -> None:
         parsed = rname.parse_resource_name(resource)
     except rname.InvalidResourceName as error:
         raise ValueError(f'resource {resource!r} is not a VISA resource string ({error}); '
-                         f'e.g. {RESOURCE_EXAMPLES}') from None
+                         f'accepted forms: {RESOURCE_FORMS}') from None
     kind = type(parsed).__name__
+    if kind.startswith('TCPIP'):
+        problem = _tcpip_problem(parsed)
+        if problem:
+            raise malformed_resource(resource, problem)
     if kind == 'TCPIPSocket':
         port = str(getattr(parsed, 'port', ''))
         if not (port.isdigit() and 1 <= int(port) <= 65535):
