@@ -25,16 +25,15 @@ capsubot/schedule (VoltageSchedule) and capsubot/supply_state (SupplyState), bot
 latched, and /diagnostics. With the sim backend it also reads the simulator's
 /diagnostics (a rejected schedule is a fault). The decisions live in core.DriverCore,
 the instrument in backends.py, the parameters and their rules in driver_parameters.py,
-what it reports in driver_status.py; this module wires parameters, topics, timers and
-the lifecycle (capsubot_common.lifecycle refuses invalid transitions).
+what it reports in driver_status.py and driver_messages.py; this module wires parameters,
+topics, timers and the lifecycle (capsubot_common.lifecycle refuses invalid transitions).
 """
 from __future__ import annotations
 
-import math
 import time
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
@@ -44,13 +43,14 @@ from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.lifecycle import GuardedLifecycleNode
 from capsubot_common.node_main import run_node, spin_until_stopped
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
-from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
+from capsubot_msgs.msg import PwmCommand
 
 from .backend_setup import build_backend
 from .backends import BackendStatus, OutputBackend, SimBackend
 from .core import CommandRejected, DriverCore, ScheduleEvent
+from .driver_messages import diagnostics_message, schedule_message, supply_state_message
 from .driver_parameters import LIMIT_NAMES, PARAMETERS, limits, runtime_change_problem
-from .driver_status import ERROR, OK, STALE, WARN, DriverReport
+from .driver_status import DriverReport
 from .scpi.instrument_profiles import InstrumentError
 from .scpi.transport import ConnectionFault
 
@@ -59,12 +59,6 @@ STATUS_POLL_PERIOD = 0.02  # s (steady clock) between backend status polls
 DIAGNOSTICS_PERIOD = 1.0   # s (steady clock)
 MAX_CONSECUTIVE_ERRORS = 3  # instrument errors in a row before the output is latched off
 SIMULATOR_DIAGNOSTIC_NAME = 'capsubot_sim: simulator'  # what sim_node names its status
-LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR,
-          STALE: DiagnosticStatus.STALE}
-
-
-def _stamp(nanoseconds: int) -> Time:
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 class DriverNode(GuardedLifecycleNode):
@@ -124,24 +118,9 @@ class DriverNode(GuardedLifecycleNode):
         self._next_sequence = event.sequence + 1
         if self._backend is not None:
             self._backend.apply(event)
-        pwm = event.pwm
-        msg = VoltageSchedule()
-        msg.header.stamp = _stamp(event.stamp_ns)
-        msg.sequence = event.sequence
-        msg.start_time = _stamp(event.start_ns)
-        msg.step = float(self._core.step if self._core else self._param('step'))
-        msg.output_enabled = pwm is not None
-        msg.reason = event.reason
-        if pwm is not None:
-            msg.voltages = pwm.voltages()
-            msg.requested_period = pwm.requested_period
-            msg.requested_duty = pwm.requested_duty
-            msg.amplitude = pwm.amplitude
-            msg.period = pwm.period
-            msg.duty = pwm.duty
-            msg.on_steps = pwm.on_steps
-        self._schedule_pub.publish(msg)
-        if pwm is None:
+        self._schedule_pub.publish(schedule_message(
+            event, self._core.step if self._core else self._param('step')))
+        if event.pwm is None:
             self.get_logger().info(f'schedule {event.sequence}: output off ({event.reason})')
         self._state_changed = True
 
@@ -153,17 +132,21 @@ class DriverNode(GuardedLifecycleNode):
         self._emit(event)
         return event
 
-    def _wait_applied(self, event: ScheduleEvent | None, timeout: float) -> bool:
-        """Block (bounded) until the backend has applied `event` or lost the link."""
+    def _wait_applied(self, event: ScheduleEvent | None, timeout: float) -> str:
+        """Block (bounded) until the backend has applied `event` or lost the link; why the
+        output off is not confirmed ('' when it is)."""
         if event is None or self._backend is None:
-            return True
+            return ''
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             status = self._backend.status()
-            if status.applied_sequence >= event.sequence or not status.connected:
-                return status.connected
+            if status.applied_sequence >= event.sequence:
+                return ''
+            if not status.connected:
+                return (f'the link is down ({status.fault or "connecting"}); the output is '
+                        'forced off on reconnection')
             time.sleep(0.005)
-        return False
+        return f"the supply did not confirm it within {timeout:.1f} s"
 
     def _reject(self, reason: str) -> None:
         self._last_rejection = reason
@@ -246,9 +229,10 @@ class DriverNode(GuardedLifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._state = 'inactive'
         event = self._latch_event or self._force_off('deactivate', 'deactivated')
-        if not self._wait_applied(event, self._off_timeout()):
-            self.get_logger().error('deactivate: could not confirm the supply output off '
-                                    '(not connected); it is forced off on reconnection')
+        self._publish_state()  # at once: the wait below may take a while
+        problem = self._wait_applied(event, self._off_timeout())
+        if problem:
+            self.get_logger().error(f'deactivate: could not confirm the supply output off: {problem}')
         self._publish_state()
         return TransitionCallbackReturn.SUCCESS
 
@@ -365,8 +349,8 @@ class DriverNode(GuardedLifecycleNode):
         if status is not None and status.late_schedules != self._seen_late:
             self._seen_late = status.late_schedules
             self.get_logger().warning(
-                f'a schedule started late ({status.late_schedules} so far): schedule_lead_time '
-                f'{self._param("schedule_lead_time"):g} s is shorter than the way to the output',
+                f'a schedule started late ({status.late_schedules} so far, the last '
+                f'{status.trigger_lateness * 1e3:.1f} ms): {status.late_cause}',
                 throttle_duration_sec=5.0)
         if status is not None and status.fault_count != self._seen_fault_count:
             self._seen_fault_count = status.fault_count
@@ -425,48 +409,17 @@ class DriverNode(GuardedLifecycleNode):
 
     def _publish_state(self, status: BackendStatus | None = None) -> None:
         status = status or self._backend_status()
-        report = self._report(status)
         now = self._now_ns()
-        msg = SupplyState()
-        msg.header.stamp = _stamp(now)
-        msg.backend = self._param('backend')
-        msg.resource = report.resource(topics.SCHEDULE.qualified(self.get_namespace()))
-        msg.state = report.state()
-        msg.fault = report.fault()
-        msg.measured_voltage = math.nan
-        msg.measured_current = math.nan
-        if status is not None:
-            msg.identity = status.identity
-            msg.connected = status.connected
-            msg.output_enabled = status.output_enabled
-            msg.running = status.running
-            msg.measured_voltage = status.measured_voltage
-            msg.measured_current = status.measured_current
-        current = self._core.in_effect(now) if self._core else None
-        if current is not None:
-            msg.schedule_sequence = current.sequence
-            if current.pwm is not None and msg.running:
-                msg.voltage_setpoint = current.pwm.amplitude
-                msg.period = current.pwm.period
-                msg.duty = current.pwm.duty
-        msg.stop_reason = self._stop_reason
-        msg.last_rejection = self._last_rejection
-        msg.last_command_stamp = self._last_command_stamp
-        self._state_pub.publish(msg)
+        self._state_pub.publish(supply_state_message(
+            self._report(status), now, topics.SCHEDULE.qualified(self.get_namespace()),
+            self._core.in_effect(now) if self._core else None, self._last_command_stamp))
         self._state_changed = False
         self._last_state_key = (status, self._state, self._stop_reason, self._last_rejection)
         self._next_state_publish = time.monotonic() + self._state_period
 
     def _publish_diagnostics(self) -> None:
-        report = self._report(self._backend_status())
-        values = report.diagnostic_values()
-        level, message = report.verdict()
-        entry = DiagnosticStatus(level=LEVELS[level], name=f'{self.get_name()}: supply output',
-                                 message=message, hardware_id=values['identity'] or values['resource'],
-                                 values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        array = DiagnosticArray(status=[entry])
-        array.header.stamp = _stamp(self._now_ns())
-        self._diagnostics_pub.publish(array)
+        self._diagnostics_pub.publish(diagnostics_message(
+            self._report(self._backend_status()), self.get_fully_qualified_name(), self._now_ns()))
 
 
 def _spin(node: DriverNode, executor, stop) -> int:
