@@ -113,11 +113,12 @@ def test_load_aborts_sets_zero_fixed_level_and_uploads_a_two_step_list():
     io = FakeIO()
     KeysightN6700(io, channel=2).load(quantise(0.06, 0.7, 12.5), output_on=False)
     # Compound messages ending in SYST:ERR? (one TCP segment, one reply each); the output
-    # goes on only after the instrument accepted the list.
+    # goes on only after the instrument accepted the list, a protection latched while it was
+    # off (e.g. the watchdog while the driver was stopped) cleared first.
     assert io.sent == [
         'ABOR:TRAN (@2);:VOLT 0,(@2);:LIST:VOLT 12.5,0,(@2);:LIST:DWEL 0.042000,0.018000,(@2);'
         ':LIST:COUN INF,(@2);:VOLT:MODE LIST,(@2);:SYST:ERR?',
-        'OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
+        'OUTP:PROT:CLE (@2);:OUTP ON,(@2);:INIT:TRAN (@2);:SYST:ERR?']
 
 
 def test_a_list_the_instrument_refuses_never_turns_the_output_on():

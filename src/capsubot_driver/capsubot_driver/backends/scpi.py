@@ -194,15 +194,16 @@ class ScpiBackend(OutputBackend):
         readback = self.profile.read_back()
         self.profile.stop()
         reason = self.supervision.lapse_reason(age_s, readback.output_disabled, self._output_on)
-        self._stopped_by_worker()
         self.warn(reason)
-        self._update(measured_voltage=readback.voltage, measured_current=readback.current,
-                     output_known=True, output_note='off (turned off after the lapse)')
-        self._record_fault(reason, 'supervision')
+        self._record_fault(reason, 'supervision', measured_voltage=readback.voltage,
+                           measured_current=readback.current, output_known=True,
+                           output_note='off (turned off after the lapse)',
+                           **self._stopped_by_worker())
 
-    def _stopped_by_worker(self) -> None:
+    def _stopped_by_worker(self) -> dict:
         """The worker turned the output off by itself (a fault): a pending schedule that turns
-        it on is dropped (it never resumes by itself), a pending off is done."""
+        it on is dropped (it never resumes by itself), a pending off is done. Returns the
+        status changes, for the fault's update (one update: the node never sees half)."""
         with self._cond:
             pending = self._desired
             if pending is not None and pending.pwm is not None:
@@ -211,9 +212,8 @@ class ScpiBackend(OutputBackend):
         self._running = None
         self._output_on = False
         self._possibly_on = False
-        self._supervise()
-        if pending is not None:
-            self._update(applied_sequence=pending.sequence)
+        return {'supervised_until_ns': None,
+                **({'applied_sequence': pending.sequence} if pending is not None else {})}
 
     def _sleep_until_mono(self, target_ns: int) -> bool:
         """Wait (interruptibly by close) until monotonic `target_ns`; False when closing."""
@@ -328,7 +328,6 @@ class ScpiBackend(OutputBackend):
         self.log(f'{reason}; turning the output off')
         try:
             self._ask(self.profile.stop)
-            self._stopped_by_worker()
         except ConnectionFault as fault:
             self._record_fault(reason, 'instrument', count_error=True)
             self._connection_lost(str(fault))
@@ -340,15 +339,17 @@ class ScpiBackend(OutputBackend):
             self._running = None
             self._applied = None
             self._output_on = False
-        self._record_fault(reason, 'instrument', count_error=True)
+            self._record_fault(reason, 'instrument', count_error=True)
+            return
+        self._record_fault(reason, 'instrument', count_error=True, **self._stopped_by_worker())
 
-    def _record_fault(self, reason: str, kind: str, count_error: bool = False) -> None:
+    def _record_fault(self, reason: str, kind: str, count_error: bool = False, **changes) -> None:
         status = self.status()
         errors = status.instrument_errors + ((reason,) if kind == 'instrument' else ())
         self._update(output_enabled=False, running=False, fault=reason, last_fault=reason,
                      fault_kind=kind, fault_count=status.fault_count + 1,
                      consecutive_errors=status.consecutive_errors + (1 if count_error else 0),
-                     instrument_errors=errors[-10:])
+                     instrument_errors=errors[-10:], **changes)
 
     def _service(self) -> None:
         self.supervision.check(time.monotonic_ns(), self._possibly_on)
@@ -401,7 +402,9 @@ class ScpiBackend(OutputBackend):
 
     def _read_back(self) -> None:
         readback = self._ask(self.profile.read_back)
-        self._next_readback_ns = self.clock_ns() + self.readback_period_ns
+        self._next_readback_ns = self.clock_ns() + (self.supervision.ask_in_ns(
+            time.monotonic_ns(), self.readback_period_ns) if self._possibly_on else
+            self.readback_period_ns)
         self._update(measured_voltage=readback.voltage, measured_current=readback.current,
                      current_limited=readback.current_limited,
                      running=readback.list_running and not readback.output_disabled
@@ -414,8 +417,7 @@ class ScpiBackend(OutputBackend):
                   'the supply output is on although the driver commanded it off')
         self.warn(f'{reason}; turning the output off')
         self._ask(self.profile.stop)
-        self._stopped_by_worker()
-        self._record_fault(reason, 'protection')
+        self._record_fault(reason, 'protection', **self._stopped_by_worker())
 
     def _wait_until(self, target_ns: int, event: ScheduleEvent) -> bool:
         """Sleep until `target_ns`, reading back when due; False when superseded or closing."""

@@ -8,13 +8,16 @@ is: the backend gives the transport the reply deadline, which cuts the wait shor
 the output off on a fresh connection. A worker that did not even get to ask in time (the
 process was stopped or starved) finds the deadline passed before it asks: it first reads
 back what the output does, then turns it off and reports both (fault kind 'supervision').
-Until then `stale()` makes the status say that the output is unknown. While the output is
-off nothing is supervised: replies then wait `visa_timeout`.
+Until then `stale()` makes the status say that the output is unknown. So that slow replies
+are never taken for a worker that did not run, the next read-back is asked no later than
+MIN_REPLY_BUDGET before the deadline (`ask_in_ns`): a lapse means the worker was late by more
+than that. While the output is off nothing is supervised: replies then wait `visa_timeout`.
 """
 from __future__ import annotations
 
 from dataclasses import replace
 
+from ..core import MIN_REPLY_BUDGET
 from .base import BackendStatus
 
 DEFAULT_SUPERVISION_DEADLINE = 0.5  # s: driver_node's supervision_deadline default
@@ -45,6 +48,12 @@ class Supervision:
     def reply_deadline_ns(self, output_may_be_on: bool) -> int | None:
         """By when the next reply must arrive (None: no deadline, the output is off)."""
         return self.confirmed_ns + self.deadline_ns if output_may_be_on else None
+
+    def ask_in_ns(self, now_ns: int, period_ns: int) -> int:
+        """When to ask the next read-back, `period_ns` from now at the latest: early enough
+        that its reply still has MIN_REPLY_BUDGET before the deadline."""
+        latest = self.confirmed_ns + self.deadline_ns - round(MIN_REPLY_BUDGET * 1e9) - now_ns
+        return max(0, min(period_ns, latest))
 
     def check(self, now_ns: int, output_may_be_on: bool) -> None:
         """Raise SupervisionLapse when the deadline has passed before the next question."""

@@ -330,7 +330,11 @@ class KeysightN6700(SupplyProfile):
             f'LIST:COUN {"INF" if count is None else count},{self.chan}',
             f'VOLT:MODE LIST,{self.chan}'])
         # Only a list the instrument accepted turns the output on (at the 0 V fixed level).
-        arm = [] if output_on else [f'OUTP ON,{self.chan}']
+        # From off, a protection latched meanwhile (its watchdog while the driver was stopped,
+        # over-voltage) is cleared first: the driver starts from off only on a command after
+        # it was activated, i.e. re-armed by the operator after any protection fault, and the
+        # output was off (OUTP OFF) since, so clearing it cannot bring an old level back.
+        arm = [] if output_on else [f'OUTP:PROT:CLE {self.chan}', f'OUTP ON,{self.chan}']
         self.configure('arming the list', [*arm, f'INIT:TRAN {self.chan}'])
 
     def trigger(self) -> None:
