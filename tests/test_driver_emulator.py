@@ -221,6 +221,21 @@ def test_hang_executes_nothing_and_the_watchdog_runs_on(supply):
     assert off and off[-1][2] == 'watchdog' and off[-1][0] - started <= 1.0 + 0.05
 
 
+def test_silent_accept_accepts_but_reads_nothing_until_the_fault_ends(supply):
+    supply.write('VOLT 5,(@1);OUTP ON,(@1);OUTP:PROT:WDOG:DEL 1;OUTP:PROT:WDOG ON')
+    started = supply.fault('SILENT_ACCEPT', 0.6)
+    with _instrument(supply, timeout=3.0) as sock:  # accepted: the connection opens
+        sock.sendall(b'OUTP OFF,(@1)\n')
+        time.sleep(0.3)
+        assert supply.state()['output'] is True  # not read: not executed, no I/O
+        assert _ask(sock, '*IDN?').startswith(b'Keysight')  # in order, once the fault ended
+        assert time.time() - started >= 0.6
+    state = supply.state()
+    assert state['output'] is False and not state['protection_latched'], state
+    off = [t for t, command in state['channel_log'] if command == 'OUTP OFF,(@1)']
+    assert off and off[-1] - started >= 0.6 - 0.01, (off, started)
+
+
 def test_garbage_replies_are_noise_and_slow_replies_are_late(supply):
     supply.fault('GARBAGE')
     with _instrument(supply) as sock:

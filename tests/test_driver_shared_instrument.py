@@ -111,3 +111,43 @@ def wait_running_channel(emulator, channel: int, volts, dwells) -> dict:
             return state
         return None
     return wait_for(running, 20, what=f'channel {channel} running {volts}')
+
+
+def _driver_status(session, node: str, since: float):
+    """The latest /diagnostics status of `node` received after `since` (monotonic), or None."""
+    with session.client.lock:
+        arrays = [m for t, m in session.client.received['/diagnostics'] if t >= since]
+    found = [s for array in arrays for s in array.status if s.hardware_id == node]
+    return found[-1] if found else None
+
+
+def test_re_arms_on_a_lan_instrument_are_not_all_late_and_each_driver_names_its_status(rig):
+    """On a LAN-attached N6700 every reply, the trigger's error check too, takes a few ms: a
+    re-arm sent on its boundary is on time (issue 22: 45 of 45 were logged late). The
+    drivers' /diagnostics statuses name their nodes, so the two stay apart."""
+    emulator, drivers, sessions = rig
+    sessions[2].feed(*COMMANDS[2])
+    wait_running_channel(emulator, 2, *LISTS[2])
+    emulator.write('EMUL:DELAY 0.002')  # 2 ms per reply, as over a LAN
+    since = time.monotonic()
+    first = wait_for(lambda: _driver_status(sessions[2], '/ch2/driver_node', since), 10,
+                     what='a status of /ch2/driver_node')
+    triggers = emulator.state(2)['trigger_count']
+    time.sleep(3.0)  # about 6 re-arms (a finite list of 10 x 0.1 s, re-armed half-way)
+    since = time.monotonic()
+    last = wait_for(lambda: _driver_status(sessions[2], '/ch2/driver_node', since), 10,
+                    what='a later status of /ch2/driver_node')
+    re_arms = emulator.state(2)['trigger_count'] - triggers
+    values = {kv.key: kv.value for kv in last.values}
+    late = int(values['late_schedules']) - int({kv.key: kv.value for kv in first.values}['late_schedules'])
+    print(f'{late} of {re_arms} re-arms late; the last trigger sent {values["trigger_lateness"]} '
+          'after its boundary')
+    assert re_arms >= 4, re_arms
+    # All of them were late when the error check's round trip counted; a machine under load
+    # may still send one late now and then, which is then real lateness.
+    assert late < re_arms / 2, (late, re_arms, values)
+    assert last.name == '/ch2/driver_node: supply output', last
+    other = wait_for(lambda: _driver_status(sessions[2], '/ch1/driver_node', 0.0), 10,
+                     what='a status of /ch1/driver_node')
+    assert other.name == '/ch1/driver_node: supply output' and other.name != last.name
+    assert {kv.key: kv.value for kv in other.values}['resource'] == emulator.resource

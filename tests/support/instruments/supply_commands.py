@@ -19,7 +19,7 @@ from support.instruments.supply_channel import (
 if TYPE_CHECKING:
     from support.instruments.supply_instrument import Instrument
 
-FAULT_MODES = ('NONE', 'DROP', 'REFUSE', 'HANG', 'MUTE', 'GARBAGE', 'SLOW')
+FAULT_MODES = ('NONE', 'DROP', 'REFUSE', 'HANG', 'MUTE', 'GARBAGE', 'SLOW', 'SILENT_ACCEPT')
 # STATus:OPERation condition bits (N6700).
 OPER_CV, OPER_CC, OPER_OFF, OPER_WTG_TRAN, OPER_TRAN_ACTIVE = 1, 2, 4, 16, 64
 # STATus:QUEStionable condition bit for a latched protection (emulator choice).

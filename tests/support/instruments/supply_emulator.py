@@ -57,7 +57,9 @@ Test hooks (vendor commands; on the instrument port they do not count as I/O):
   REFUSE (connections refused: nothing listens), HANG (nothing is executed
   or answered, no I/O: the watchdog runs on), MUTE (commands executed, no
   reply), GARBAGE (commands executed, every reply is noise), SLOW (replies
-  after the reply delay, default 2 s);
+  after the reply delay, default 2 s), SILENT_ACCEPT (connections, new ones
+  too, are accepted but nothing is read from them: no I/O, the watchdog runs
+  on; what arrived meanwhile is executed, in order, when the fault ends);
 - `EMUL:ERROR <header>,<code>` makes every command with that header (e.g.
   `LIST:VOLT,-222`) fail with that error instead of executing;
   `EMUL:ERROR NONE` clears it.

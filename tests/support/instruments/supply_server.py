@@ -101,6 +101,8 @@ class EmulatorServer:
                 if not chunk:
                     return
                 buffer += chunk
+                while not control and self.instrument.fault_mode == 'SILENT_ACCEPT':
+                    time.sleep(self.TICK_S)  # not read: it waits, unexecuted, for the fault's end
                 while b'\n' in buffer:
                     line, buffer = buffer.split(b'\n', 1)
                     text = line.decode('ascii', 'replace').strip()

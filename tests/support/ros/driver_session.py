@@ -155,10 +155,11 @@ def stamp_ns(schedule) -> int:
     return schedule.header.stamp.sec * 1_000_000_000 + schedule.header.stamp.nanosec
 
 
+VISA_TIMEOUT = 0.3  # s: the drivers on the emulator answer fast; a tight I/O timeout
 
 
 def scpi_parameters(emulator: SupplyEmulator, **extra) -> dict:
-    parameters = {'backend': 'scpi', 'resource': emulator.resource, 'visa_timeout': 0.3,
+    parameters = {'backend': 'scpi', 'resource': emulator.resource, 'visa_timeout': VISA_TIMEOUT,
                   'visa_open_timeout': 0.5, 'reconnect_initial_backoff': 0.1,
                   'reconnect_max_backoff': 0.4, 'max_current': 2.0}
     parameters.update(extra)
