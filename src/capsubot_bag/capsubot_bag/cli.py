@@ -60,8 +60,10 @@ def add_subcommands(subparsers) -> None:
     play.add_argument('--start-paused', action='store_true', help='start paused (call /player/resume)')
     play.add_argument('--with-commands', action='store_true',
                       help='also replay the command topics (/cmd_vel, /capsubot/pwm) and the '
-                           "driver's topics (schedule, supply_state, diagnostics); refused while "
-                           'a driver_node runs (by default they are never replayed)')
+                           "driver's topics (schedule, supply_state, diagnostics); refused, and "
+                           'replay stopped, while any node subscribes to a command topic or '
+                           'publishes a driver topic, in any namespace (by default they are '
+                           'never replayed)')
     play.set_defaults(func=_play)
 
     analyze = subparsers.add_parser(

@@ -22,8 +22,13 @@ driver published about the supply. Replayed into a live suite they would
 drive it again (or fake the driver's reports), so by default the player never
 publishes the command topics (/cmd_vel, /capsubot/pwm) nor the driver-owned
 ones (/capsubot/schedule, /capsubot/supply_state, /diagnostics,
-/driver_node/...): `replay_commands` true replays them too, and is refused
-while a driver_node runs (it is looked for on the graph first).
+/driver_node/...): `replay_commands` true replays them too. It is refused
+while the graph has a node, whatever its name and namespace, that subscribes
+to a command topic (NS/cmd_vel, NS/capsubot/pwm: a driver, a controller, a
+recorder) or publishes a driver topic (NS/capsubot/schedule,
+NS/capsubot/supply_state: a driver); the graph is watched for DISCOVERY_S
+before the first message and every GUARD_PERIOD_S while replaying, and replay
+stops (exit 1) when such a node appears.
 
 Parameters: player_parameters.py, read at start; capsubot_common.node_main runs the node.
 """
@@ -54,7 +59,13 @@ COMMAND_TOPICS = (names.CMD_VEL, names.PWM)
 DRIVER_TOPICS = (names.SCHEDULE, names.SUPPLY_STATE)
 DRIVER_NODE = names.DRIVER_NODE
 DISCOVERY_S = 3.0
-"""Seconds the player looks for a running driver_node before replaying commands."""
+"""Seconds the player looks at the graph before replaying commands (discovery takes time)."""
+GUARD_PERIOD_S = 0.1
+"""Seconds between looks at the graph while the commands are replayed."""
+NAMING_S = 2.0
+"""Seconds a refusal waits for the names of the nodes it found (DDS discovers a node's
+endpoints before its name)."""
+UNNAMED = '_NODE_NAME_UNKNOWN_'  # rclpy's node name of an endpoint whose node is not known yet
 DELIVERY_TIMEOUT_S = 2.0
 """Longest wait (s) after the last message for every matched reliable subscriber to
 acknowledge all that was replayed (a subscriber that died never does)."""
@@ -67,6 +78,27 @@ def protected(topic: str) -> bool:
     """A topic that drives the robot or belongs to the driver (see the module docstring)."""
     return (any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS + DRIVER_TOPICS)
             or topic == names.DIAGNOSTICS or f'/{DRIVER_NODE}/' in topic + '/')
+
+
+def live_users(node: Node) -> list[str]:
+    """What on the graph replayed commands would reach, or replayed driver topics be mixed
+    into: every other node subscribing to a command topic or publishing a driver topic, in
+    any namespace ('NODE subscribes to TOPIC', 'NODE publishes TOPIC')."""
+    own = node.get_fully_qualified_name()
+    found = []
+    for topic, _ in node.get_topic_names_and_types():
+        if any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS):
+            found += [f'{who} subscribes to {topic}' for who in
+                      _node_names(node.get_subscriptions_info_by_topic(topic)) if who != own]
+        if any(names.is_relative_name(topic, name) for name in DRIVER_TOPICS):
+            found += [f'{who} publishes {topic}' for who in
+                      _node_names(node.get_publishers_info_by_topic(topic)) if who != own]
+    return found
+
+
+def _node_names(endpoints) -> list[str]:
+    return sorted({'a node not named yet' if e.node_name == UNNAMED else
+                   names.qualify(e.node_name, e.node_namespace) for e in endpoints})
 
 
 class Player(Node):
@@ -106,8 +138,9 @@ class Player(Node):
             names = [t for t in names if t not in held_back]
             self.get_logger().info(f'not replaying the command and driver topics {held_back} '
                                    '(replay_commands false)')
-        if held_back and value['replay_commands']:
-            self._refuse_if_a_driver_runs()
+        guarded = bool(held_back and value['replay_commands'])
+        if guarded:
+            self._refuse_if_in_use()
         self._publishers_by_topic = {}
         for name in names:
             topic = recorded[name]
@@ -123,6 +156,8 @@ class Player(Node):
         if value['clock']:
             self._clock_publisher = ros_topics.publisher(self, topics.CLOCK_TOPIC)
             self.create_timer(1.0 / value['clock_frequency'], self._publish_clock)
+        if guarded:
+            self.create_timer(GUARD_PERIOD_S, self._guard)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
         self._stop = threading.Event()
@@ -135,14 +170,31 @@ class Player(Node):
             f'{" in a loop" if self.loop else ""}{", publishing /clock" if value["clock"] else ""}')
         self._thread.start()
 
-    def _refuse_if_a_driver_runs(self) -> None:
-        """ValueError when a driver_node is on the graph (replayed commands would reach it)."""
+    def _refuse_if_in_use(self) -> None:
+        """ValueError when live_users() finds a node (replayed commands would reach it)."""
         deadline = time.monotonic() + DISCOVERY_S
         while time.monotonic() < deadline:
-            if DRIVER_NODE in self.get_node_names():
-                raise ValueError(f'replay_commands refused: {DRIVER_NODE} is running, the '
-                                 'recorded commands would drive its output; stop it first')
+            users = live_users(self)
+            if users:
+                named_by = time.monotonic() + NAMING_S
+                while any('not named yet' in u for u in users) and time.monotonic() < named_by:
+                    time.sleep(0.05)
+                    users = live_users(self) or users
+                raise ValueError(f'replay_commands refused: {"; ".join(users)}: the recorded '
+                                 'commands would drive a live suite (or its driver\'s reports be '
+                                 'mixed with the recorded ones); stop those nodes first')
             time.sleep(0.05)
+
+    def _guard(self) -> None:
+        """While replaying commands: stop at once when live_users() finds a node."""
+        if self.done.is_set():
+            return
+        users = live_users(self)
+        if users:
+            self.error = RuntimeError(f'replay_commands: {"; ".join(users)} appeared during '
+                                      'replay; replay stopped')
+            self.get_logger().error(str(self.error))
+            self._stop.set()
 
     def _play(self) -> None:
         try:

@@ -24,5 +24,6 @@ PARAMETERS = ParameterTable('player', 'capsubot_bag', (
                   'replay, so that subscribers can be discovered', range=(0.0, 3600.0)),
     ParameterSpec('replay_commands', BOOL, False, '', 'also replay the command topics (cmd_vel, '
                   "capsubot/pwm) and the driver's (capsubot/schedule, capsubot/supply_state, "
-                  '/diagnostics, driver_node/...); refused while a driver_node runs'),
+                  '/diagnostics, driver_node/...); refused, and replay stopped, while any node '
+                  'in any namespace subscribes to a command topic or publishes a driver topic'),
 ), retired=(RetiredName('rate', 'playback_rate', 'a speed factor; *_rate is a rate in Hz'),))
