@@ -2,7 +2,9 @@
 tests/launch/deactivate_sticks_launch_test.py) and `ros2 launch` as a terminal runs it,
 in a process group of its own.
 
-- deactivate sticks: the driver is activated once after configure, never again;
+- deactivate sticks: the driver is activated once after configure, never again, also not
+  after an operator's cleanup and configure (with the supply: its output went on once, for
+  the drive before the deactivate, never after);
 - Ctrl-C (SIGINT to the whole group, as a terminal sends it, then launch's own SIGINT;
   and SIGTERM after SIGINT) leaves the output off, the bag whole, every node exit 0
   with no traceback (the sim file in a namespace, `namespace:=/rail1`: the nodes, the
@@ -50,6 +52,7 @@ def emulator(tmp_path_factory):
 @pytest.mark.parametrize('launch_file', ['sim.launch.py', 'supply.launch.py'])
 def test_launch_activates_the_driver_once_and_deactivate_sticks(launch_file, emulator):
     emulator.reset()
+    started = time.time()
     arguments = [f'launch_file:={launch_file}']
     if launch_file == 'supply.launch.py':
         arguments.append(f'resource:={emulator.resource}')
@@ -62,6 +65,8 @@ def test_launch_activates_the_driver_once_and_deactivate_sticks(launch_file, emu
     assert 'test_activated_once_and_deactivate_sticks' in text and 'FAILED' not in text
     if launch_file == 'supply.launch.py':
         assert not emulator.state()['live']
+        events = [e for e in emulator.state()['output_events'] if e[0] >= started]
+        assert [on for _, on, _ in events] == [True, False], events  # the drive, then off
 
 
 # -- ros2 launch as from a terminal ------------------------------------------------

@@ -1,5 +1,6 @@
 """launch_testing test of a capsubot launch file: the driver is activated once, a
-deactivate sticks, and every node exits cleanly at shutdown.
+deactivate sticks, an operator's cleanup and configure leave it inactive (the launch file
+activates after its own first configure only), and every node exits cleanly at shutdown.
 
     launch_test tests/launch/deactivate_sticks_launch_test.py launch_file:=sim.launch.py
     launch_test tests/launch/deactivate_sticks_launch_test.py launch_file:=supply.launch.py \
@@ -75,6 +76,16 @@ class TestDeactivateSticks(unittest.TestCase):
             latest = session.schedules()[-1]
             self.assertFalse(latest.output_enabled, latest)
             self.assertFalse(any(s.state == 'active' for s in session.states()[-5:]))
+            # An operator's cleanup then configure: configuring -> inactive once more, which
+            # the old handler (on every such change) followed with activate 2-5 ms later.
+            self.assertTrue(session.transition(Transition.TRANSITION_CLEANUP))
+            self.assertEqual(session.lifecycle_state(), 'unconfigured')
+            configured = len(session.states())
+            self.assertTrue(session.transition(Transition.TRANSITION_CONFIGURE))
+            time.sleep(2.0)  # commands keep coming meanwhile
+            self.assertEqual(session.lifecycle_state(), 'inactive')
+            self.assertFalse(session.schedules()[-1].output_enabled)
+            self.assertFalse(any(s.state == 'active' for s in session.states()[configured:]))
         finally:
             session.close()
 

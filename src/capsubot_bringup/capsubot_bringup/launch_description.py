@@ -13,8 +13,10 @@ full ROS 2 Jazzy, or with the command-line tools installed into the venv).
   for). A missing `params:=` file, a section for no node, or inconsistent
   arguments stop the launch with the reason before any node starts
   (`CheckArguments`, the first action).
-- The driver is configured once at start and activated once configure has
-  succeeded (`configuring` -> `inactive`); a later deactivate sticks.
+- The driver is configured once at start and activated once, when that first
+  configure has succeeded (`configuring` -> `inactive`); the handler is gone
+  after the first configure, whatever its outcome, so a later deactivate
+  sticks and an operator's cleanup + configure leaves the driver inactive.
 - `namespace:=/rail1` (or a PushRosNamespace around the include, or both:
   a relative `namespace:=` goes under the pushed one, as launch_ros does)
   puts the whole suite of one robot under that namespace; the plan is made
@@ -166,15 +168,36 @@ def _launch_classes():
     return CheckArguments, PlannedOverrides, UserParameterFile
 
 
+def _activate_once_configured(node) -> list:
+    """The handler that activates `node` after its first configure, if that succeeded; it
+    handles one configure only, so an operator's later configure leaves the node inactive."""
+    import lifecycle_msgs.msg
+    from launch.actions import EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+    from launch.events import matches_action
+    from launch_ros.event_handlers import OnStateTransition
+    from launch_ros.events.lifecycle import ChangeState
+
+    def activate(context):
+        if context.locals.event.goal_state != 'inactive':
+            return [LogInfo(msg='the first configure failed: the launch file does not activate '
+                                'the driver')]
+        return [EmitEvent(event=ChangeState(
+            lifecycle_node_matcher=matches_action(node),
+            transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))]
+
+    return [RegisterEventHandler(OnStateTransition(
+        target_lifecycle_node=node, start_state='configuring', handle_once=True,
+        entities=[OpaqueFunction(function=activate)]))]
+
+
 def node_actions(backend: str) -> list:
     """CheckArguments, the suite's Node/LifecycleNode actions, and the driver's activation."""
     import lifecycle_msgs.msg
-    from launch.actions import EmitEvent, RegisterEventHandler
+    from launch.actions import EmitEvent
     from launch.conditions import IfCondition
     from launch.events import matches_action
     from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
     from launch_ros.actions import LifecycleNode, Node
-    from launch_ros.event_handlers import OnStateTransition
     from launch_ros.events.lifecycle import ChangeState
 
     CheckArguments, PlannedOverrides, UserParameterFile = _launch_classes()
@@ -194,13 +217,7 @@ def node_actions(backend: str) -> list:
             actions.append(Node(**common))
             continue
         node = LifecycleNode(**common)
-        actions.append(node)
-        # Only configure's success leads to activate: a later deactivate stays inactive.
-        actions.append(RegisterEventHandler(OnStateTransition(
-            target_lifecycle_node=node, start_state='configuring', goal_state='inactive',
-            entities=[EmitEvent(event=ChangeState(
-                lifecycle_node_matcher=matches_action(node),
-                transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))])))
+        actions += [node, *_activate_once_configured(node)]
         actions.append(EmitEvent(event=ChangeState(
             lifecycle_node_matcher=matches_action(node),
             transition_id=lifecycle_msgs.msg.Transition.TRANSITION_CONFIGURE)))
