@@ -5,7 +5,9 @@ controller's command timeout never fires while driving; at the end (or on
 Ctrl-C, SIGTERM, SIGHUP) it sends zero velocity and exits only once every
 matched subscriber (controller, recorder) has acknowledged it, or says that one
 did not. With --sim-time the profile's durations are simulated seconds (the
-node follows /clock). With --namespace NS it drives the robot of the suite
+node follows /clock); once the clock owner is gone or every /cmd_vel subscriber
+has left (capsubot_common.clock_watch), it says so and exits 1 within a few
+wall seconds. With --namespace NS it drives the robot of the suite
 under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
 when stopped by a signal).
 """
@@ -19,6 +21,7 @@ import tty
 
 from capsubot_bringup.velocity_profile import Stretch, profile_duration, velocity_at
 from capsubot_common import names, ros_topics, topics
+from capsubot_common.clock_watch import ClockWatch
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 
@@ -39,6 +42,18 @@ class CmdVelPublisher:
         self.publisher = ros_topics.publisher(node, topics.CMD_VEL)
         self.topic = self.publisher.topic_name
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self.lost = ''  # why the suite counts as gone (lost_suite)
+        self._clock_watch = ClockWatch()
+        if self.sim_time:
+            ros_topics.subscription(node, topics.CLOCK_TOPIC, lambda _: self._clock_watch.tick())
+
+    def lost_suite(self) -> str:
+        """With simulated time: why the clock owner or the subscribers count as gone ('' while
+        they are there); remembered in `lost`."""
+        if self.sim_time and not self.lost:
+            self.lost = self._clock_watch.problem(self.node.count_publishers(names.CLOCK),
+                                                  self.node.count_subscribers(self.topic), self.topic)
+        return self.lost
 
     def now(self) -> float:
         """Seconds on the node's clock (simulated time with --sim-time)."""
@@ -129,6 +144,9 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
         total = profile_duration(stretches)
         current = None
         while not driver.stop.is_set():
+            if driver.lost_suite():
+                out.write(f'drive: {driver.lost}; stopping\n')
+                return 1
             elapsed = driver.now() - start
             velocity = velocity_at(stretches, elapsed)
             if velocity is None:
@@ -162,7 +180,8 @@ def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
     """Wait `seconds` on the node's clock (wall or simulated)."""
     target = driver.now() + seconds
     wall_deadline = time.monotonic() + max(seconds, 0.01) * 50
-    while driver.now() < target and time.monotonic() < wall_deadline and not driver.stop.is_set():
+    while (driver.now() < target and time.monotonic() < wall_deadline
+           and not driver.stop.is_set() and not driver.lost_suite()):
         driver.spin_for(min(seconds, 0.01))
 
 
