@@ -42,7 +42,7 @@ def test_ros2_param_lifecycle_and_service_tools_against_the_driver(tmp_path):
     try:
         session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
         session.wait_state(lambda s: s.state == 'active', 'driver active')
-        # Loosening a limit at run time is refused with the reason (tightening: test_driver_node).
+        # Loosening a limit at run time is refused with the reason (tightening: test_driver_node_sim).
         result = ros2('param', 'set', *DISCOVERY, '/driver_node', 'max_voltage', '100.0')
         assert 'Setting parameter failed' in result.stdout + result.stderr
         assert 'limits can only be tightened at run time' in result.stdout + result.stderr
