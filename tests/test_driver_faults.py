@@ -148,45 +148,53 @@ def test_persistent_instrument_errors_turn_the_output_off_and_latch(rig):
     assert len(errors) == 3  # three tries, then latched
 
 
-def test_a_stopped_driver_reads_back_on_waking_and_says_so_at_once(tmp_path):
-    """SIGSTOP for 3 s: the supply's watchdog turns the output off; on SIGCONT the driver
-    reads back first and says what the output does within 1 s, connected, without blocking;
-    once re-armed it drives again."""
+@pytest.fixture
+def driving(tmp_path):
+    """An emulator and a driver of its own, the commanded list running; in a namespace of
+    its own, apart from the rig's driver (alive until the end of the module)."""
     emulator = SupplyEmulator(tmp_path).start()
-    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
-    session = Session('fault_stop_client')
+    driver = start_driver(tmp_path, namespace='/own', **scpi_parameters(emulator, autostart=True))
+    session = Session('fault_own_driver_client', namespace='/own')
     try:
         session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
         session.feed(*COMMAND)
         wait_running(emulator, *LIST, 'list running')
-        t0 = time.time()
-        driver.send_signal(signal.SIGSTOP)
-        wait_for(lambda: emulator.state()['protection_latched'], 5, what='watchdog trip')
-        time.sleep(3.0 - (time.time() - t0))
-        woken = time.time()
-        driver.send_signal(signal.SIGCONT)
-        said = wait_for(lambda: next((s for s in session.states() if stamp(s) >= woken
-                                      and not s.output_enabled), None),
-                        TIMEOUT, what='supply_state saying the output is off, on waking')
-        state = session.wait_state(lambda s: s.state == 'fault', 'latched after waking')
-        events = events_after(emulator.state(), t0)
-        print(f'SIGSTOP: output off {events[0][0] - t0:.3f} s after the stop ({events[0][2]}); '
-              f'supply_state said so {stamp(said) - woken:.3f} s after SIGCONT: {said.fault}')
-        assert [e[1:] for e in events[:1]] == [[False, 'watchdog']], events
-        assert events[0][0] - t0 <= OFF_WITHIN + 0.005, events  # + a read-back in flight
-        assert stamp(said) - woken <= SAID_WITHIN, said
-        assert said.connected and not said.output_enabled and not said.running, said
-        assert state.connected and not state.output_enabled, state
-        after = [s for s in session.states() if stamp(s) >= woken]
-        assert not any(s.output_enabled and not s.fault for s in after), after
-        output = driver.output()
-        assert 'could not confirm' not in output and 'not connected' not in output, output[-3000:]
-        assert session.transition(Transition.TRANSITION_ACTIVATE)  # re-armed, as an operator
-        wait_running(emulator, *LIST, 'the list running again after the re-arm')
+        yield emulator, driver, session
     finally:
         session.close()
         driver.stop()
         emulator.stop()
+
+
+def test_a_stopped_driver_reads_back_on_waking_and_says_so_at_once(driving):
+    """SIGSTOP for 3 s: the supply's watchdog turns the output off; on SIGCONT the driver
+    reads back first and says what the output does within 1 s, connected, without blocking;
+    once re-armed it drives again."""
+    emulator, driver, session = driving
+    t0 = time.time()
+    driver.send_signal(signal.SIGSTOP)
+    wait_for(lambda: emulator.state()['protection_latched'], 5, what='watchdog trip')
+    time.sleep(max(0.0, 3.0 - (time.time() - t0)))
+    woken = time.time()
+    driver.send_signal(signal.SIGCONT)
+    said = wait_for(lambda: next((s for s in session.states() if stamp(s) >= woken
+                                  and not s.output_enabled), None),
+                    TIMEOUT, what='supply_state saying the output is off, on waking')
+    state = session.wait_state(lambda s: s.state == 'fault', 'latched after waking')
+    events = events_after(emulator.state(), t0)
+    print(f'SIGSTOP: output off {events[0][0] - t0:.3f} s after the stop ({events[0][2]}); '
+          f'supply_state said so {stamp(said) - woken:.3f} s after SIGCONT: {said.fault}')
+    assert [e[1:] for e in events[:1]] == [[False, 'watchdog']], events
+    assert events[0][0] - t0 <= OFF_WITHIN + 0.005, events  # + a read-back in flight
+    assert stamp(said) - woken <= SAID_WITHIN, said
+    assert said.connected and not said.output_enabled and not said.running, said
+    assert state.connected and not state.output_enabled, state
+    after = [s for s in session.states() if stamp(s) >= woken]
+    assert not any(s.output_enabled and not s.fault for s in after), after
+    output = driver.output()
+    assert 'could not confirm' not in output and 'not connected' not in output, output[-3000:]
+    assert session.transition(Transition.TRANSITION_ACTIVATE)  # re-armed, as an operator
+    wait_running(emulator, *LIST, 'the list running again after the re-arm')
 
 
 @pytest.mark.parametrize('resource, why', [
@@ -209,24 +217,14 @@ def test_a_malformed_resource_is_refused_at_configure_with_the_accepted_forms(
         emulator.stop()
 
 
-def test_killed_driver_leaves_the_instrument_watchdog_to_turn_the_output_off(tmp_path):
-    emulator = SupplyEmulator(tmp_path).start()
-    driver = start_driver(tmp_path, **scpi_parameters(emulator, autostart=True))
-    session = Session('fault_kill_client')
-    try:
-        session.client.wait_for_subscribers(session.pwm, timeout=TIMEOUT)
-        session.feed(*COMMAND)
-        wait_running(emulator, *LIST, 'list running')
-        t0 = time.time()
-        driver.stop(signal.SIGKILL)
-        wait_for(lambda: emulator.state()['protection_latched'], 5, what='watchdog trip')
-        time.sleep(AFTER_S)  # commands keep coming; nobody executes them
-        state = emulator.state()
-        events = events_after(state, t0)
-        assert [e[1:] for e in events] == [[False, 'watchdog']], events
-        assert events[0][0] - t0 <= OFF_WITHIN
-        assert state['output_voltage'] == 0.0 and not state['live']
-    finally:
-        session.close()
-        driver.stop()
-        emulator.stop()
+def test_killed_driver_leaves_the_instrument_watchdog_to_turn_the_output_off(driving):
+    emulator, driver, _ = driving
+    t0 = time.time()
+    driver.stop(signal.SIGKILL)
+    wait_for(lambda: emulator.state()['protection_latched'], 5, what='watchdog trip')
+    time.sleep(AFTER_S)  # commands keep coming; nobody executes them
+    state = emulator.state()
+    events = events_after(state, t0)
+    assert [e[1:] for e in events] == [[False, 'watchdog']], events
+    assert events[0][0] - t0 <= OFF_WITHIN
+    assert state['output_voltage'] == 0.0 and not state['live']
