@@ -151,7 +151,8 @@ CONTROLLER_STATUS = Topic(
     'publish_rate (Hz)')
 CLOCK_TOPIC = Topic(
     names.CLOCK, 'rosgraph_msgs/msg/Clock', CLOCK,
-    ('sim_node', 'player'), ('sim_node', 'every node with use_sim_time', 'recorder'),
+    ('sim_node', 'player'),
+    ('sim_node', 'every node with use_sim_time', 'recorder', 'capsubot drive'),
     'simulated time (publish_clock true), or the bag time being replayed (player clock true)')
 DIAGNOSTICS_TOPIC = Topic(
     names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
