@@ -12,8 +12,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-CLOCK_SILENCE_S = 3.0
-"""Wall seconds without a /clock message after which the clock owner counts as gone."""
+CLOCK_SILENCE_S = 5.0
+"""Wall seconds without a /clock message after which the clock owner counts as gone (a live
+owner publishes its clock far more often, also while paused; the margin is for a machine
+under load)."""
 
 
 class ClockWatch:

@@ -112,9 +112,10 @@ def test_the_status_says_the_output_is_unknown_once_the_deadline_has_passed():
     assert supervision.reply_deadline_ns(True) == 1_500_000_000
     assert supervision.reply_deadline_ns(False) is None
     # The next question comes early enough for its reply to have 0.1 s before the deadline.
-    assert supervision.ask_in_ns(1_100_000_000, 200_000_000) == 200_000_000
-    assert supervision.ask_in_ns(1_300_000_000, 200_000_000) == 100_000_000
-    assert supervision.ask_in_ns(1_450_000_000, 200_000_000) == 0
+    assert supervision.ask_in_ns(1_100_000_000, 200_000_000, True) == 200_000_000
+    assert supervision.ask_in_ns(1_300_000_000, 200_000_000, True) == 100_000_000
+    assert supervision.ask_in_ns(1_450_000_000, 200_000_000, True) == 0
+    assert supervision.ask_in_ns(1_450_000_000, 200_000_000, False) == 200_000_000
     supervision.check(1_500_000_000, True)
     supervision.check(9_000_000_000, False)  # the output is off: nothing to supervise
     with pytest.raises(SupervisionLapse, match='0.60 s'):

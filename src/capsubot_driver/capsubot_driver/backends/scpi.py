@@ -182,9 +182,7 @@ class ScpiBackend(OutputBackend):
 
     def _supervise(self) -> None:
         """Publish until when the output state is known (None: the output is off)."""
-        with self._status_lock:
-            self._status = replace(self._status, supervised_until_ns=(
-                self.supervision.reply_deadline_ns(self._possibly_on)))
+        self._update(supervised_until_ns=self.supervision.reply_deadline_ns(self._possibly_on))
 
     def _lapsed(self, age_s: float) -> None:
         """Supervision lapsed while the output may have been on: read back what it does, then
@@ -402,9 +400,8 @@ class ScpiBackend(OutputBackend):
 
     def _read_back(self) -> None:
         readback = self._ask(self.profile.read_back)
-        self._next_readback_ns = self.clock_ns() + (self.supervision.ask_in_ns(
-            time.monotonic_ns(), self.readback_period_ns) if self._possibly_on else
-            self.readback_period_ns)
+        self._next_readback_ns = self.clock_ns() + self.supervision.ask_in_ns(
+            time.monotonic_ns(), self.readback_period_ns, self._possibly_on)
         self._update(measured_voltage=readback.voltage, measured_current=readback.current,
                      current_limited=readback.current_limited,
                      running=readback.list_running and not readback.output_disabled

@@ -49,9 +49,11 @@ class Supervision:
         """By when the next reply must arrive (None: no deadline, the output is off)."""
         return self.confirmed_ns + self.deadline_ns if output_may_be_on else None
 
-    def ask_in_ns(self, now_ns: int, period_ns: int) -> int:
-        """When to ask the next read-back, `period_ns` from now at the latest: early enough
-        that its reply still has MIN_REPLY_BUDGET before the deadline."""
+    def ask_in_ns(self, now_ns: int, period_ns: int, output_may_be_on: bool) -> int:
+        """In how long to ask the next read-back: `period_ns`, or while supervising sooner if
+        its reply would otherwise have less than MIN_REPLY_BUDGET before the deadline."""
+        if not output_may_be_on:
+            return period_ns
         latest = self.confirmed_ns + self.deadline_ns - round(MIN_REPLY_BUDGET * 1e9) - now_ns
         return max(0, min(period_ns, latest))
 
