@@ -170,24 +170,30 @@ def _launch_classes():
 
 def _activate_once_configured(node) -> list:
     """The handler that activates `node` after its first configure, if that succeeded; it
-    handles one configure only, so an operator's later configure leaves the node inactive."""
+    handles one configure only, so an operator's later configure leaves the node inactive.
+    (A handler class, not an OpaqueFunction, so that `ros2 launch -p` shows what it emits.)"""
     import lifecycle_msgs.msg
-    from launch.actions import EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+    from launch.actions import EmitEvent, LogInfo, RegisterEventHandler
     from launch.events import matches_action
     from launch_ros.event_handlers import OnStateTransition
     from launch_ros.events.lifecycle import ChangeState
 
-    def activate(context):
-        if context.locals.event.goal_state != 'inactive':
-            return [LogInfo(msg='the first configure failed: the launch file does not activate '
-                                'the driver')]
-        return [EmitEvent(event=ChangeState(
-            lifecycle_node_matcher=matches_action(node),
-            transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))]
+    class OnFirstConfigure(OnStateTransition):
+        """Handles the first configuring -> inactive/unconfigured; activates on the first."""
 
-    return [RegisterEventHandler(OnStateTransition(
+        def handle(self, event, context):
+            entities = super().handle(event, context)  # unregisters itself: handle_once
+            if event.goal_state == 'inactive':
+                return entities
+            return [LogInfo(msg='the first configure failed: the launch file does not '
+                                'activate the node (configure and activate it by hand)')]
+
+    activate = EmitEvent(event=ChangeState(
+        lifecycle_node_matcher=matches_action(node),
+        transition_id=lifecycle_msgs.msg.Transition.TRANSITION_ACTIVATE))
+    return [RegisterEventHandler(OnFirstConfigure(
         target_lifecycle_node=node, start_state='configuring', handle_once=True,
-        entities=[OpaqueFunction(function=activate)]))]
+        entities=[activate]))]
 
 
 def node_actions(backend: str) -> list:
