@@ -30,7 +30,9 @@ def test_a_change_is_loaded_in_the_old_off_time_and_triggered_on_the_boundary():
         # The old list is in its off-time from boundary - 30 ms: the new one loads after that.
         assert load_time >= boundary - first.pwm.off_time * 1e9
         assert trigger_time >= boundary
-        assert backend.status().applied_sequence == second.sequence and backend.status().running
+        # The fake logs the trigger as it is sent; the worker records it once answered.
+        wait_until(lambda: backend.status().applied_sequence == second.sequence)
+        assert backend.status().running
     finally:
         assert backend.close(2.0)
     assert profile.actions()[-2:] == ['stop', 'disarm_watchdog']  # off, then the watchdog is idle
@@ -51,7 +53,8 @@ def test_on_a_shared_instrument_a_finite_list_is_re_armed_on_its_boundaries_whil
             boundary = event.start_ns + 5 * index * event.pwm.period_ns
             assert boundary <= triggers[index] < boundary + 50_000_000
             assert boundary - event.pwm.off_time * 1e9 <= loads[index][0] < boundary
-        assert backend.status().applied_sequence == event.sequence and backend.status().running
+        assert backend.status().applied_sequence == event.sequence
+        wait_until(lambda: backend.status().running)  # its re-arm recorded once answered
     finally:
         assert backend.close(2.0)
     assert 'disarm_watchdog' not in profile.actions(), 'global: the other drivers rely on it'

@@ -109,3 +109,4 @@ def test_without_a_backend_the_report_says_why():
     values = report().diagnostic_values()
     assert values['measured_voltage'] == 'nan' and values['max_voltage'] == '20 V'
     assert values['connected'] == 'False' and values['output_known'] == 'True'
+    assert values['supervision_deadline'] == '0.5 s' and values['late_cause'] == ''
