@@ -26,10 +26,11 @@ EXIT_WITHIN = CLOCK_SILENCE_S + 7.0  # s of wall time: the silence, the last 0 m
 def test_drive_on_sim_time_exits_when_its_suite_is_gone(tmp_path, loss, said):
     sim = NodeProcess.node('capsubot_sim', 'sim_node', tmp_path,
                            parameters={'publish_clock': True}).start()
-    commander = TestClient('drive_clock_test')  # the subscriber drive waits for
+    commander = TestClient('drive_clock_test')  # the subscriber drive waits for (by name)
     commander.collect(Twist, '/cmd_vel')
     drive = NodeProcess([CAPSUBOT, 'drive', '--sim-time', '--profile', '+0.01:3600',
-                         '--rate', '20'], tmp_path / 'drive.log').start()
+                         '--rate', '20', '--wait-for', 'drive_clock_test'],
+                        tmp_path / 'drive.log').start()
     try:
         wait_for(lambda: len(commander.messages('/cmd_vel')) >= 5, 60, what='drive driving')
         lost = time.monotonic()
