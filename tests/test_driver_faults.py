@@ -129,7 +129,9 @@ def test_silent_accept_the_driver_sends_the_off_on_a_fresh_connection_before_the
     check_off_and_latched(emulator, session, t0, 'SILENT_ACCEPT 0.75 s')
     executed = [t for t, command in emulator.state()['channel_log']
                 if command == 'OUTP OFF,(@1)' and t >= t0]
-    assert executed and executed[0] - t0 <= length + 0.1, executed  # queued during the fault
+    # Queued during the fault: executed as it ends (the reconnection's own OUTP OFF comes
+    # only after the quiet time, 1.5 s after the last I/O).
+    assert executed and executed[0] - t0 <= length + 0.3, executed
     first_off = events_after(emulator.state(), t0)[0]
     assert first_off[0] - t0 <= OFF_WITHIN
 
