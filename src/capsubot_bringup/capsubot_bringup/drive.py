@@ -9,7 +9,9 @@ cmd_vel that publishes controller_status), and a running recorder too; it follow
 the driver's verdict (capsubot_driver.verdict): the driver leaving its active state
 or rejecting a command ends the profile with exit code 1, naming the stretch lost.
 With --sim-time the profile's durations are simulated seconds (the node follows
-/clock). With --namespace NS it drives the robot of the suite
+/clock); once the clock owner is gone or every /cmd_vel subscriber has left
+(capsubot_common.clock_watch), it says so and exits 1 within a few wall seconds.
+With --namespace NS it drives the robot of the suite
 under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
 when stopped by a signal).
 """
@@ -23,6 +25,7 @@ import tty
 
 from capsubot_bringup.velocity_profile import Stretch, profile_duration, stretch_at, stretch_label
 from capsubot_common import names, ros_topics, topics
+from capsubot_common.clock_watch import ClockWatch
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 from capsubot_driver.verdict import VerdictFollower, rearm_command
@@ -46,6 +49,18 @@ class CmdVelPublisher:
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
         self.verdict = VerdictFollower(any_rejection=True)  # the controller commands for us
         ros_topics.subscription(node, topics.SUPPLY_STATE, self.verdict.observe)
+        self.lost = ''  # why the suite counts as gone (lost_suite)
+        self._clock_watch = ClockWatch()
+        if self.sim_time:
+            ros_topics.subscription(node, topics.CLOCK_TOPIC, lambda _: self._clock_watch.tick())
+
+    def lost_suite(self) -> str:
+        """With simulated time: why the clock owner or the subscribers count as gone ('' while
+        they are there); remembered in `lost`."""
+        if self.sim_time and not self.lost:
+            self.lost = self._clock_watch.problem(self.node.count_publishers(names.CLOCK),
+                                                  self.node.count_subscribers(self.topic), self.topic)
+        return self.lost
 
     def now(self) -> float:
         """Seconds on the node's clock (simulated time with --sim-time)."""
@@ -173,6 +188,9 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
         total = profile_duration(stretches)
         current = None
         while not driver.stop.is_set():
+            if driver.lost_suite():
+                out.write(f'drive: {driver.lost}; stopping\n')
+                return 1
             elapsed = driver.now() - start
             number = stretch_at(stretches, elapsed)
             if number is None:
@@ -216,7 +234,8 @@ def _sleep_on_clock(driver: CmdVelPublisher, seconds: float) -> None:
     """Wait `seconds` on the node's clock (wall or simulated)."""
     target = driver.now() + seconds
     wall_deadline = time.monotonic() + max(seconds, 0.01) * 50
-    while driver.now() < target and time.monotonic() < wall_deadline and not driver.stop.is_set():
+    while (driver.now() < target and time.monotonic() < wall_deadline
+           and not driver.stop.is_set() and not driver.lost_suite()):
         driver.spin_for(min(seconds, 0.01))
 
 

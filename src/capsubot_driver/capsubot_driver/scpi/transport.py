@@ -18,18 +18,28 @@ ending in a query (`...;:SYST:ERR?`): one segment, one reply.
 
 `check_resource` tells a configuration error (a malformed resource string, an
 interface pyvisa-py cannot drive here) from a link fault before anything is
-opened, so the driver refuses to configure instead of retrying for ever.
-`last_io_ns` is when I/O last reached the instrument (monotonic clock), which
-the backend needs to let the instrument's own I/O watchdog expire.
+opened, so the driver refuses to configure instead of retrying for ever; a
+string pyvisa parses into something else than was meant (`host:5025:SOCKET`,
+a port where a VXI-11 device name goes) is malformed too, and the message shows
+the accepted forms. `last_io_ns` is when I/O last reached the instrument
+(monotonic clock), which the backend needs to let the instrument's own I/O
+watchdog expire.
+
+`reply_deadline_ns` (monotonic, None: off) is the backend's supervision
+deadline: while it is set, every read and write waits at most until then
+(and never longer than `timeout`), and a reply that misses it is a
+ConnectionFault saying so, however much of `timeout` was left.
 """
 from __future__ import annotations
 
 import importlib.util
+import re
 import threading
 import time
 from dataclasses import dataclass
 
 import pyvisa
+import pyvisa.constants
 import pyvisa.errors
 
 
@@ -39,8 +49,31 @@ class ConnectionFault(Exception):
 
 RESOURCE_EXAMPLES = ("'TCPIP::192.168.1.10::5025::SOCKET', 'TCPIP::192.168.1.10::inst0::INSTR', "
                      "'USB0::0x2A8D::0x0102::MY12345678::INSTR', 'ASRL/dev/ttyUSB0::INSTR'")
+RESOURCE_FORMS = ('TCPIP[board]::HOST::PORT::SOCKET (raw SCPI socket, port 5025 on Keysight), '
+                  'TCPIP[board]::HOST[::inst0|hislip0]::INSTR (VXI-11, HiSLIP), '
+                  'USB[board]::VENDOR::PRODUCT::SERIAL[::INTERFACE]::INSTR, ASRL<port>::INSTR; '
+                  f'e.g. {RESOURCE_EXAMPLES}')
 # Python modules pyvisa-py needs per interface (distribution name for the message).
 _INTERFACE_MODULES = {'ASRL': (('serial', 'pyserial'),), 'USB': (('usb', 'pyusb'),)}
+_HOST = re.compile(r'[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?\Z')
+
+
+def malformed_resource(resource: str, why: str) -> ValueError:
+    """The error for a resource string that is not what was meant, with the accepted forms."""
+    return ValueError(f'resource {resource!r} is malformed: {why}; accepted forms: {RESOURCE_FORMS}')
+
+
+def _tcpip_problem(parsed) -> str:
+    """Why a parsed TCPIP resource is not what anyone means ('' when it is fine)."""
+    host = str(getattr(parsed, 'host_address', ''))
+    if not _HOST.match(host):
+        return (f'the host {host!r} is not a host name or IPv4 address (the parts of a resource '
+                "are separated by '::', e.g. HOST::5025::SOCKET)")
+    device = str(getattr(parsed, 'lan_device_name', ''))
+    if device.isdigit():
+        return (f'{device!r} stands where a VXI-11/HiSLIP device name (inst0, hislip0) goes; '
+                f'a socket port needs the SOCKET suffix (TCPIP::{host}::{device}::SOCKET)')
+    return ''
 
 
 def check_resource(resource: str) -> None:
@@ -55,8 +88,12 @@ def check_resource(resource: str) -> None:
         parsed = rname.parse_resource_name(resource)
     except rname.InvalidResourceName as error:
         raise ValueError(f'resource {resource!r} is not a VISA resource string ({error}); '
-                         f'e.g. {RESOURCE_EXAMPLES}') from None
+                         f'accepted forms: {RESOURCE_FORMS}') from None
     kind = type(parsed).__name__
+    if kind.startswith('TCPIP'):
+        problem = _tcpip_problem(parsed)
+        if problem:
+            raise malformed_resource(resource, problem)
     if kind == 'TCPIPSocket':
         port = str(getattr(parsed, 'port', ''))
         if not (port.isdigit() and 1 <= int(port) <= 65535):
@@ -118,7 +155,9 @@ class VisaTransport:
         self._resource_manager = resource_manager
         self._resource = None
         self._lock = threading.Lock()
+        self._timeout_ms: int | None = None  # what the open session's timeout is set to
         self.last_io_ns = 0  # time.monotonic_ns() of the last I/O attempt (0: none yet)
+        self.reply_deadline_ns: int | None = None  # see the module docstring
 
     @property
     def is_open(self) -> bool:
@@ -137,6 +176,7 @@ class VisaTransport:
                 resource.write_termination = self.settings.write_termination
                 resource.timeout = round(self.settings.timeout * 1000)
                 resource.query_delay = self.settings.query_delay
+                self._timeout_ms = resource.timeout
             except self._RECOVERABLE as error:
                 raise ConnectionFault(f'cannot open {self.settings.resource}: {error}') from error
             except ValueError as error:  # malformed resource string
@@ -149,11 +189,12 @@ class VisaTransport:
         """Send one SCPI message (raises ConnectionFault)."""
         with self._lock:
             resource = self._require_open()
+            by_deadline = self._set_timeout(resource, 0.0)
             try:
                 resource.write(command)
             except self._RECOVERABLE as error:
                 self._close_locked()
-                raise ConnectionFault(f'write {command!r} failed: {error}') from error
+                raise self._fault('write', command, error, by_deadline) from error
             finally:
                 self.last_io_ns = time.monotonic_ns()
 
@@ -161,13 +202,36 @@ class VisaTransport:
         """Send a query and return its reply without the termination (raises ConnectionFault)."""
         with self._lock:
             resource = self._require_open()
+            by_deadline = self._set_timeout(resource, self.settings.query_delay)
             try:
                 return resource.query(command).strip()
             except self._RECOVERABLE as error:
                 self._close_locked()
-                raise ConnectionFault(f'query {command!r} failed: {error}') from error
+                raise self._fault('query', command, error, by_deadline) from error
             finally:
                 self.last_io_ns = time.monotonic_ns()
+
+    def _set_timeout(self, resource, query_delay: float) -> bool:
+        """Give the session the I/O timeout of this call: `timeout`, or less when the reply
+        deadline comes first (less `query_delay`, slept before the read); True in that case."""
+        timeout_ms = round(self.settings.timeout * 1000)
+        by_deadline = False
+        if self.reply_deadline_ns is not None:
+            remaining_ms = (self.reply_deadline_ns - time.monotonic_ns()) / 1e6 - query_delay * 1e3
+            if remaining_ms < timeout_ms:
+                timeout_ms, by_deadline = max(1, round(remaining_ms)), True
+        if timeout_ms != self._timeout_ms:
+            resource.timeout = timeout_ms
+            self._timeout_ms = timeout_ms
+        return by_deadline
+
+    @staticmethod
+    def _fault(action: str, command: str, error: Exception, by_deadline: bool) -> ConnectionFault:
+        timed_out = getattr(error, 'error_code', None) == pyvisa.constants.StatusCode.error_timeout
+        if by_deadline and timed_out:
+            return ConnectionFault(f'no reply to {command!r} by the supervision deadline: the '
+                                   'supply answers too late to be supervised')
+        return ConnectionFault(f'{action} {command!r} failed: {error}')
 
     def fail(self, reason: str) -> ConnectionFault:
         """Close the session after a protocol-level problem (e.g. a stale reply); returns the fault."""
@@ -186,6 +250,7 @@ class VisaTransport:
 
     def _close_locked(self) -> None:
         resource, self._resource = self._resource, None
+        self._timeout_ms = None
         if resource is not None:
             try:
                 resource.close()
