@@ -7,8 +7,17 @@
   <maintainer email="capsubot@example.org">capsubot developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>capsubot_msgs</exec_depend>
+  <exec_depend>capsubot_common</exec_depend>
+  <exec_depend>capsubot_sim</exec_depend>
+  <exec_depend>capsubot_bag</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -18,4 +18,10 @@ setup(
     description='Camera tracking of the housing and core ArUco markers along the rail (metres), '
                 'from ROS images, cameras and video files, and a simulated camera that renders them.',
     license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'tracker_node = capsubot_tracker.tracker_node:main',
+            'camera_sim_node = capsubot_tracker.camera_sim_node:main',
+        ],
+    },
 )

@@ -24,6 +24,12 @@ SUPPLY_STATE = 'capsubot/supply_state'
 STATE = 'capsubot/state'
 TRACKING = 'capsubot/tracking'
 CONTROLLER_STATUS = 'capsubot/controller_status'
+# The simulator's capsubot/tracking, remapped here while a simulated camera and the tracker
+# measure the robot instead (capsubot up --camera-sim).
+SIM_TRACKING = 'capsubot/sim_tracking'
+# A camera's frames and calibration, the names ROS camera drivers (usb_cam, v4l2_camera) use.
+IMAGE_RAW = 'image_raw'
+CAMERA_INFO = 'camera_info'
 DRIVER_NODE = 'driver_node'
 
 CLOCK = '/clock'

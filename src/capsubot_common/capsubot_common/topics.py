@@ -73,7 +73,14 @@ SAMPLES = QosProfile(
 SENSOR_DATA = QosProfile(
     'sensor_data', 100, 'best_effort', 'volatile',
     'measurements where a late sample is worth less than the next one (ROS sensor-data '
-    'QoS), deep enough for the bursts of a fast simulation; a camera tracker publishes so')
+    'QoS), deep enough for the bursts of a fast simulation')
+CAMERA = QosProfile(
+    'camera', 5, 'best_effort', 'volatile',
+    "camera frames and their camera_info: ROS's sensor-data QoS (rmw_qos_profile_sensor_data, "
+    'keep last 5), what camera drivers such as v4l2_camera offer and best-effort matches '
+    'from any driver; a tracker that falls behind takes the newest frames instead of queueing '
+    'megabytes of old ones, and the frames it misses show as gaps in the stamps, counted as '
+    'dropped')
 CLOCK = QosProfile(
     'clock', 1, 'best_effort', 'volatile',
     'as Gazebo and rosbag2 publish /clock and rclpy\'s time source subscribes: only the '
@@ -90,7 +97,7 @@ PARAMETER_EVENTS_QOS = QosProfile(
 ROSOUT = QosProfile(
     'rosout', 1000, 'reliable', 'transient_local',
     'set by rcl for /rosout, not by the suite')
-PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CLOCK,
+PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CAMERA, CLOCK,
             DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
 
 
@@ -136,14 +143,33 @@ SUPPLY_STATE = Topic(
     '(A), the last rejection and stop reason')
 STATE = Topic(
     names.STATE, 'capsubot_msgs/msg/CapsuleState', SAMPLES,
-    ('sim_node',), ('recorder',),
+    ('sim_node',), ('camera_sim_node', 'recorder'),
     'the simulated robot: positions (m), velocities (m/s), force and friction (N), voltage '
     '(V), at state_rate (Hz) of simulated time')
 TRACKING = Topic(
     names.TRACKING, 'capsubot_msgs/msg/Tracking', SAMPLES,
-    ('sim_node', 'a camera tracker'), ('controller_node', 'recorder'),
-    'marker positions of housing and core (m) at the camera rate; a camera tracker '
-    'publishes it with sensor_data QoS', subscription=SENSOR_DATA)
+    ('sim_node', 'tracker_node'), ('controller_node', 'recorder'),
+    'marker positions of housing and core (m) stamped at the exposure, at the camera rate; '
+    'tracker_node publishes one per frame in which both markers were found, none otherwise. '
+    'The tracker offers the samples QoS as the simulator does: the positions are what a '
+    'recording of the robot holds, so a reliable reader gets what the transport lost re-sent, '
+    'and a keep-last writer never waits for the controller\'s best-effort reader',
+    subscription=SENSOR_DATA)
+SIM_TRACKING = Topic(
+    names.SIM_TRACKING, 'capsubot_msgs/msg/Tracking', SAMPLES,
+    ('sim_node (remapped from capsubot/tracking)',), ('recorder',),
+    "the simulator's exact marker positions while the simulated camera and tracker_node "
+    'measure the robot instead (capsubot up --camera-sim): the truth beside the measurement')
+IMAGE_RAW = Topic(
+    names.IMAGE_RAW, 'sensor_msgs/msg/Image', CAMERA,
+    ('a ROS camera driver', 'camera_sim_node'), ('tracker_node',),
+    'camera frames (mono8, bgr8, rgb8, yuv422/uyvy, yuyv, ...) stamped at the exposure; '
+    'capsubot up does not record them (recorder exclude)')
+CAMERA_INFO = Topic(
+    names.CAMERA_INFO, 'sensor_msgs/msg/CameraInfo', CAMERA,
+    ('a ROS camera driver',), ('tracker_node',),
+    "the camera's intrinsics and lens distortion, beside image_raw (tracker_node with "
+    'use_camera_info')
 CONTROLLER_STATUS = Topic(
     names.CONTROLLER_STATUS, 'capsubot_msgs/msg/ControllerStatus', COMMANDS,
     ('controller_node',), ('capsubot up', 'recorder'),
@@ -155,7 +181,7 @@ CLOCK_TOPIC = Topic(
     'simulated time (publish_clock true), or the bag time being replayed (player clock true)')
 DIAGNOSTICS_TOPIC = Topic(
     names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
-    ('sim_node', 'driver_node', 'recorder', 'capsubot up'),
+    ('sim_node', 'driver_node', 'recorder', 'tracker_node', 'capsubot up'),
     ('driver_node', 'capsubot up', 'recorder'),
     "each node's status (hardware_id: whose); the driver and capsubot up read the "
     "simulator's (a rejected schedule is a fault; the keep-up check)")
@@ -170,8 +196,9 @@ PARAMETER_EVENTS = Topic(
     names.PARAMETER_EVENTS, 'rcl_interfaces/msg/ParameterEvent', PARAMETER_EVENTS_QOS,
     ('every node',), ('recorder',), 'parameter changes (rclpy)')
 
-TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, CONTROLLER_STATUS,
-          CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)
+TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, SIM_TRACKING, IMAGE_RAW,
+          CAMERA_INFO, CONTROLLER_STATUS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT,
+          ROSOUT_TOPIC, PARAMETER_EVENTS)
 
 
 def topic(name: str) -> Topic:

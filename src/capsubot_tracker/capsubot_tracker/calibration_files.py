@@ -191,3 +191,18 @@ def load_camera_calibration(path: pathlib.Path | str) -> CameraCalibration:
         return CameraCalibration(width, height, camera_matrix, model, distortion)
     except ValueError as error:
         raise CalibrationFileError(f'{what} {path}: {error}') from error
+
+
+def camera_info_calibration(width: int, height: int, k, d, distortion_model: str) -> CameraCalibration | None:
+    """The lens of a sensor_msgs/CameraInfo's fields (k: the 3x3 camera matrix row by row, d:
+    the distortion coefficients); None for a camera without calibration (k all zeros, as
+    drivers publish it then) or without distortion (no coefficients, or all zero).
+    ValueError for an unsupported model or a coefficient count that does not fit it."""
+    matrix = np.asarray(k, dtype=np.float64).reshape(3, 3)
+    coefficients = np.asarray(d, dtype=np.float64).ravel()
+    if not matrix.any() or not coefficients.any():
+        return None
+    try:
+        return CameraCalibration(int(width), int(height), matrix, distortion_model, coefficients)
+    except ValueError as error:
+        raise ValueError(f'camera_info: {error}') from error

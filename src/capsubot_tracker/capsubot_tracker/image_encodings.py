@@ -60,3 +60,26 @@ def image_to_gray(data: Any, encoding: str, width: int, height: int, step: int,
         return (words >> 8).astype(np.uint8)
     pixels = rows[:, :pixel_bytes * width].reshape(height, width, pixel_bytes)
     return cv2.cvtColor(pixels, _COLOUR_CODES[kind])
+
+
+#: Encodings gray_to_image writes (a simulated camera's choices).
+WRITABLE_ENCODINGS = ('mono8', 'bgr8', 'rgb8', 'yuv422', 'yuyv')
+
+
+def gray_to_image(gray: np.ndarray, encoding: str) -> tuple[bytes, int]:
+    """A grayscale frame (2-D uint8) as a sensor_msgs/Image's data and step (bytes per row)
+    in `encoding` (WRITABLE_ENCODINGS): the grey in every colour channel, or as the luma of
+    YUV 4:2:2 with neutral chroma (128)."""
+    if gray.ndim != 2 or gray.dtype != np.uint8:
+        raise ValueError(f'gray_to_image needs a 2-D uint8 image, got {gray.ndim}-D {gray.dtype}')
+    if encoding not in WRITABLE_ENCODINGS:
+        raise UnsupportedEncodingError(f'cannot write image encoding {encoding!r}; '
+                                       f'writable: {", ".join(WRITABLE_ENCODINGS)}')
+    height, width = gray.shape
+    if encoding == 'mono8':
+        return np.ascontiguousarray(gray).tobytes(), width
+    if encoding in ('bgr8', 'rgb8'):
+        return np.repeat(gray[:, :, np.newaxis], 3, axis=2).tobytes(), 3 * width
+    pairs = np.full((height, width, 2), 128, dtype=np.uint8)
+    pairs[:, :, 1 if encoding == 'yuv422' else 0] = gray  # UYVY: luma second; YUYV: first
+    return pairs.tobytes(), 2 * width
