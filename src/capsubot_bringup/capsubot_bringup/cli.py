@@ -17,6 +17,7 @@ SUBCOMMAND_MODULES = (
     'capsubot_controller.cli',
     'capsubot_bag.cli',
     'capsubot_calibration.cli',
+    'capsubot_tracker.cli',
     'capsubot_bringup.commands',
 )
 
