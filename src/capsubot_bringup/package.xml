@@ -16,6 +16,7 @@
   <exec_depend>capsubot_controller</exec_depend>
   <exec_depend>capsubot_bag</exec_depend>
   <exec_depend>capsubot_calibration</exec_depend>
+  <exec_depend>capsubot_tracker</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -39,6 +39,15 @@ def add_subcommands(subparsers) -> None:
     up.add_argument('--shared-instrument', action='store_true',
                     help='scpi backend: other suites drive other channels of the same supply '
                          '(README "Several robots")')
+    up.add_argument('--tracker', nargs='?', const='', default=None, metavar='FILE',
+                    help='start tracker_node (markers filmed on the rail -> capsubot/tracking, which '
+                         '--closed-loop then uses) with this parameter file (a tracker_node section: '
+                         'source, rail_calibration, markers...; without FILE the installed tracker.yaml); '
+                         'with the sim backend only beside --camera-sim')
+    up.add_argument('--camera-sim', action='store_true',
+                    help='sim backend: film the simulated robot (camera_sim_node -> image_raw) and '
+                         'track it (tracker_node -> capsubot/tracking); the simulator\'s own tracking '
+                         'goes to capsubot/sim_tracking')
     up.add_argument('--robots', metavar='FILE', default=None,
                     help='YAML list of robots (namespace, backend, resource, channel, model, ...): '
                          'one suite each, all started together, the first owning the clock '
@@ -124,7 +133,8 @@ def _run_up(args: argparse.Namespace) -> int:
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
                             closed_loop=args.closed_loop, model_file=args.model_file,
                             namespace=args.namespace, follow_clock=args.follow_clock,
-                            channel=args.channel, shared_instrument=args.shared_instrument)
+                            channel=args.channel, shared_instrument=args.shared_instrument,
+                            tracker=args.tracker, camera_sim=args.camera_sim)
     except ValueError as error:
         raise SystemExit(f'capsubot up: error: {error}') from None
     return up.run(options)

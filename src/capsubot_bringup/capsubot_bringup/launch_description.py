@@ -13,6 +13,11 @@ full ROS 2 Jazzy, or with the command-line tools installed into the venv).
   for). A missing `params:=` file, a section for no node, or inconsistent
   arguments stop the launch with the reason before any node starts
   (`CheckArguments`, the first action).
+- The camera path: tracker_node (supply.launch.py `tracker:=true` or
+  `tracker_params:=FILE`; sim.launch.py `camera_sim:=true`, with
+  camera_sim_node filming the simulator, whose tracking is then remapped to
+  capsubot/sim_tracking by `SimTrackingName`); `TrackerParameterFile` gives
+  the tracker its `tracker_params:=` file.
 - The driver is configured once at start and activated once configure has
   succeeded (`configuring` -> `inactive`); a later deactivate sticks.
 - `namespace:=/rail1` (or a PushRosNamespace around the include, or both:
@@ -42,17 +47,24 @@ COMMON_ARGUMENTS = {
                         'parameter files decide)'),
     'namespace': ('', 'ROS namespace of the suite, e.g. /rail1 (empty: the root, or the one a '
                       'PushRosNamespace around this file gives; a relative one goes under it)'),
+    'tracker_params': ('', 'parameter file of tracker_node (a tracker_node section: source, '
+                           'rail_calibration, markers...) over the installed tracker.yaml'),
 }
 SIM_ARGUMENTS = {
     **COMMON_ARGUMENTS,
     'sim_time': ('false', 'simulated time: the simulator publishes /clock'),
     'real_time_factor': ('1.0', 'with sim_time: simulated seconds per wall second, '
                                 '0 = as fast as possible'),
+    'camera_sim': ('false', "true: film the simulated robot (camera_sim_node) and track it "
+                            "(tracker_node -> capsubot/tracking); the simulator's own tracking goes "
+                            'to capsubot/sim_tracking'),
 }
 SUPPLY_ARGUMENTS = {
     'resource': (None, 'VISA resource string of the supply, e.g. TCPIP::192.0.2.10::5025::SOCKET '
                        '(required)'),
     **COMMON_ARGUMENTS,
+    'tracker': ('false', 'true: start tracker_node beside the driver (a camera driver on image_raw, '
+                         'or its source parameter); also started when tracker_params is given'),
 }
 ARGUMENTS = {'sim': SIM_ARGUMENTS, 'scpi': SUPPLY_ARGUMENTS}
 
@@ -86,11 +98,14 @@ def options_from_arguments(backend: str, values: dict[str, str], pushed_namespac
     except ValueError:
         raise ValueError(f"real_time_factor must be a number, got {values['real_time_factor']!r}"
                          ) from None
+    tracker_params = values.get('tracker_params', '')
+    tracker = tracker_params if flag('tracker') or tracker_params else None
     return UpOptions(backend=backend, resource=values.get('resource', ''),
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
                      map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'],
-                     namespace=effective_namespace(pushed_namespace, values.get('namespace', '')))
+                     namespace=effective_namespace(pushed_namespace, values.get('namespace', '')),
+                     tracker=tracker, camera_sim=bool(flag('camera_sim')))
 
 
 def _arguments(context, backend: str) -> dict[str, str]:
@@ -105,8 +120,8 @@ def _planned(context, backend: str) -> list[NodeSpec]:
 
 
 def _launch_classes():
-    """CheckArguments, PlannedOverrides and UserParameterFile; launch is imported only here,
-    so that plan-level code (and its tests) need no launch install."""
+    """The launch actions and substitutions of the suite; launch is imported only here, so
+    that plan-level code (and its tests) need no launch install."""
     from launch.action import Action
     from launch.substitution import Substitution
 
@@ -163,7 +178,34 @@ def _launch_classes():
                 return str(pathlib.Path(path).resolve())
             return self.defaults
 
-    return CheckArguments, PlannedOverrides, UserParameterFile
+    class TrackerParameterFile(Substitution):
+        """The `tracker_params:=` file (checked by the plan), else the tracker's own defaults
+        file again."""
+
+        def __init__(self, defaults: str):
+            super().__init__()
+            self.defaults = defaults
+
+        def describe(self) -> str:
+            return 'TrackerParameterFile(LaunchConfig(tracker_params))'
+
+        def perform(self, context) -> str:
+            from launch.substitutions import LaunchConfiguration
+            path = LaunchConfiguration('tracker_params').perform(context)
+            return str(pathlib.Path(path).resolve()) if path else self.defaults
+
+    class SimTrackingName(Substitution):
+        """Where sim_node's capsubot/tracking goes: capsubot/sim_tracking while the simulated
+        camera and the tracker measure the robot, else where it always goes."""
+
+        def describe(self) -> str:
+            return 'SimTrackingName(LaunchConfig(camera_sim))'
+
+        def perform(self, context) -> str:
+            spec = next(s for s in _planned(context, 'sim') if s.name == 'sim_node')
+            return dict(spec.remappings).get(names.TRACKING, names.TRACKING)
+
+    return CheckArguments, PlannedOverrides, UserParameterFile, TrackerParameterFile, SimTrackingName
 
 
 def node_actions(backend: str) -> list:
@@ -172,15 +214,25 @@ def node_actions(backend: str) -> list:
     from launch.actions import EmitEvent, RegisterEventHandler
     from launch.conditions import IfCondition
     from launch.events import matches_action
-    from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
+    from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution, OrSubstitution
     from launch_ros.actions import LifecycleNode, Node
     from launch_ros.event_handlers import OnStateTransition
     from launch_ros.events.lifecycle import ChangeState
 
-    CheckArguments, PlannedOverrides, UserParameterFile = _launch_classes()
-    # Every node the file can start (the recorder only with record:=...).
+    (CheckArguments, PlannedOverrides, UserParameterFile, TrackerParameterFile,
+     SimTrackingName) = _launch_classes()
+    # Every node the file can start (the recorder only with record:=..., the tracker and the
+    # simulated camera only when asked for).
     everything = plan(UpOptions(backend=backend, resource='TCPIP::placeholder::5025::SOCKET'
-                                if backend == 'scpi' else '', record='record'), config_directory())
+                                if backend == 'scpi' else '', record='record',
+                                tracker='' if backend == 'scpi' else None,
+                                camera_sim=backend == 'sim'), config_directory())
+    conditions = {'recorder': NotEqualsSubstitution(LaunchConfiguration('record'), '')}
+    if backend == 'sim':
+        conditions['tracker_node'] = conditions['camera_sim_node'] = LaunchConfiguration('camera_sim')
+    else:
+        conditions['tracker_node'] = OrSubstitution(
+            LaunchConfiguration('tracker'), NotEqualsSubstitution(LaunchConfiguration('tracker_params'), ''))
     actions: list = [CheckArguments(backend)]
     for spec in everything:
         defaults = spec.params_files[0]
@@ -188,8 +240,12 @@ def node_actions(backend: str) -> list:
                       namespace=LaunchConfiguration('namespace'), output='screen',
                       parameters=[defaults, UserParameterFile(spec.name, defaults),
                                   PlannedOverrides(backend, spec.name)])
-        if spec.name == 'recorder':
-            common['condition'] = IfCondition(NotEqualsSubstitution(LaunchConfiguration('record'), ''))
+        if spec.name in conditions:
+            common['condition'] = IfCondition(conditions[spec.name])
+        if spec.name == 'tracker_node':
+            common['parameters'].insert(1, TrackerParameterFile(defaults))
+        if spec.remappings:
+            common['remappings'] = [(source, SimTrackingName()) for source, _ in spec.remappings]
         if not spec.lifecycle:
             actions.append(Node(**common))
             continue

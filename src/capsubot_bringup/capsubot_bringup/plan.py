@@ -15,6 +15,7 @@ recorder records the namespace's topics and the global ones only.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -22,10 +23,14 @@ import re
 from dataclasses import dataclass, field
 
 from capsubot_common import names, topics
-from capsubot_common.node_args import file_sections, section_matches
+from capsubot_common.node_args import check_parameter_files, file_sections, section_matches
 
 BACKENDS = ('sim', 'scpi')
-NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node')
+NODE_NAMES = ('recorder', 'sim_node', 'driver_node', 'controller_node', 'tracker_node',
+              'camera_sim_node')
+# With the simulated camera the simulator's own tracking goes to another name, so that
+# capsubot/tracking is the camera tracker's alone (the simulator's stays recorded beside it).
+SIM_TRACKING_REMAP = (names.TRACKING, names.SIM_TRACKING)
 # A schedule must reach the simulator before its start time. In simulated time the way
 # from the controller to the simulator (DDS, three processes) counts real_time_factor times
 # over, so the driver's schedule_lead_time gets a budget of wall time at the chosen factor,
@@ -105,7 +110,15 @@ COMMON_TOPICS = tuple(SuiteTopic.of(topic) for topic in (
 # loses under load re-sent); a tracker beside a real supply publishes best effort, which a
 # best-effort subscription serves whatever it offers.
 SIM_TOPICS = (SuiteTopic.of(topics.STATE), SuiteTopic.of(topics.TRACKING))
-TRACKER_TOPICS = (SuiteTopic.of(topics.TRACKING, offered=topics.SENSOR_DATA),)
+# Beside a real supply without tracker_node a lab's own tracker may publish tracking best
+# effort, which only a best-effort subscription matches; tracker_node offers it reliably.
+OTHER_TRACKER_TOPICS = (SuiteTopic.of(topics.TRACKING, offered=topics.SENSOR_DATA),)
+TRACKER_TOPICS = (SuiteTopic.of(topics.TRACKING),)
+CAMERA_SIM_TOPICS = (SuiteTopic.of(topics.STATE), SuiteTopic.of(topics.SIM_TRACKING),
+                     SuiteTopic.of(topics.TRACKING))
+# Camera frames are not recorded by default (240 frames/s of 640x480 are ~70 MB/s); a
+# recorder `exclude` in the user's parameter file replaces this one.
+CAMERA_TOPICS = (names.IMAGE_RAW, names.CAMERA_INFO)
 CLOCK_TOPIC = SuiteTopic.of(topics.CLOCK_TOPIC)
 
 
@@ -128,6 +141,10 @@ class UpOptions:
     follow_clock: bool = False
     channel: int | None = None  # the supply's output channel (None: the parameter files')
     shared_instrument: bool = False  # other drivers use other channels of the same supply
+    # The camera tracker: its parameter file (a tracker_node section; '' = the installed
+    # tracker.yaml only), None for none. With the sim backend it needs the simulated camera.
+    tracker: str | None = None
+    camera_sim: bool = False  # camera_sim_node films the simulator; tracker_node tracks it
 
     def __post_init__(self):
         if self.channel is not None and not 1 <= self.channel <= 4:
@@ -147,6 +164,17 @@ class UpOptions:
         if self.sim_time and self.backend != 'sim':
             raise ValueError('sim_time: simulated time needs the sim backend (the simulator '
                              'publishes /clock); a real supply runs on the wall clock')
+        if self.camera_sim and self.backend != 'sim':
+            raise ValueError('camera_sim: the simulated camera films the simulator; with a real '
+                             'supply give the real camera to the tracker (--tracker FILE)')
+        if self.tracker is not None and self.backend == 'sim' and not self.camera_sim:
+            raise ValueError('tracker: with the sim backend the simulator publishes '
+                             'capsubot/tracking itself; a tracker needs frames: add the simulated '
+                             'camera (--camera-sim)')
+        if self.tracker:
+            if not pathlib.Path(self.tracker).is_file():
+                raise ValueError(f'tracker: parameter file {self.tracker} does not exist')
+            check_parameter_files(names.qualify('tracker_node', self.namespace), [self.tracker])
         if not (math.isfinite(self.real_time_factor) and self.real_time_factor >= 0):
             raise ValueError(f'real_time_factor must be >= 0 (0 = as fast as possible), '
                              f'got {self.real_time_factor}')
@@ -165,6 +193,7 @@ class NodeSpec:
     params_files: tuple[str, ...]
     parameters: dict = field(default_factory=dict)
     lifecycle: bool = False
+    remappings: tuple[tuple[str, str], ...] = ()  # (from, to) topic names, relative
     # The node counts as ready once it subscribes to these topics (its inputs),
     # not merely when it appears on the graph (the controller may still be
     # building its map then; the recorder must be subscribed to every topic).
@@ -185,9 +214,16 @@ def config_directory() -> pathlib.Path:
 def suite_topics(options: UpOptions) -> tuple[SuiteTopic, ...]:
     """The topics of the suite these options start, fully qualified in its namespace: the
     common ones, the simulator's state and tracking with the sim backend (a tracker's
-    otherwise), /clock in simulated time."""
+    otherwise: tracker_node's, or best effort from a tracker of the lab's own; with the
+    simulated camera the tracker's and the simulator's under its remapped name), /clock in
+    simulated time."""
     topics = COMMON_TOPICS
-    topics += SIM_TOPICS if options.backend == 'sim' else TRACKER_TOPICS
+    if options.camera_sim:
+        topics += CAMERA_SIM_TOPICS
+    elif options.backend == 'sim':
+        topics += SIM_TOPICS
+    else:
+        topics += TRACKER_TOPICS if options.tracker is not None else OTHER_TRACKER_TOPICS
     if options.sim_time:
         topics += (CLOCK_TOPIC,)
     return tuple(topic.qualified(options.namespace) for topic in topics)
@@ -208,7 +244,8 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     The recorder comes first so it misses nothing, the controller next: it may
     load (or, for parameters other than the prepared defaults, build) its
     velocity map, and does so before the simulator runs and competes for the
-    CPU; then the simulator and the driver.
+    CPU; then the tracker (subscribed before frames come) and the simulated
+    camera, the simulator and the driver.
 
     Every node reads its own commented YAML file from `config_dir`, then the
     user's `params_file` (if any, with per-node sections), then the overrides
@@ -250,12 +287,18 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
                           files('controller.yaml', 'controller_node'), controller,
                           ready_subscriptions=(names.qualify(names.CMD_VEL, namespace),),
                           namespace=namespace))
+    if options.tracker is not None or options.camera_sim:
+        specs += _camera_specs(options, files('tracker.yaml', 'tracker_node'),
+                               files('camera_sim.yaml', 'camera_sim_node'), sim_time)
+        if options.record:
+            _exclude_camera_topics(specs[0])
     if options.backend == 'sim':
         # One clock per domain: a follower's simulator advances to the owner's /clock.
         clock = ({'publish_clock': False, 'use_sim_time': True} if options.follow_clock else
                  {'publish_clock': options.sim_time, 'real_time_factor': float(options.real_time_factor)})
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
                               {**clock, **model},
+                              remappings=(SIM_TRACKING_REMAP,) if options.camera_sim else (),
                               ready_subscriptions=(names.qualify(names.SCHEDULE, namespace),),
                               namespace=namespace))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
@@ -271,6 +314,36 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),
                           driver, lifecycle=True, namespace=namespace))
     return specs
+
+
+def _camera_specs(options: UpOptions, tracker_files: tuple[str, ...], camera_files: tuple[str, ...],
+                  sim_time: dict) -> list[NodeSpec]:
+    """tracker_node (its files, then --tracker's), and with the simulated camera
+    camera_sim_node; ValueError when the tracker's files give it a source of its own while
+    the simulated camera films the robot."""
+    if options.tracker:
+        tracker_files = (*tracker_files[:1], str(pathlib.Path(options.tracker).resolve()), *tracker_files[1:])
+    namespace = options.namespace
+    image_raw = names.qualify(names.IMAGE_RAW, namespace)
+    tracker = NodeSpec('tracker_node', 'capsubot_tracker', 'tracker_node', tracker_files, dict(sim_time),
+                       namespace=namespace)
+    source = resolved_parameters(tracker).get('source', '')
+    if source and options.camera_sim:
+        raise ValueError(f'tracker: source {source!r} in its parameter files, but the simulated camera '
+                         'publishes the frames on image_raw: leave source empty with --camera-sim')
+    tracker = dataclasses.replace(tracker, ready_subscriptions=() if source else (image_raw,))
+    if not options.camera_sim:
+        return [tracker]
+    return [tracker, NodeSpec('camera_sim_node', 'capsubot_tracker', 'camera_sim_node', camera_files,
+                              dict(sim_time), namespace=namespace,
+                              ready_subscriptions=(names.qualify(names.STATE, namespace),))]
+
+
+def _exclude_camera_topics(recorder: NodeSpec) -> None:
+    """The recorder leaves the camera's frames out, unless its parameter files say what to exclude."""
+    if not resolved_parameters(recorder).get('exclude'):
+        qualified = [re.escape(names.qualify(topic, recorder.namespace)) for topic in CAMERA_TOPICS]
+        recorder.parameters['exclude'] = '^(' + '|'.join(qualified) + ')$'
 
 
 def check_params_file(path: str, namespace: str = names.ROOT) -> list[str]:
@@ -322,6 +395,8 @@ def ros_arguments(spec: NodeSpec) -> list[str]:
     args = ['--ros-args', '-r', f'__node:={spec.name}']
     if spec.namespace != names.ROOT:
         args += ['-r', f'__ns:={spec.namespace}']
+    for source, target in spec.remappings:
+        args += ['-r', f'{source}:={target}']
     for path in spec.params_files:
         args += ['--params-file', path]
     for key, value in spec.parameters.items():

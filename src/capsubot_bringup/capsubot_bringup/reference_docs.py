@@ -29,7 +29,9 @@ def node_tables() -> tuple[ParameterTable, ...]:
     from capsubot_controller.controller_parameters import PARAMETERS as CONTROLLER
     from capsubot_driver.driver_parameters import PARAMETERS as DRIVER
     from capsubot_sim.sim_parameters import PARAMETERS as SIM
-    return (SIM, DRIVER, CONTROLLER, RECORDER, PLAYER)
+    from capsubot_tracker.camera_sim_parameters import PARAMETERS as CAMERA_SIM
+    from capsubot_tracker.tracker_parameters import PARAMETERS as TRACKER
+    return (SIM, DRIVER, CONTROLLER, TRACKER, CAMERA_SIM, RECORDER, PLAYER)
 
 
 def parameters_markdown() -> str:

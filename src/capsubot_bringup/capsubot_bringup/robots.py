@@ -43,7 +43,8 @@ KEYS = ('namespace', 'backend', 'resource', 'channel', 'model', 'map', 'params',
         'closed_loop')
 SUITE_OPTIONS = {'backend': 'sim', 'resource': '', 'params': None, 'record': None,
                  'map_file': '', 'model_file': '', 'closed_loop': None, 'namespace': '/',
-                 'follow_clock': False, 'channel': None, 'shared_instrument': False}
+                 'follow_clock': False, 'channel': None, 'shared_instrument': False,
+                 'tracker': None, 'camera_sim': False}
 READY_LINE = 'suite ready'
 READY_TIMEOUT = 300.0  # s for one robot's suite to be ready (it reports its own stalls)
 STOP_TIMEOUT = 60.0  # s for one robot's suite to stop in its own order

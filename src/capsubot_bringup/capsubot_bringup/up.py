@@ -1,19 +1,20 @@
 """`capsubot up`: the whole suite as separate processes, stopped in order.
 
-Starts recorder (if asked), simulator (sim backend), driver and controller
-with their parameter files (see plan.py), waits until each node is on the
-graph, configures and activates the driver through its lifecycle services
-and counts the suite ready only once the driver reports (supply_state) the
-supply connected and itself active. It echoes every node's output prefixed
-by its name and reports the driver latching its output off. On Ctrl-C,
-SIGTERM or SIGHUP (terminal closed), or when any node dies, it stops them in
-a safe order: controller, driver (deactivated first, so the supply output
-goes off), simulator, recorder (the bag is closed last so it holds the final
-output-off state), and says what it verified: the driver's report, and with
-a real supply the supply's own answer, asked directly once the driver has
-let go of it (or, if the driver died, after sending it the off commands).
-The children get SIGTERM from the kernel if `capsubot up` itself is killed.
-Its own node (`capsubot_up`) runs under capsubot_common.node_main.run_node.
+Starts recorder (if asked), controller, tracker and simulated camera (if asked),
+simulator (sim backend) and driver with their parameter files (see plan.py),
+waits until each node is on the graph, configures and activates the driver
+through its lifecycle services and counts the suite ready only once the driver
+reports (supply_state) the supply connected and itself active. It echoes every
+node's output prefixed by its name and reports the driver latching its output
+off. On Ctrl-C, SIGTERM or SIGHUP (terminal closed), or when any node dies, it
+stops them in a safe order: controller, driver (deactivated first, so the
+supply output goes off), simulator, simulated camera and tracker, recorder (the
+bag is closed last so it holds the final output-off state), and says what it
+verified: the driver's report, and with a real supply the supply's own answer,
+asked directly once the driver has let go of it (or, if the driver died, after
+sending it the off commands). The children get SIGTERM from the kernel if
+`capsubot up` itself is killed. Its own node (`capsubot_up`) runs under
+capsubot_common.node_main.run_node.
 """
 from __future__ import annotations
 
@@ -30,7 +31,10 @@ from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
 from capsubot_common.signals import StopFlag
 
-STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'recorder')
+STOP_ORDER = ('controller_node', 'driver_node', 'sim_node', 'camera_sim_node', 'tracker_node',
+              'recorder')
+# Stopped together once the output is off; the recorder after them, so it misses nothing.
+AFTER_OUTPUT_OFF = ('controller_node', 'driver_node', 'sim_node', 'camera_sim_node', 'tracker_node')
 # A node that is not ready yet is waited for as long as it works: it prints
 # (e.g. the controller's map-build progress) or its processes use CPU (e.g.
 # compiling the model kernels). Idle and silent for this long while not
@@ -346,8 +350,8 @@ def _shutdown(supervisor: Supervisor, session: SuiteSession, options: UpOptions,
                                           3.0)
         verified.append(f'driver_node reports the output off ({_describe(state)})' if state else
                         f'driver_node did NOT report the output off ({_describe(session.supply_state())})')
-    supervisor.begin_stop(['controller_node', 'driver_node', 'sim_node'])
-    supervisor.stop(['controller_node', 'driver_node', 'sim_node'])
+    supervisor.begin_stop(AFTER_OUTPUT_OFF)
+    supervisor.stop(AFTER_OUTPUT_OFF)
     if started and options.backend == 'scpi':
         verified.append(_check_supply_directly(driver_spec, driver_alive, say))
     elif started and not driver_alive:

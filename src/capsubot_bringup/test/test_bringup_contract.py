@@ -22,6 +22,8 @@ ROLES = {
     'capsubot_bringup/capsubot_bringup/up.py': 'capsubot up',
     'capsubot_driver/capsubot_driver/cli.py': 'capsubot pwm',
     'capsubot_calibration/capsubot_calibration/sweep_runner.py': 'capsubot sweep',
+    'capsubot_tracker/capsubot_tracker/tracker_node.py': 'tracker_node',
+    'capsubot_tracker/capsubot_tracker/camera_sim_node.py': 'camera_sim_node',
 }
 # The bag nodes' own topics are those of the recording or the graph, with their QoS.
 RECORDED_TOPICS = {'capsubot_bag/capsubot_bag/recorder_node.py': 'create_subscription',
@@ -76,7 +78,9 @@ def test_every_topic_a_node_uses_is_in_the_table_with_that_node(module, role):
 @pytest.mark.parametrize('file, section', [('driver.yaml', '/**/driver_node'),
                                            ('sim.yaml', '/**/sim_node'),
                                            ('controller.yaml', '/**/controller_node'),
-                                           ('recorder.yaml', '/**/recorder')])
+                                           ('recorder.yaml', '/**/recorder'),
+                                           ('tracker.yaml', '/**/tracker_node'),
+                                           ('camera_sim.yaml', '/**/camera_sim_node')])
 def test_the_installed_config_files_hold_valid_values_of_declared_parameters(file, section):
     table = next(t for t in reference_docs.node_tables() if section.endswith('/' + t.node))
     values = yaml.safe_load((CONFIG / file).read_text())[section]['ros__parameters']
