@@ -48,7 +48,7 @@ def annotate(gray: np.ndarray, result: TrackedFrame, axis: RailAxis | None, time
     scale = max(0.35, min(1.0, width / 1400))
     (_, text_height), baseline = cv2.getTextSize('t', cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     band = text_height + baseline + 8
-    image[:band] //= 3  # a dark band under the text
+    image[:band] = image[:band] // 3  # a dark band under the text
     cv2.putText(image, '   '.join(words), (6, band - baseline - 4), cv2.FONT_HERSHEY_SIMPLEX, scale,
                 TEXT_COLOUR, 1, cv2.LINE_AA)
     return image

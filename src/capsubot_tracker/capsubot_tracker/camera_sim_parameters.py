@@ -90,7 +90,7 @@ def camera_simulation(values: Mapping[str, Any]) -> CameraSimulation:
                       rail_angle=values['rail_angle'])
     lighting = ((LightingStep(values['lighting_time'], values['lighting_gain']),)
                 if values['lighting_gain'] != 1.0 else ())
-    occlusions = ()
+    occlusions: tuple[Occlusion, ...] = ()
     if values['occluded_marker'] and values['occlusion_duration'] > 0.0:
         start = values['occlusion_start']
         occlusions = (Occlusion(values['occluded_marker'], start, start + values['occlusion_duration']),)

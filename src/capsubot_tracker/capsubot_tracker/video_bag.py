@@ -249,7 +249,7 @@ class _Preview:
         elif self.codec is not None:
             image = annotate(frame.gray, result, tracker.axis, stamp_ns * 1e-9)
             if self._writer is None:
-                self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*self.codec),
+                self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*self.codec),
                                                self.fps, (image.shape[1], image.shape[0]))
                 if not self._writer.isOpened():
                     raise OSError(f'cannot write the preview video {self.path} ({self.codec})')
@@ -307,5 +307,6 @@ def _write_bag(out: pathlib.Path, job: TrackVideoJob, tracking_topic: str, run_t
                 writer.write(topic, item.data, log_time, item.publish_time)
                 copied += 1
             else:
+                assert isinstance(item, bytes)
                 writer.write(topic, item, log_time)
     return copied, replaced
