@@ -5,7 +5,8 @@ ROS camera drivers publish, or camera_sim_node; encodings mono8, mono16, bgr8, r
 rgba8, yuv422/uyvy, yuv422_yuy2/yuyv, nv21, nv24), subscribed with the `camera` QoS
 (best effort, keep last 5: the newest frames, never a queue of old ones), with the lens
 from `camera_info` when use_camera_info is set; or, with `source`, from a camera device
-(/dev/video0, through OpenCV) or a video file the node opens itself.
+(/dev/video0, through OpenCV) or a video file the node opens itself (played at its
+frame rate once capsubot/tracking has a subscriber).
 
 Each frame in which both markers are measured gives one capsubot/tracking (Tracking:
 housing and core along the rail, m) stamped with the frame's exposure time: the image
@@ -121,9 +122,14 @@ class TrackerNode(Node):
             self.get_logger().info(f'camera_info received: lens {lens}' + (f' ({problem})' if problem else ''))
 
     def _read_source(self) -> None:
-        """The source thread: a device's or a file's frames, a file's paced at its frame times."""
+        """The source thread: a device's or a file's frames; a file's paced at its frame times
+        once capsubot/tracking has a subscriber."""
         assert self._video is not None
         video = self._video
+        if not video.is_device:  # a file's frames would go nowhere before someone listens
+            while self._tracking_pub.get_subscription_count() == 0:
+                if self._stop_requested.wait(0.05):
+                    return
         started_ros_ns = self.get_clock().now().nanoseconds
         started_ns = time.monotonic_ns()
         try:

@@ -38,7 +38,7 @@ from .pipeline import MarkerTracker, TrackedFrame, TrackerConfig
 STREAM_RESTART_FRAMES = 30
 #: s without a frame before the status says so.
 NO_FRAME_WARNING = 2.0
-#: s between searches of the other dictionaries while no marker is found.
+#: s between searches of the other dictionaries while they keep finding the same.
 DICTIONARY_CHECK_INTERVAL = 10.0
 
 OK, WARN, ERROR = 'ok', 'warn', 'error'
@@ -233,13 +233,15 @@ class TrackingSession:
         return SessionStatus(level, message, self._values(statistics))
 
     def _dictionary_check(self, now_ns: int) -> str:
-        """Which other dictionary the last blank frame shows markers of (slow: at most every
-        DICTIONARY_CHECK_INTERVAL s), as a clause for the status."""
-        due = (self._dictionary_checked_ns is None
+        """Which other dictionary the latest frame without markers shows markers of, as a clause
+        for the status. Slow (a search per dictionary): once a status while none is found, then
+        every DICTIONARY_CHECK_INTERVAL s while the answer stands."""
+        due = (not self._dictionary_hint or self._dictionary_checked_ns is None
                or now_ns - self._dictionary_checked_ns >= DICTIONARY_CHECK_INTERVAL * 1e9)
         if due and self._blank_frame is not None:
             self._dictionary_checked_ns = now_ns
             seen = find_dictionaries(self._blank_frame)
+            self._blank_frame = None
             wanted = self.config.layout.dictionary.upper()
             others = {name: ids for name, ids in seen.items() if name != wanted}
             self._dictionary_hint = ('; markers of another dictionary are in view: ' + ', '.join(
