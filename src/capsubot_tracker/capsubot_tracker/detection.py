@@ -33,6 +33,10 @@ DEFAULT_MARKER_SIDE = 0.020
 FULL_SEARCH_EVERY = 8
 #: Window searched around a marker's last corners: this many marker sides on each side.
 DEFAULT_SEARCH_MARGIN = 0.6
+#: Pixels of replicated border around every image searched: OpenCV's detector misses a marker
+#: whose white margin ends 2-8 px from the image's edge (found touching it, or 10 px or more
+#: away), at any marker size; with the edge's pixels repeated outwards it finds it.
+BORDER_PAD = 16
 
 
 def dictionary_names() -> tuple[str, ...]:
@@ -245,11 +249,12 @@ class MarkerDetector:
             rejected_candidates=rejected, full_frame_search=full_frame)
 
     def _search(self, image: np.ndarray, offset: tuple[int, int], detector: cv2.aruco.ArucoDetector):
-        corners, ids, rejected = detector.detectMarkers(image)
+        padded = cv2.copyMakeBorder(image, BORDER_PAD, BORDER_PAD, BORDER_PAD, BORDER_PAD, cv2.BORDER_REPLICATE)
+        corners, ids, rejected = detector.detectMarkers(padded)
         found: dict[int, list[np.ndarray]] = {}
         others: set[int] = set()
         if ids is not None:
-            shift = np.asarray(offset, dtype=np.float64)
+            shift = np.asarray(offset, dtype=np.float64) - BORDER_PAD
             for marker_corners, raw_id in zip(corners, ids.ravel(), strict=True):
                 marker_id = int(raw_id)
                 if marker_id in self._wanted:

@@ -155,3 +155,14 @@ def test_a_marker_whose_margin_leaves_the_frame_has_no_outline():
     assert detection.core.outline is None and detection.core.side is None
     assert np.isnan(detection.core.edge_points[1]).all()  # the right edge's profiles
     assert np.isfinite(detection.core.edge_points[0]).all()
+
+
+@pytest.mark.parametrize('gap', [0, 2, 5, 8, 12, 20])  # px between the white margin and the edges
+def test_markers_whose_margin_nears_the_image_edge_are_found(gap):
+    # OpenCV's detector alone misses them at gaps of 2-8 px (detection.BORDER_PAD).
+    paper = 100.0 * 8 / 6  # px: the 20 mm marker with its margin at 0.2 mm/px
+    height = int(paper) + 2 * gap + 1
+    renderer = MarkerRenderer(view=CameraView(width=480, height=height, rail_origin=(30.0 + paper / 2, height / 2)))
+    detection = MarkerDetector().detect(frame(renderer, 0.0, 0.040))
+    assert detection.housing is not None and detection.core is not None
+    assert detection.housing.side == pytest.approx(100.0, abs=0.05)
