@@ -191,6 +191,9 @@ def test_sigint_then_sigterm_to_the_supply_launch_group_ends_every_node_output_o
     ('sim.launch.py', ['real_time_factor:=3'], 'real_time_factor: only simulated time'),
     ('sim.launch.py', ['closed_loop:=maybe'], 'closed_loop must be true or false'),
     ('sim.launch.py', ['namespace:=/1rail'], 'not a valid ROS namespace'),
+    ('sim.launch.py', ['tracker_params:={typo}'], 'add the simulated camera (--camera-sim)'),
+    ('supply.launch.py', ['resource:=TCPIP::x::5025::SOCKET', 'tracker_params:={typo}'],
+     'no section for node /tracker_node'),
     ('supply.launch.py', ['resource:=TCPIP::x::5025::SOCKET', 'map:='], ''),
 ])
 def test_missing_and_bad_arguments_are_refused_before_any_node_starts(
@@ -213,8 +216,8 @@ def test_missing_and_bad_arguments_are_refused_before_any_node_starts(
 
 def test_print_description_shows_the_nodes():
     for name, executables in (('sim.launch.py', ('recorder', 'sim_node', 'driver_node',
-                                                 'controller_node')),
-                              ('supply.launch.py', ('driver_node', 'controller_node'))):
+                                                 'controller_node', 'tracker_node', 'camera_sim_node')),
+                              ('supply.launch.py', ('driver_node', 'controller_node', 'tracker_node'))):
         result = ros2('launch', '-p', 'capsubot_bringup', name,
                       *(['resource:=TCPIP::x::5025::SOCKET'] if 'supply' in name else []))
         assert result.returncode == 0, result.stderr

@@ -10,7 +10,9 @@ from support.processes import INSTALL, NodeProcess
 CAPSUBOT = str(INSTALL / 'capsubot_bringup' / 'lib' / 'capsubot_bringup' / 'capsubot')
 NODES = [('capsubot_sim', 'sim_node', 'sim_node'), ('capsubot_controller', 'controller_node',
                                                    'controller_node'),
-         ('capsubot_bag', 'recorder', 'recorder'), ('capsubot_bag', 'player', 'player')]
+         ('capsubot_bag', 'recorder', 'recorder'), ('capsubot_bag', 'player', 'player'),
+         ('capsubot_tracker', 'tracker_node', 'tracker_node'),
+         ('capsubot_tracker', 'camera_sim_node', 'camera_sim_node')]
 
 
 @pytest.mark.parametrize('package, executable, node', NODES)
