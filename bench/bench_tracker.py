@@ -28,14 +28,26 @@ housing offset, its origin being its own).
 Goal (issue 19): >= 240 frames/s and latency p99 < 5 ms for the pipeline
 (the exit status is that of the CPU-time figures).
 
-Run: source env.sh && python bench/bench_tracker.py [--seconds 5]
+`capsubot track` of a video (--video-seconds, 60 by default): the run
+changing direction every 2 s, filmed at 640x480, 240 fps, 0.2 mm per
+pixel into an mp4 (mp4v, what OpenCV writes; rendered before any timing),
+then `capsubot track VIDEO --out BAG` timed by the wall clock with every
+CPU the benchmark may use (decoding and tracking in two threads), its CPU
+time from the child's resource usage; the same-run baseline is decoding
+the file alone (OpenCV, one thread). Goal (issue 19): under 60 s for the
+60 s video on 2 cores.
+
+Run: source env.sh && python bench/bench_tracker.py [--seconds 5] [--video-seconds 60]
 Writes bench/results/tracker.json and prints a table.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 
 import cv2
@@ -47,10 +59,13 @@ from capsubot_tracker.detection import detector_parameters, predefined_dictionar
 from capsubot_tracker.image_encodings import image_to_gray
 from capsubot_tracker.pipeline import MarkerTracker, TrackerConfig
 from capsubot_tracker.rendering import CameraView, LightingStep, MarkerRenderer, Occlusion, SimulatedCamera
+from capsubot_tracker.video import VideoSource
 
 WIDTH, HEIGHT, FPS = 640, 240, 240.0
 CORE_MARKER_AHEAD = 0.035  # m
 TARGET_RATE, TARGET_P99 = 240.0, 0.005
+VIDEO_WIDTH, VIDEO_HEIGHT, VIDEO_FPS = 640, 480, 240.0
+TARGET_VIDEO_WALL = 60.0  # s for the 60 s video
 
 
 def simulated_trajectory(seconds: float):
@@ -131,6 +146,66 @@ def run_baseline(frames):
     return timing, None, {'both_found': found}
 
 
+def back_and_forth(seconds: float, stretch: float = 2.0):
+    """Marker positions (m) of a run at T = 60 ms changing direction every `stretch` s: tau = 0.7
+    forward, 0.3 and 0.317 back in turn (the housing stays within -7..35 mm over a minute)."""
+    simulator = Simulator(state_rate=4_000.0)
+    on = simulator.supply.max_voltage
+    for k in range(int(seconds / stretch) + 1):
+        steps = 42 if k % 2 == 0 else (18 if k % 4 == 1 else 19)
+        simulator.submit(ScheduleRequest(start_ns=round(k * stretch * 1e9), step=0.001,
+                                         voltages=[on] * steps + [0.0] * (60 - steps), sequence=k))
+    states = simulator.advance(round(seconds * 1e9) + 10_000_000).states
+    times = states.time_ns * 1e-9
+    housing, core = states.x, states.x + states.xi + CORE_MARKER_AHEAD
+
+    def trajectory(at):
+        return np.interp(at, times, housing), np.interp(at, times, core)
+
+    return trajectory
+
+
+def film_video(path, seconds: float) -> int:
+    """The run filmed into an mp4 (640x480, 240 fps, mp4v); the frame count."""
+    renderer = MarkerRenderer(view=CameraView(width=VIDEO_WIDTH, height=VIDEO_HEIGHT, metres_per_pixel=0.0002,
+                                              rail_origin=(110.0, VIDEO_HEIGHT / 2.0)))
+    camera = SimulatedCamera(renderer, back_and_forth(seconds), fps=VIDEO_FPS, exposure=0.001, noise=2.5, seed=5)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*'mp4v'), VIDEO_FPS, (VIDEO_WIDTH, VIDEO_HEIGHT),
+                             isColor=False)
+    count = round(seconds * VIDEO_FPS)
+    for frame in camera.frames(count):
+        writer.write(frame.image)
+    writer.release()
+    return count
+
+
+def track_video_benchmark(seconds: float) -> dict:
+    """`capsubot track` of a filmed run against decoding the file alone (module docstring)."""
+    with tempfile.TemporaryDirectory(prefix='bench_tracker_') as folder:
+        video = os.path.join(folder, 'run.mp4')
+        frames = film_video(video, seconds)
+        started = time.perf_counter()
+        with VideoSource(video) as source:
+            decoded = sum(1 for _ in source.frames())
+        decode_wall = time.perf_counter() - started
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        started = time.perf_counter()
+        result = subprocess.run(['capsubot', 'track', video, '--out', os.path.join(folder, 'bag'), '--no-progress'],
+                                capture_output=True, text=True)
+        wall = time.perf_counter() - started
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if result.returncode != 0:
+        raise RuntimeError(f'capsubot track failed: {result.stderr}')
+    summary = result.stdout.splitlines()[0]
+    positions = int(summary.split(' frames, ')[1].split(' with both')[0])
+    return {'seconds': seconds, 'width': VIDEO_WIDTH, 'height': VIDEO_HEIGHT, 'fps': VIDEO_FPS, 'frames': frames,
+            'decoded_frames': decoded, 'positions': positions, 'cpus': len(os.sched_getaffinity(0)),
+            'load_average_1min': os.getloadavg()[0], 'wall_s': wall,
+            'cpu_s': (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+            'decode_only_wall_s': decode_wall, 'goal_wall_s': TARGET_VIDEO_WALL * seconds / 60.0,
+            'met': wall < TARGET_VIDEO_WALL * seconds / 60.0}
+
+
 def accuracy(frames, positions, relative: bool) -> dict[str, float]:
     housing, core = positions
     truth = {name: np.array([getattr(f, name) for f in frames]) for name in ('housing', 'core')}
@@ -142,7 +217,14 @@ def accuracy(frames, positions, relative: bool) -> dict[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='length of the film (s)')
+    parser.add_argument('--video-seconds', type=float, default=60.0, help='length of the video for capsubot track (s)')
     arguments = parser.parse_args()
+    track = track_video_benchmark(arguments.video_seconds)  # before pinning: it has every CPU
+    print(f"capsubot track of a {track['seconds']:g} s {track['width']}x{track['height']} {track['fps']:g} fps mp4: "
+          f"{track['wall_s']:.1f} s wall ({track['cpu_s']:.1f} s CPU) on {track['cpus']} CPUs, "
+          f"{track['positions']} of {track['frames']} frames with both markers; decoding alone "
+          f"{track['decode_only_wall_s']:.1f} s. Goal < {track['goal_wall_s']:g} s: "
+          f"{'met' if track['met'] else 'NOT met'}")
     cpu = sorted(os.sched_getaffinity(0))[-1]
     os.sched_setaffinity(0, {cpu})
     cv2.setNumThreads(1)
@@ -195,12 +277,12 @@ def main() -> int:
         'frames': {'width': WIDTH, 'height': HEIGHT, 'fps': FPS, 'count': len(frames), 'metres_per_pixel': 0.0002,
                    'exposure_s': 0.001, 'noise_grey_levels': 2.5, 'core_occluded_s': [1.5, 2.0],
                    'lighting_step': {'time_s': 3.0, 'gain': 0.55}},
-        'cpu': cpu, 'opencv': cv2.__version__,
+        'cpu': cpu, 'opencv': cv2.__version__, 'track_video': track,
         'goal': {'frames_per_s': TARGET_RATE, 'latency_p99_s': TARGET_P99, 'met_cpu_time': met['cpu'],
                  'met_wall_clock': met['wall']},
         'modes': records})
     print(f'wrote {path}')
-    return 0 if met['cpu'] else 1
+    return 0 if met['cpu'] and track['met'] else 1
 
 
 if __name__ == '__main__':

@@ -311,6 +311,11 @@ def tracker(data: dict) -> Section:
             (f'tracker, frame to positions ({size}, one core), wall clock',
              f"{figure(pipeline, 'wall')}; OpenCV's detector alone {figure(baseline, 'wall')}",
              f"p99 < {goal['latency_p99_s'] * 1e3:g} ms", met(goal['met_wall_clock']))]
+    track = field(data, 'track_video')
+    video = f"{track['seconds']:g} s {track['width']}x{track['height']} {track['fps']:g} fps mp4"
+    rows.append((f"capsubot track of a {video} ({track['cpus']} CPUs)",
+                 f"**{track['wall_s']:.1f} s** ({track['cpu_s']:.1f} s CPU); decoding alone "
+                 f"{track['decode_only_wall_s']:.1f} s", f"< {track['goal_wall_s']:g} s", met(track['met'])))
     detail = table(['mode', 'frames/s (CPU)', 'p50 (ms, CPU)', 'p99 (ms, CPU)', 'p99 (ms, wall)'],
                    [[name, f"{mode['cpu']['frames_per_s']:.0f}", f"{mode['cpu']['p50_s'] * 1e3:.3g}",
                      f"{mode['cpu']['p99_s'] * 1e3:.3g}", f"{mode['wall']['p99_s'] * 1e3:.3g}"]
@@ -320,6 +325,11 @@ def tracker(data: dict) -> Section:
                f"{frames['noise_grey_levels']:g} grey levels; position error RMS "
                f"{pipeline['housing_rms_error_m'] * 1e3:.3f} mm (housing), "
                f"{pipeline['core_rms_error_m'] * 1e3:.3f} mm (core); OpenCV {field(data, 'opencv')}.")
+    detail += (f"\n\n`capsubot track` of a {video} of the run going back and forth (decoding and tracking "
+               f"in two threads): {track['wall_s']:.1f} s wall, {track['cpu_s']:.1f} s CPU, "
+               f"{track['frames'] / track['wall_s']:.0f} frames/s, {track['positions']} of {track['frames']} "
+               f"frames with both markers, at a load average of {track['load_average_1min']:.1f}; "
+               f"decoding the file alone takes {track['decode_only_wall_s']:.1f} s.")
     return rows, detail
 
 
