@@ -15,6 +15,7 @@ on simulated-time outcomes only.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 
@@ -169,3 +170,46 @@ def test_closed_loop_through_the_camera_corrects_a_model_20_percent_off(tmp_path
         print(f'closed loop through the camera, simulator mu x 1.2: commanded {commanded * 1e3:+.3f} mm/s, '
               f'achieved {achieved * 1e3:+.3f} mm/s ({100 * (achieved / commanded - 1):+.2f} %)')
         assert achieved == pytest.approx(commanded, rel=0.03)
+
+
+def test_capsubot_up_starts_the_tracker_beside_a_supply(tmp_path):
+    """--backend scpi --tracker camera.yaml: the tracker (here playing a video file, as with no
+    camera driver) beside the driver and the controller, its positions recorded."""
+    import cv2
+
+    from capsubot_tracker.rendering import CameraView, MarkerRenderer, SimulatedCamera
+    from support.instruments.supply_emulator import SupplyEmulator
+    renderer = MarkerRenderer(view=CameraView(width=400, height=160, rail_origin=(100.0, 80.0)))
+    film = SimulatedCamera(renderer, lambda t: (0.010 * t, 0.010 * t + CORE_MARKER_AHEAD), fps=60.0, exposure=0.0)
+    video = tmp_path / 'rail.avi'
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*'FFV1'), 60.0, (400, 160), isColor=False)
+    for frame in film.frames(60):
+        writer.write(frame.image)
+    writer.release()
+    rail = rail_calibration(tmp_path / 'rail.yaml', width=400, height=160, origin_x=100.0, scale=0.0002,
+                            distance=0.05)
+    camera = write_parameters(tmp_path / 'camera.yaml', {'tracker_node': {
+        'source': str(video), 'rail_calibration': rail, 'shortest_period': 0.067}})
+    bag = tmp_path / 'bag'
+    with SupplyEmulator(tmp_path) as emulator:
+        up = NodeProcess(['capsubot', 'up', '--backend', 'scpi', '--resource', emulator.resource, '--tracker', camera,
+                          '--record', str(bag)], tmp_path / 'up.log')
+        with up:
+            wait_for(lambda: 'suite ready' in up.output() or up.returncode is not None, 180, what='capsubot up ready')
+            assert up.returncode is None, up.output()[-3000:]
+            assert 'tracker_node is up' in up.output()
+            wait_for(lambda: f'{video} ended after 60 frames' in up.output(), 60, what='the video played')
+            assert up.stop(signal.SIGINT, timeout=60) == 0, up.output()[-3000:]
+    messages = read_bag(bag)
+    stamps, housing, _ = positions(messages, '/capsubot/tracking')
+    # A reader that matched the tracker's writer after its first messages misses those, and
+    # the recorder says how many (DDS matches each reader on its own).
+    report = re.search(r'/capsubot/tracking: received (\d+), written \d+, dropped 0(?:; its publishers had sent '
+                       r'(\d+) before)?', up.output())
+    assert report and int(report.group(1)) == len(stamps) > 0, up.output()[-3000:]
+    assert len(stamps) + int(report.group(2) or 0) == 60, 'every frame of the video gave a position'
+    first = 60 - len(stamps)
+    np.testing.assert_allclose(np.diff(stamps), 1e9 / 60.0, atol=1_000)  # the file's frame times
+    np.testing.assert_allclose(housing - housing[0], 0.010 * np.arange(len(stamps)) / 60.0, atol=3e-5)
+    assert housing[0] == pytest.approx(0.010 * first / 60.0, abs=3e-5)
+    assert 'tracker_node 0' in up.output(), 'stopped cleanly with the suite'

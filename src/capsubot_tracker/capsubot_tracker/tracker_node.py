@@ -6,7 +6,7 @@ rgba8, yuv422/uyvy, yuv422_yuy2/yuyv, nv21, nv24), subscribed with the `camera` 
 (best effort, keep last 5: the newest frames, never a queue of old ones), with the lens
 from `camera_info` when use_camera_info is set; or, with `source`, from a camera device
 (/dev/video0, through OpenCV) or a video file the node opens itself (played at its
-frame rate once capsubot/tracking has a subscriber).
+frame rate once capsubot/tracking's subscribers are there: their number held for a second).
 
 Each frame in which both markers are measured gives one capsubot/tracking (Tracking:
 housing and core along the rail, m) stamped with the frame's exposure time: the image
@@ -50,6 +50,8 @@ from capsubot_tracker.video import VideoError, VideoSource
 
 DIAGNOSTIC_NAME = 'capsubot_tracker: tracker'
 NS_PER_S = 1_000_000_000
+#: s the number of capsubot/tracking's subscribers must hold before a video file plays.
+FILE_DISCOVERY_S = 1.0
 _LEVELS = {OK: DiagnosticStatus.OK, ERROR: DiagnosticStatus.ERROR}
 
 
@@ -123,13 +125,11 @@ class TrackerNode(Node):
 
     def _read_source(self) -> None:
         """The source thread: a device's or a file's frames; a file's paced at its frame times
-        once capsubot/tracking has a subscriber."""
+        once capsubot/tracking's subscribers are there."""
         assert self._video is not None
         video = self._video
-        if not video.is_device:  # a file's frames would go nowhere before someone listens
-            while self._tracking_pub.get_subscription_count() == 0:
-                if self._stop_requested.wait(0.05):
-                    return
+        if not video.is_device and not self._wait_for_subscribers():
+            return
         started_ros_ns = self.get_clock().now().nanoseconds
         started_ns = time.monotonic_ns()
         try:
@@ -148,13 +148,32 @@ class TrackerNode(Node):
         except VideoError as error:
             with self._lock:
                 self._session.fail_source(str(error))
+            self.get_logger().error(str(error))
             return
+        problems = video.report.problems()
+        if video.is_device:
+            problems = [f'camera {video.name} stopped delivering frames after {video.report.frames_read} '
+                        '(unplugged, or taken by another program?)']
         with self._lock:
-            if video.is_device:
-                self._session.fail_source(f'camera {video.name} stopped delivering frames after '
-                                          f'{video.report.frames_read} (unplugged, or taken by another program?)')
-            else:
-                self._session.end_of_source(video.report.problems(), video.report.frames_read)
+            self._session.end_of_source(problems, video.report.frames_read)
+            status = self._session.source_problem or self._session.source_ended
+        if problems:
+            self.get_logger().error(status)
+        else:
+            self.get_logger().info(status)
+
+    def _wait_for_subscribers(self) -> bool:
+        """Until capsubot/tracking has subscribers and their number held for FILE_DISCOVERY_S
+        (each subscriber matches on its own: one found first is no sign the others are);
+        False when asked to stop meanwhile."""
+        count, since = 0, time.monotonic()
+        while not self._stop_requested.wait(0.05):
+            now_count = self._tracking_pub.get_subscription_count()
+            if now_count != count:
+                count, since = now_count, time.monotonic()
+            elif count and time.monotonic() - since >= FILE_DISCOVERY_S:
+                return True
+        return False
 
     def _publish(self, result) -> None:
         if not TrackingSession.publishable(result):

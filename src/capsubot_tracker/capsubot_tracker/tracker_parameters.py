@@ -34,8 +34,9 @@ PARAMETERS = ParameterTable(NODE_NAME, 'capsubot_tracker', (
     ParameterSpec('source', STRING, '', '', "where the frames come from: '' = the image_raw "
                   'topic (a ROS camera driver, or camera_sim_node); /dev/videoN (or N) = that '
                   'camera, opened through OpenCV (V4L2) and stamped when each frame is grabbed; a '
-                  'path = that video file, played at its frame rate and stamped from the time it '
-                  'started plus each frame\'s time in the file', read_only=True),
+                  'path = that video file, played at its frame rate once capsubot/tracking has '
+                  'subscribers, stamped from the time it started plus each frame\'s time in the file',
+                  read_only=True),
     ParameterSpec('fps', DOUBLE, 0.0, 'Hz', 'a video file: time its frames as index / fps '
                   "instead of the container's times; a device: the frame rate asked of it; 0: "
                   "the file's or the device's own", range=(0.0, 100000.0), read_only=True),
