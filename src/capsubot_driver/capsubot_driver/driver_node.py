@@ -25,7 +25,7 @@ Topics (capsubot_common.topics): subscribes capsubot/pwm (PwmCommand); publishes
 capsubot/schedule (VoltageSchedule) and capsubot/supply_state (SupplyState), both
 latched, and /diagnostics. With the sim backend it also reads the simulator's
 /diagnostics (a rejected schedule is a fault). The decisions live in core.DriverCore,
-the instrument in backends.py, the parameters and their rules in driver_parameters.py,
+the instrument in backends/, the parameters and their rules in driver_parameters.py,
 what it reports in driver_status.py and driver_messages.py; this module wires parameters,
 topics, timers and the lifecycle (capsubot_common.lifecycle refuses invalid transitions).
 """
