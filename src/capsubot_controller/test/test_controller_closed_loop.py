@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from capsubot_controller.closed_loop import IntegralCorrection, PeriodDither, VelocityEstimator
+from capsubot_controller.closed_loop import IntegralCorrection, PeriodDither, VelocityEstimator, certainty_weight
 
 PERIOD = 0.07  # s
 
@@ -163,24 +163,120 @@ def test_dither_follows_a_changing_share_and_resets():
     assert dither.faster(100, 0.0) is False
 
 
-def test_a_period_with_dropped_samples_is_skipped_not_biased():
-    complete = VelocityEstimator(window=1.0)
-    gappy = VelocityEstimator(window=1.0)
-    for estimator in (complete, gappy):
-        estimator.set_schedule(PERIOD, start_time=0.013)
-    times = np.arange(0.0, 3.0, 1 / 240)
-    for t in times:
-        complete.add(t, housing(t))
-        # Frames lost in the middle of the last whole period (as best-effort tracking does).
-        last_boundary = 0.013 + math.floor((times[-1] - 0.013) / PERIOD) * PERIOD
-        if not (last_boundary - 0.6 * PERIOD < t < last_boundary - 0.3 * PERIOD):
-            gappy.add(t, housing(t))
-    assert complete.velocity() == pytest.approx(0.01, rel=1e-3)
-    assert gappy.velocity() == pytest.approx(0.01, rel=1e-3)
-    unshifted = VelocityEstimator(window=1.0)
-    unshifted.set_schedule(PERIOD, start_time=0.013)
-    for t in times:
-        if not (t > 2.0 and int(t * 240) % 3 == 0):  # every third frame lost from 2 s on
-            unshifted.add(t, housing(t))
-    # Regular losses are no gap: still measured, still whole periods.
-    assert unshifted.velocity() == pytest.approx(0.01, rel=0.01)
+def frames(seconds=3.0, rate=240.0, jitter=0.0, seed=0):
+    """Camera frame times (s) at `rate` with Gaussian stamp jitter (s)."""
+    times = np.arange(0.0, seconds, 1.0 / rate)
+    return times + np.random.default_rng(seed).normal(0.0, jitter, len(times)) if jitter else times
+
+
+def estimate_of(times, positions, period=PERIOD, phase=0.013, window=1.0, until=None):
+    estimator = VelocityEstimator(window=window)
+    estimator.set_schedule(period, start_time=phase)
+    for t, x in zip(times, positions, strict=True):
+        estimator.add(float(t), float(x))
+    return estimator.estimate(until)
+
+
+def test_jittered_stamps_give_the_time_weighted_mean_and_an_uncertainty_that_covers_it():
+    times = np.sort(frames(jitter=0.0005))
+    estimate = estimate_of(times, housing(times))
+    assert estimate.measured and estimate.problem == ''
+    assert abs(estimate.velocity - 0.01) <= 3 * estimate.uncertainty
+    assert estimate.velocity == pytest.approx(0.01, rel=2e-3)
+    assert 0 < estimate.uncertainty < 0.02 * 0.01  # conservative: a 2 mm ripple, 145 m/s^2
+
+
+def burst_losses(times, share_of_period, period=PERIOD, phase=0.013):
+    """Drop the frames in the middle `share_of_period` of every period."""
+    inside = ((times - phase) / period) % 1.0
+    return np.abs(inside - 0.5) >= share_of_period / 2
+
+
+@pytest.mark.parametrize('share', [0.1, 0.15, 0.18])  # the gap: share * T + a frame interval
+def test_bursts_up_to_a_quarter_period_keep_the_estimate_within_its_uncertainty(share):
+    times = frames()
+    complete = estimate_of(times, housing(times))
+    kept = burst_losses(times, share)
+    gappy = estimate_of(times[kept], housing(times[kept]))
+    assert gappy.measured, gappy.problem
+    assert gappy.uncertainty > complete.uncertainty
+    assert abs(gappy.velocity - 0.01) <= 2 * gappy.uncertainty
+    assert gappy.velocity == pytest.approx(0.01, rel=0.03)
+
+
+def test_a_burst_longer_than_a_quarter_period_in_every_period_is_nan_with_the_reason():
+    times = frames()
+    kept = burst_losses(times, 0.35)
+    estimate = estimate_of(times[kept], housing(times[kept]))
+    assert math.isnan(estimate.velocity) and math.isnan(estimate.uncertainty)
+    assert 'gap of' in estimate.problem and 'quarter of the period' in estimate.problem
+
+
+def test_a_long_gap_in_the_last_periods_moves_the_window_back():
+    times = frames()
+    last_boundary = 0.013 + math.floor((times[-1] - 0.013) / PERIOD) * PERIOD
+    kept = ~((last_boundary - 0.9 * PERIOD < times) & (times < last_boundary - 0.1 * PERIOD))
+    estimate = estimate_of(times[kept], housing(times[kept]))
+    assert estimate.measured
+    assert estimate.velocity == pytest.approx(0.01, rel=2e-3)
+
+
+@pytest.mark.parametrize('lost, measured', [(0.4, True), (0.7, False)])
+def test_up_to_half_of_the_frames_may_be_missing(lost, measured):
+    # 1 kHz frames, a share `lost` of them lost at random (a decimation by a whole number
+    # would only be a slower camera).
+    times = np.arange(0.0, 3.0, 0.001)
+    times = times[np.random.default_rng(3).random(len(times)) >= lost]
+    estimate = estimate_of(times, housing(times), window=0.3)
+    assert estimate.measured is measured, estimate.problem
+    if measured:
+        assert estimate.velocity == pytest.approx(0.01, rel=0.01)
+    else:
+        assert 'frames in a period' in estimate.problem
+
+
+def test_random_losses_and_noise_stay_within_a_few_uncertainties():
+    errors, uncertainties = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        times = frames(jitter=0.0002, seed=seed)
+        times = np.sort(times[rng.random(len(times)) >= 0.3])  # 30 % of the frames lost
+        positions = housing(times) + rng.normal(0.0, 0.0002, len(times))  # 0.2 mm noise
+        estimate = estimate_of(times, positions)
+        assert estimate.measured, estimate.problem
+        errors.append(estimate.velocity - 0.01)
+        uncertainties.append(estimate.uncertainty)
+    errors, uncertainties = np.array(errors), np.array(uncertainties)
+    assert np.all(np.abs(errors) <= 3 * uncertainties)
+    # The uncertainty is of the size of the scatter, not an arbitrary bound.
+    assert 0.5 < np.mean(uncertainties) / np.sqrt(np.mean(errors ** 2)) < 5
+
+
+def test_samples_after_until_are_not_used():
+    times = frames()
+    positions = housing(times)
+    positions[times > 2.5] += 1.0  # a jump the estimate at 2.5 s must not see
+    at = estimate_of(times, positions, until=2.5)
+    assert at.velocity == pytest.approx(0.01, rel=2e-3)
+    assert not math.isclose(estimate_of(times, positions).velocity, 0.01, rel_tol=0.1)
+
+
+def test_without_a_period_or_samples_the_estimate_says_why():
+    estimator = VelocityEstimator()
+    assert estimator.estimate().problem == 'no PWM period known yet'
+    estimator.set_schedule(PERIOD)
+    assert 'fewer than 3' in estimator.estimate().problem
+    for t in np.arange(0.0, 0.5, 0.01):
+        estimator.add(t, 0.01 * t)
+    assert 'less than the window' in estimator.estimate().problem
+
+
+def test_the_integral_weights_the_error_by_the_certainty_of_the_measurement():
+    assert certainty_weight(0.0, 0.01) == 1.0
+    assert certainty_weight(0.03 * 0.01, 0.01) == pytest.approx(0.5)
+    assert certainty_weight(math.nan, 0.01) == 0.0
+    exact, uncertain = IntegralCorrection(0.5), IntegralCorrection(0.5)
+    exact.update(0.01, 0.008, 0.1, (0.001, 0.03))
+    uncertain.update(0.01, 0.008, 0.1, (0.001, 0.03), uncertainty=0.03 * 0.01)
+    assert exact.integral == pytest.approx(0.002 * 0.1)
+    assert uncertain.integral == pytest.approx(exact.integral / 2)
