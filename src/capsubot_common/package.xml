@@ -13,6 +13,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- ros_lockstep: the LockstepProgress message. -->
+  <exec_depend>capsubot_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

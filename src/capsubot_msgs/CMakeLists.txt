@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CapsuleState.msg"
   "msg/Tracking.msg"
   "msg/ControllerStatus.msg"
+  "msg/LockstepProgress.msg"
   "srv/StepSimulation.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

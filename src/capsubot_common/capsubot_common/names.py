@@ -6,7 +6,8 @@ one robot under /rail1, and in the root namespace they resolve to the
 names the suite always had (`/cmd_vel`, `/capsubot/pwm`, ...). The names
 ROS itself keeps global stay absolute: /clock (one clock for the domain),
 /diagnostics (diagnostic aggregators listen there; each status says whose
-it is in `hardware_id`), /rosout, /parameter_events.
+it is in `hardware_id`), /rosout, /parameter_events, and /lockstep/progress beside
+/clock (capsubot_common.lockstep).
 
 Programs that are not started with ROS arguments (`capsubot drive`,
 `pwm`, `sweep`, `analyze`) take `--namespace NS`, checked here with the
@@ -30,7 +31,9 @@ CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 ROSOUT = '/rosout'
 PARAMETER_EVENTS = '/parameter_events'
-GLOBAL_TOPICS = (CLOCK, DIAGNOSTICS, ROSOUT, PARAMETER_EVENTS)
+# Lockstep simulated time: one clock per domain, so one progress topic beside it.
+LOCKSTEP_PROGRESS = '/lockstep/progress'
+GLOBAL_TOPICS = (CLOCK, DIAGNOSTICS, ROSOUT, PARAMETER_EVENTS, LOCKSTEP_PROGRESS)
 
 ROOT = '/'
 NAMESPACE_MAX_LENGTH = 245  # rmw: 255 less room for the node name and a topic

@@ -50,7 +50,8 @@ def publisher(node, topic: topics.Topic, name: str | None = None, **kwargs):
                                  qos_profile(topic.qos), **kwargs)
 
 
-def subscription(node, topic: topics.Topic, callback, name: str | None = None, **kwargs):
-    """A subscription to `topic` (its type and subscribers' QoS) on `node`."""
+def subscription(node, topic: topics.Topic, callback, name: str | None = None,
+                 profile: topics.QosProfile | None = None, **kwargs):
+    """A subscription to `topic` (its type and subscribers' QoS, or `profile`) on `node`."""
     return node.create_subscription(message_class(topic.type), name or topic.name, callback,
-                                    qos_profile(topic.subscription_qos), **kwargs)
+                                    qos_profile(profile or topic.subscription_qos), **kwargs)

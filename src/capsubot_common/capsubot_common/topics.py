@@ -78,6 +78,15 @@ CLOCK = QosProfile(
     'clock', 1, 'best_effort', 'volatile',
     'as Gazebo and rosbag2 publish /clock and rclpy\'s time source subscribes: only the '
     'latest time matters')
+PROGRESS = QosProfile(
+    'progress', 100, 'reliable', 'transient_local',
+    'lockstep progress (capsubot_common.lockstep): reliable, and a participant that joins '
+    'late gets where each one is at once (transient local); each progress supersedes the '
+    'one before, so a short history does')
+PROGRESS_QUEUE = QosProfile(
+    'progress_queue', 1000, 'reliable', 'transient_local',
+    'a participant takes every progress of every other one, even when it was busy while '
+    'several arrived')
 DIAGNOSTICS = QosProfile(
     'diagnostics', 10, 'reliable', 'volatile',
     'status arrays at about 1 Hz, as diagnostic_updater publishes them')
@@ -91,7 +100,7 @@ ROSOUT = QosProfile(
     'rosout', 1000, 'reliable', 'transient_local',
     'set by rcl for /rosout, not by the suite')
 PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CLOCK,
-            DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
+            PROGRESS, PROGRESS_QUEUE, DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +162,15 @@ CLOCK_TOPIC = Topic(
     names.CLOCK, 'rosgraph_msgs/msg/Clock', CLOCK,
     ('sim_node', 'player'), ('sim_node', 'every node with use_sim_time', 'recorder'),
     'simulated time (publish_clock true), or the bag time being replayed (player clock true)')
+LOCKSTEP_PROGRESS = Topic(
+    names.LOCKSTEP_PROGRESS, 'capsubot_msgs/msg/LockstepProgress', PROGRESS,
+    ('sim_node', 'controller_node', 'driver_node', 'recorder', 'capsubot drive', 'capsubot pwm',
+     'capsubot sweep'),
+    ('sim_node', 'controller_node', 'driver_node', 'recorder', 'capsubot drive', 'capsubot pwm',
+     'capsubot sweep'),
+    'lockstep simulated time (sim_node pacing lockstep): how far each participant is done '
+    '(s of simulated time) and how many messages it published on each topic',
+    subscription=PROGRESS_QUEUE)
 DIAGNOSTICS_TOPIC = Topic(
     names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
     ('sim_node', 'driver_node', 'recorder', 'capsubot up'),
@@ -171,7 +189,7 @@ PARAMETER_EVENTS = Topic(
     ('every node',), ('recorder',), 'parameter changes (rclpy)')
 
 TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, CONTROLLER_STATUS,
-          CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)
+          CLOCK_TOPIC, LOCKSTEP_PROGRESS, DIAGNOSTICS_TOPIC, TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)
 
 
 def topic(name: str) -> Topic:

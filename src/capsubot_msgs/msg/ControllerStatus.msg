@@ -14,8 +14,16 @@ float64 target_velocity
 float64 predicted_velocity
 
 # Average velocity measured from tracking over whole PWM periods (m/s); NaN
-# until measured.
+# while it cannot be measured (measurement_problem says why).
 float64 measured_velocity
+
+# Standard uncertainty of measured_velocity (m/s): tracking noise and the gaps between
+# frames; NaN with it.
+float64 measured_velocity_uncertainty
+
+# Why measured_velocity is NaN (too few frames, a gap longer than a quarter period, no
+# period yet); empty while measured.
+string measurement_problem
 
 # Chosen PWM command: period (s), duty (0..1), amplitude (V; 0 = stopped).
 float64 period
