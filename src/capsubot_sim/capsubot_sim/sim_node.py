@@ -7,9 +7,16 @@ would execute) on the exact model and publishes what the robot would do:
 capsubot_common.topics (reliable, keep last 5000; best-effort sensor-data
 subscribers match them too). Its own status (sim_status: schedules accepted,
 late, rejected; simulated time; pause; the real-time factor achieved) goes to
-/diagnostics, every DIAGNOSTICS_PERIOD_S and at once on each schedule; it is
-WARN, with the problem as its message, for 5 s after a schedule was rejected or
-started late. /capsubot/supply_state belongs to the driver.
+/diagnostics, every DIAGNOSTICS_PERIOD_S and at once on each schedule (in
+lockstep on each one rejected or late); it is WARN, with the problem as its
+message, for 5 s after a schedule was rejected or started late.
+/capsubot/supply_state belongs to the driver.
+
+Lockstep (`pacing: lockstep`, with publish_clock): the clock also waits for the
+lockstep participants (lockstep_pacing; the handshake and why:
+capsubot_common.lockstep), so the outcome does not depend on how busy the
+machine is; real_time_factor is then an upper bound (0: none), /clock goes out
+with each progress report, and ~/step runs under the same rule, then pauses.
 
 Time: with publish_clock false the simulation runs on the wall clock (ROS
 system time). With publish_clock true it runs in simulated time from 0,
@@ -53,10 +60,12 @@ from std_srvs.srv import SetBool, Trigger
 
 from capsubot_common import ros_topics, topics
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import sequence_number
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
 from capsubot_common.signals import StopFlag
 from capsubot_msgs.msg import VoltageSchedule
 from capsubot_msgs.srv import StepSimulation
+from capsubot_sim.lockstep_pacing import LockstepPacing
 from capsubot_sim.pacer import Pacer
 from capsubot_sim.sample_encoding import STATE_FIELDS, TRACKING_FIELDS, HeaderedEncoder
 from capsubot_sim.sim_parameters import (
@@ -125,6 +134,7 @@ class SimNode(Node):
         self._tracking_encoder = HeaderedEncoder(self._frame_id, TRACKING_FIELDS)
         self._status = SimulatorStatus(time.monotonic_ns(), self._simulator.time_ns)
         self._end_reported = False
+        self._step_until_ns: int | None = None  # a step in lockstep runs until then, then pauses
 
         self._state_pub = ros_topics.publisher(self, topics.STATE)
         self._tracking_pub = ros_topics.publisher(self, topics.TRACKING)
@@ -134,7 +144,13 @@ class SimNode(Node):
         # Callbacks run in the executor's thread and hand their work to the
         # simulation thread (run()), which owns the simulator.
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
-        ros_topics.subscription(self, topics.SCHEDULE, lambda msg: self._post(self._on_schedule, msg))
+        schedules = ros_topics.subscription(
+            self, topics.SCHEDULE, lambda msg, info: self._post(self._on_schedule_taken, msg,
+                                                                sequence_number(info)))
+        self._lockstep = (LockstepPacing(self, values['lockstep_participants'], schedules.topic_name,
+                                         (self._state_pub.topic_name, self._tracking_pub.topic_name),
+                                         self._pacer.chunk_ns, self._post, self.get_logger())
+                          if self.publish_clock and values['pacing'] == 'lockstep' else None)
         self._before_clock: list[VoltageSchedule] = []  # a follower's schedules before its first /clock
         if self.follow_clock:
             ros_topics.subscription(self, topics.CLOCK_TOPIC,
@@ -146,6 +162,9 @@ class SimNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         on_parameter_change(self, PARAMETERS, self._on_set_parameters)
         mode = (f'simulated time, real_time_factor {self._pacer.real_time_factor:g}'
+                + (', lockstep with ' + (', '.join(values['lockstep_participants']) or
+                                         'every participant that reports')
+                   if self._lockstep else '')
                 if self.publish_clock else 'simulated time following /clock (another sim_node '
                 'owns it)' if self.follow_clock else 'real time (wall clock)')
         self.get_logger().info(
@@ -153,6 +172,8 @@ class SimNode(Node):
             f'{self._simulator.tracking_rate:g} Hz; {"paused" if self._pacer.paused else "running"}')
         if self._clock_pub is not None:
             self._publish_clock()
+        if self._lockstep is not None:
+            self._lockstep.report(self._simulator.time_ns, force=True)
 
     @staticmethod
     def _end_ns(end_time: float) -> int | None:
@@ -179,6 +200,8 @@ class SimNode(Node):
                 # costs more than a chunk on a loaded machine).
                 wait_s = self._pacer.wait_s(self._wall_ns(), self._simulator.time_ns,
                                             self._simulator.next_sample_ns)
+                if self._lockstep is not None:
+                    wait_s = self._lockstep_turn(wait_s)
         except Exception:
             if self.context.ok():
                 raise  # a shutdown (signal) between the check and a publish is no error
@@ -227,14 +250,41 @@ class SimNode(Node):
             if future.set_running_or_notify_cancel():
                 future.set_exception(error)
 
+    def _lockstep_turn(self, wait_s: float) -> float:
+        """After a turn in lockstep: report progress; while waiting for a participant, look
+        for ones that disappeared (pause) and wait for the inbox (their progress)."""
+        lockstep = self._lockstep
+        if lockstep.report(self._simulator.time_ns):
+            self._publish_clock()
+        if not lockstep.blocked:
+            return wait_s
+        problems = lockstep.problems()
+        if problems and not self._pacer.paused:
+            self._pacer.pause()
+            text = '; '.join(problems)
+            self.get_logger().error(f'{text}: paused at {self._simulator.time_ns / NS_PER_S:.6f} s; '
+                                    'resume with ~/pause false to go on without it')
+            self._status.rejected(f'lockstep: {text}', time.monotonic_ns())
+            self._publish_diagnostics()
+        return 0.05
+
     def _tick(self) -> None:
-        """Advance as far as the pacer allows, once a sample or a chunk end is due."""
+        """Advance as far as the pacer (and in lockstep, the participants) allows, once a
+        sample or a chunk end is due."""
         sim = self._simulator
         sim_ns = sim.time_ns
         target = self._pacer.target(self._wall_ns(), sim_ns, sim.next_sample_ns)
+        if self._lockstep is not None:
+            target = self._lockstep.limit(sim_ns, target)
+        if self._step_until_ns is not None:
+            target = min(target, self._step_until_ns)
         if target > sim_ns and (target >= sim.next_sample_ns or target % self._pacer.chunk_ns == 0
                                 or self._pacer.at_end(target)):
             self._advance_to(target)
+            if self._step_until_ns is not None and target >= self._step_until_ns:
+                self._step_until_ns = None
+                self._pacer.pause()
+                self.get_logger().info(f'step done at {target / NS_PER_S:.6f} s; paused')
             if self._pacer.at_end(target) and not self._end_reported:
                 self._end_reported = True
                 self._pacer.pause()
@@ -252,8 +302,8 @@ class SimNode(Node):
             while time.time_ns() < target_ns:  # the last stretch: sleep would overshoot it
                 pass
         self._publish(result)
-        if self._clock_pub is not None:
-            self._publish_clock()
+        if self._clock_pub is not None and self._lockstep is None:
+            self._publish_clock()  # in lockstep with each progress (_lockstep_turn)
         elif self._pacer.real_time and len(result.states):  # how late the states went out (ns)
             self._status.add_lateness(time.time_ns() - result.states.time_ns)
 
@@ -269,6 +319,8 @@ class SimNode(Node):
                 publish = publisher.publish
                 for message in encoder.encode(samples):
                     publish(message)
+                if self._lockstep is not None:
+                    self._lockstep.link.count(publisher.topic_name, len(samples))
 
     # --- inputs ----------------------------------------------------------
     def _on_clock(self, msg: ClockMsg) -> None:
@@ -282,6 +334,11 @@ class SimNode(Node):
             early, self._before_clock = self._before_clock, []
             for msg in early:  # held until the simulation stood at the owner's time
                 self._on_schedule(msg)
+
+    def _on_schedule_taken(self, msg: VoltageSchedule, sequence: int) -> None:
+        if self._lockstep is not None:
+            self._lockstep.schedule_taken(sequence)
+        self._on_schedule(msg)
 
     def _on_schedule(self, msg: VoltageSchedule) -> None:
         if self.follow_clock and self._pacer.followed_ns is None:
@@ -308,6 +365,8 @@ class SimNode(Node):
                 log.debug(f'schedule {result.sequence} accepted: starts at '
                          f'{result.start_ns / NS_PER_S:.9f} s, period {len(msg.voltages) * msg.step:g} s, '
                          f'output {"on" if msg.output_enabled else "off"}')
+            if self._lockstep is not None and not late:
+                return  # lockstep: problems at once, the rest every DIAGNOSTICS_PERIOD_S
         self._publish_diagnostics()
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -375,6 +434,14 @@ class SimNode(Node):
         elif request.periods < 1:
             response.success = False
             response.message = f'periods must be >= 1, got {request.periods}'
+        elif self._lockstep is not None:
+            # In lockstep the participants pace the step too: run until its end, then pause.
+            target = self._simulator.boundary_after(request.periods)
+            self._step_until_ns = target
+            self._pacer.resume()
+            response.success = True
+            response.message = (f'stepping {request.periods} period(s) to {target / NS_PER_S:.6f} s '
+                                '(lockstep: as fast as the participants allow; paused there)')
         else:
             target = self._simulator.boundary_after(request.periods)
             chunk = self._pacer.chunk_ns
@@ -404,6 +471,8 @@ class SimNode(Node):
             'x': f'{state.x:.9g}',
             'x_dot': f'{state.x_dot:.9g}',
         }
+        if self._lockstep is not None:
+            values.update(self._lockstep.values())
         level, message, values = self._status.report(
             time.monotonic_ns(), sim_now, pacer.paused or pacer.at_end(sim_now), values)
         status = DiagnosticStatus(level=DiagnosticStatus.OK if level == OK else DiagnosticStatus.WARN,

@@ -6,9 +6,9 @@ The model.* parameters (`model_specs`, also controller_node's) take their defaul
 explicitly overrides the file (`model_override_note` says which did). The ranges of the
 model.* parameters are wide sanity bounds; ModelParams' own validation applies on top.
 
-real_time_factor, end_time and start_paused belong to the clock owner: on the wall clock
-(publish_clock false), or following another simulator's /clock, they must keep their idle
-values (`wall_clock_conflict`).
+real_time_factor, end_time, start_paused, pacing and lockstep_participants belong to the
+clock owner: on the wall clock (publish_clock false), or following another simulator's
+/clock, they must keep their idle values (`wall_clock_conflict`).
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, ParameterSpec, ParameterTable
+from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, STRING_ARRAY, ParameterSpec, ParameterTable
 
 from .model import CapsuleState, ModelParams, load_model_file
 from .model.params import DESCRIPTIONS, FIELDS, UNITS
@@ -32,7 +32,9 @@ MODEL_RANGES = {
     'force_gradient': (-1e4, 1e4),
 }
 SUPPLY_FIELDS = ('step', 'max_voltage', 'voltage_tolerance')
-SIMULATED_TIME_ONLY = {'real_time_factor': 1.0, 'end_time': 0.0, 'start_paused': False}
+SIMULATED_TIME_ONLY = {'real_time_factor': 1.0, 'end_time': 0.0, 'start_paused': False,
+                       'pacing': 'wall', 'lockstep_participants': []}
+PACINGS = ('wall', 'lockstep')
 MODEL_FILE_DESCRIPTION = (
     'model file (YAML with a model: mapping, SI units; capsubot identify --out writes one): '
     'the defaults of the model.* parameters; empty: Table 1 and the ideal solenoid. A model.* '
@@ -77,6 +79,14 @@ PARAMETERS = ParameterTable('sim_node', 'capsubot_sim', (
     ParameterSpec('real_time_factor', DOUBLE, 1.0, '', 'simulated seconds per wall second with '
                   'publish_clock (1.0 = real time, 0 = as fast as possible)',
                   range=(0.0, 1000.0)),
+    ParameterSpec('pacing', STRING, 'wall', '', 'with publish_clock: wall = simulated time at '
+                  'real_time_factor of the wall clock, waiting for nobody; lockstep = the clock '
+                  'advances only as far as every lockstep participant allows (/lockstep/'
+                  'progress), never faster than real_time_factor (0: as fast as they allow)',
+                  choices=PACINGS, read_only=True),
+    ParameterSpec('lockstep_participants', STRING_ARRAY, [], '', 'with pacing lockstep: the '
+                  'fully qualified node names the clock waits for from the start (each one '
+                  'that reports is waited for too)', read_only=True),
     ParameterSpec('chunk_duration', DOUBLE, 0.005, 's', 'longest simulated time advanced '
                   'between callbacks; as fast as possible runs advance exactly this much at a '
                   'time', range=(1e-4, 1.0), read_only=True),
@@ -146,7 +156,8 @@ def wall_clock_conflict(values: Mapping[str, Any], following: bool = False) -> s
                 'true); a simulator following /clock (use_sim_time true, publish_clock false) has '
                 'none of its own')
     return (f'{", ".join(ignored)} apply only with publish_clock true (simulated time); on the '
-            'wall clock leave real_time_factor 1.0, end_time 0.0 and start_paused false')
+            'wall clock leave real_time_factor 1.0, end_time 0.0, start_paused false, pacing '
+            'wall and lockstep_participants empty')
 
 
 def runtime_change_problem(values: Mapping[str, Any], changed: set[str],
