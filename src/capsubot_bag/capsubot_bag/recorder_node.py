@@ -54,6 +54,7 @@ from rclpy.parameter import Parameter
 
 from capsubot_common import ros_topics, topics
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import LockstepLink, sequence_number
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change, read_at_start
 from capsubot_common.signals import write_to_stderr
 
@@ -64,6 +65,8 @@ from .ros_interop import message_class, qos_from_dict, qos_to_dict, type_hash_te
 POLL_INTERVAL_S = 0.02
 """Seconds between takes from the subscriptions (DDS holds the messages meanwhile, and their
 log time is their DDS reception time, so polling changes no time stamp)."""
+LOCKSTEP_POLL_INTERVAL_S = 0.002
+"""... in lockstep simulated time, where the simulator waits for the recorder's progress."""
 SERVICE_INTERVAL_S = 0.1
 """Seconds between turns of the executor, which serves the node's parameter services."""
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -131,6 +134,11 @@ class Recorder(Node):
         self._logged_drops: dict[str, int] = {}
         self._closed = False
         self._diagnostics = ros_topics.publisher(self, topics.DIAGNOSTICS_TOPIC)
+        # Lockstep simulated time: the recorder reports how far it has taken everything, so the
+        # simulator never runs further ahead of it than it can hold (capsubot_common.lockstep).
+        self.lockstep = (LockstepLink(self, act=lambda horizon_ns: horizon_ns,
+                                      callback_group=self._polled)
+                         if use_sim_time else None)
         self.get_logger().info(
             f'recording to {bag.path} ({"all topics" if self.selection.records_all else "selected topics"}'
             f'{", log time = simulated time (held until the first /clock)" if use_sim_time else ""}'
@@ -185,6 +193,8 @@ class Recorder(Node):
                                                 raw=True, callback_group=self._polled)
         self._subscriptions_by_topic[name] = subscription
         self._taken.append((subscription, counters))
+        if self.lockstep is not None:
+            self.lockstep.book.inputs.add(name)
         self._subscription_qos[name] = qos
         self.get_logger().info(f'subscribed to {name} [{type_name}] ({qos["reliability"]}, '
                                f'{qos["durability"]})')
@@ -202,6 +212,12 @@ class Recorder(Node):
                     append((counters, item[0], item[1]))
         if taken:
             self._intake.receive(taken, time.time_ns())
+        if self.lockstep is not None:
+            book = self.lockstep.book
+            for counters, _, info in taken:
+                book.taken(counters.topic, sequence_number(info))
+            self.lockstep.take_pending()
+            self.lockstep.advance()
         return len(taken)
 
     def spin(self, executor, stop) -> None:
@@ -222,7 +238,8 @@ class Recorder(Node):
             if now >= next_service:
                 executor.spin_once(timeout_sec=0.0)
                 next_service = now + SERVICE_INTERVAL_S
-            stop.wait(POLL_INTERVAL_S)
+            stop.wait(LOCKSTEP_POLL_INTERVAL_S if self.lockstep is not None and self.lockstep.running
+                      else POLL_INTERVAL_S)
 
     def _check_publishers(self) -> None:
         """Report publishers whose QoS the subscription cannot serve (their messages are not recorded)."""

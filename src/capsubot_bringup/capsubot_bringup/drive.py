@@ -5,9 +5,11 @@ controller's command timeout never fires while driving; at the end (or on
 Ctrl-C, SIGTERM, SIGHUP) it sends zero velocity and exits only once every
 matched subscriber (controller, recorder) has acknowledged it, or says that one
 did not. With --sim-time the profile's durations are simulated seconds (the
-node follows /clock). With --namespace NS it drives the robot of the suite
-under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
-when stopped by a signal).
+node follows /clock); against a lockstep simulator it takes part in the lockstep
+(capsubot_common.lockstep): it sends at exact instants of simulated time and
+counts as delivered once every participant is done past its final stop. With
+--namespace NS it drives the robot of the suite under NS (NS/cmd_vel).
+capsubot_common.node_main runs the node (exit code 130 when stopped by a signal).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from capsubot_bringup.velocity_profile import Stretch, profile_duration, velocit
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import LockstepCommander
 
 DELIVERY_TIMEOUT_S = 5.0
 """Longest wait (s) for every /cmd_vel subscriber to acknowledge the final 0 m/s."""
@@ -39,6 +42,13 @@ class CmdVelPublisher:
         self.publisher = ros_topics.publisher(node, topics.CMD_VEL)
         self.topic = self.publisher.topic_name
         self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self.lockstep = (LockstepCommander(node, (self.topic,), self.spin_for, stop)
+                         if self.sim_time else None)
+        self.next_send_ns = 0  # lockstep: the instant the next message is for
+
+    @property
+    def in_lockstep(self) -> bool:
+        return self.lockstep is not None and self.lockstep.active
 
     def now(self) -> float:
         """Seconds on the node's clock (simulated time with --sim-time)."""
@@ -48,9 +58,12 @@ class CmdVelPublisher:
         self.executor.spin_once(timeout_sec=seconds)
 
     def wait_for_clock(self, timeout: float) -> bool:
-        """With simulated time, wait until /clock has started (or a stop is asked for)."""
+        """With simulated time, wait until /clock has started, or a lockstep clock owner has
+        reported (or a stop is asked for)."""
         deadline = time.monotonic() + timeout
-        while self.sim_time and self.now() == 0.0 and not self.stop.is_set():
+        while self.sim_time and not self.in_lockstep and not self.stop.is_set():
+            if self.now() != 0.0 and not self.lockstep.owner_on_graph():
+                break
             if time.monotonic() > deadline:
                 return False
             self.spin_for(0.05)
@@ -68,15 +81,24 @@ class CmdVelPublisher:
                 return missing
             self.spin_for(0.05)
 
-    def send(self, velocity: float) -> None:
+    def send(self, velocity: float, next_ns: int | None = None) -> None:
+        """Publish `velocity`; in lockstep for the instant next_send_ns, the next one coming
+        at `next_ns`."""
         message = self._twist()
         message.linear.x = float(velocity)
         self.publisher.publish(message)
+        if self.in_lockstep:
+            at = self.next_send_ns
+            self.next_send_ns = next_ns if next_ns is not None else at + 1
+            self.lockstep.sent(self.topic, at, self.next_send_ns)
 
     def stop_and_wait(self, timeout: float = DELIVERY_TIMEOUT_S) -> bool:
         """Send 0 m/s; True once every matched subscriber acknowledged it within `timeout` s
-        (a recorder then holds the final stop)."""
+        (a recorder then holds the final stop); in lockstep, once every participant is done
+        past it."""
         self.send(0.0)
+        if self.in_lockstep:
+            return self.lockstep.leave(timeout)
         return wait_for_acknowledgement(self.publisher, timeout)
 
 
@@ -125,6 +147,8 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             out.write(f'drive: {driver.topic} has no subscription from {", ".join(missing)} after '
                       f'{wait_timeout:.0f} s\n')
             return 1
+        if driver.in_lockstep:
+            return _drive_in_lockstep(driver, stretches, rate, out)
         start = driver.now()
         total = profile_duration(stretches)
         current = None
@@ -142,6 +166,30 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             _sleep_on_clock(driver, 1.0 / rate)
         return 0
     return _run_driver(drive, sim_time, namespace, out)
+
+
+def _drive_in_lockstep(driver: CmdVelPublisher, stretches: list[Stretch], rate: float, out) -> int:
+    """The profile at exact instants of simulated time, one every 1/rate s from the next
+    whole interval on; each sent once simulated time has reached the one before."""
+    interval = max(1, round(1e9 / rate))
+    start = driver.next_send_ns = driver.lockstep.begin(interval)
+    total = profile_duration(stretches)
+    current = None
+    out.write(f'drive: lockstep simulated time, starting at {start * 1e-9:.3f} s\n')
+    while not driver.stop.is_set():
+        at = driver.next_send_ns
+        velocity = velocity_at(stretches, (at - start) * 1e-9)
+        if velocity is None:
+            out.write('drive: profile done, sending 0 m/s\n')
+            break
+        if not driver.lockstep.wait_until(at - interval):
+            break
+        if velocity != current:
+            out.write(f'drive: t = {(at - start) * 1e-9:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
+            out.flush()
+            current = velocity
+        driver.send(velocity, at + interval)
+    return 0
 
 
 def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
@@ -177,6 +225,9 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
         velocity = 0.0
         settings = termios.tcgetattr(sys.stdin)
         out.write(KEY_HELP + '\n')
+        interval = max(1, round(1e9 / rate))
+        if driver.wait_for_clock(timeout=30.0) and driver.in_lockstep:  # keys at simulated instants
+            driver.next_send_ns = driver.lockstep.begin(interval)
         try:
             tty.setcbreak(sys.stdin.fileno())
             while not driver.stop.is_set():
@@ -193,7 +244,11 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
                         velocity = 0.0
                     out.write(f'\rcommand {velocity:+.4f} m/s   ')
                     out.flush()
-                driver.send(velocity)
+                if driver.in_lockstep:
+                    driver.lockstep.wait_until(driver.next_send_ns - interval)
+                    driver.send(velocity, driver.next_send_ns + interval)
+                else:
+                    driver.send(velocity)
                 driver.spin_for(0.0)
         finally:
             termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)

@@ -20,7 +20,13 @@ accepted at its amplitude. The service ~/reload_map (std_srvs/Trigger) and
 a change of `map_file` reload it.
 
 All timing (publish timer, command timeout, integration) runs on the node's
-ROS clock, so `use_sim_time:=true` works with the simulator's /clock. The
+ROS clock, so `use_sim_time:=true` works with the simulator's /clock. In
+lockstep simulated time (a simulator with `pacing: lockstep` owns the clock;
+capsubot_common.lockstep) it decides at instants no delivery order changes
+(lockstep_events): a control step at each multiple of 1/publish_rate once its
+inputs up to then are all taken, each /cmd_vel at the time its publisher's
+progress says it was sent, each schedule from its start; it takes tracking
+reliably then, and publishes its progress. The
 parameters are in controller_parameters.py; capsubot_common.node_main runs the
 node, and on the way out it sends a stop and waits for it to be acknowledged.
 """
@@ -32,6 +38,7 @@ import os
 
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -40,11 +47,13 @@ from std_srvs.srv import Trigger
 from capsubot_common import ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import LockstepLink, sequence_number, waiting
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
 from capsubot_controller import closed_loop
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import Choice, VelocityChooser
 from capsubot_controller.controller_parameters import PARAMETERS
+from capsubot_controller.lockstep_events import COMMAND, SCHEDULE, LockstepEvents
 from capsubot_msgs.msg import ControllerStatus, PwmCommand, Tracking, VoltageSchedule
 from capsubot_sim.model import ModelParams
 from capsubot_sim.model.params import FIELDS as MODEL_FIELDS
@@ -136,11 +145,21 @@ class ControllerNode(Node):
         self.running_schedule: tuple[float, float] | None = None  # (start s, period s)
         self.dither = closed_loop.PeriodDither()
 
+        self.estimate = closed_loop.VelocityEstimate.missing('no tracking yet')
         self.pwm_publisher = ros_topics.publisher(self, topics.PWM)
         self.status_publisher = ros_topics.publisher(self, topics.CONTROLLER_STATUS)
-        ros_topics.subscription(self, topics.CMD_VEL, self._on_cmd_vel)
-        ros_topics.subscription(self, topics.TRACKING, self._on_tracking)
-        ros_topics.subscription(self, topics.SCHEDULE, self._on_schedule)
+        cmd_vel = ros_topics.subscription(self, topics.CMD_VEL, self._on_cmd_vel)
+        self.tracking_subscription = ros_topics.subscription(self, topics.TRACKING, self._on_tracking)
+        schedules = ros_topics.subscription(self, topics.SCHEDULE, self._on_schedule)
+        self.tracking_topic = self.tracking_subscription.topic_name
+        self.cmd_vel_topic, self.schedule_topic = cmd_vel.topic_name, schedules.topic_name
+        self.lockstep: LockstepLink | None = None
+        self.events = LockstepEvents(round(1e9 / values['publish_rate']))
+        if self.get_parameter('use_sim_time').value:
+            self.lockstep = LockstepLink(
+                self, inputs=(self.tracking_topic, self.cmd_vel_topic, self.schedule_topic),
+                outputs=(self.pwm_publisher.topic_name, self.status_publisher.topic_name),
+                after_lookahead=True, on_start=self._start_lockstep, act=self._lockstep_act)
         self.create_service(Trigger, '~/reload_map', self._on_reload_map)
         self.timer = self.create_timer(1.0 / values['publish_rate'], self._tick)
         on_parameter_change(self, PARAMETERS, self._on_set_parameters)
@@ -177,6 +196,7 @@ class ControllerNode(Node):
         if 'velocity_window' in values:
             self.estimator.window = values['velocity_window']
         if 'publish_rate' in values:
+            self.events.set_tick(round(1e9 / values['publish_rate']))
             self.timer.cancel()
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(1.0 / values['publish_rate'], self._tick)
@@ -244,30 +264,56 @@ class ControllerNode(Node):
         return response
 
     # -- inputs --------------------------------------------------------------
-    def _on_cmd_vel(self, message: Twist) -> None:
+    def _on_cmd_vel(self, message: Twist, info) -> None:
+        if self.lockstep is not None:
+            self.lockstep.taken(self.cmd_vel_topic, info)
+            if self.lockstep.running:
+                self.events.command(sequence_number(info), message)
+                self.lockstep.advance()
+                return
+        self._take_command(message, self.get_clock().now())
+
+    def _take_command(self, message: Twist, now: Time) -> None:
         velocity = message.linear.x
-        self.last_command_time = self.get_clock().now()
+        self.last_command_time = now
         self.timed_out = False
         if not math.isfinite(velocity):
             self.rejection = f'rejected /cmd_vel: linear.x must be finite, got {velocity!r} m/s'
             self.get_logger().warning(self.rejection, throttle_duration_sec=5.0)
-            self._set_command(0.0)
+            self._set_command(0.0, now)
         else:
             self.rejection = ''
-            self._set_command(velocity)
-        self._control(self.last_command_time, only_changes=True)
+            self._set_command(velocity, now)
+        self._control(now, only_changes=True)
 
-    def _set_command(self, velocity: float) -> None:
+    def _set_command(self, velocity: float, now: Time) -> None:
         previous = self.commanded
         direction = (velocity > 0) - (velocity < 0)
         if previous is None or direction != (previous > 0) - (previous < 0):
-            self.estimator.reset(_seconds(self.get_clock().now()))
+            self.estimator.reset(_seconds(now))
         self.commanded = velocity
 
-    def _on_tracking(self, message: Tracking) -> None:
-        self.estimator.add(_stamp_seconds(message.header.stamp), message.housing)
+    def _on_tracking(self, message: Tracking, info) -> None:
+        # The frames that came with this one too (the simulator sends them in bursts): one
+        # executor turn and one lockstep step for all of them.
+        for frame, frame_info in [(message, info), *waiting(self.tracking_subscription)]:
+            self.estimator.add(_stamp_seconds(frame.header.stamp), frame.housing)
+            if self.lockstep is not None:
+                self.lockstep.taken(self.tracking_topic, frame_info)
+        if self.lockstep is not None:
+            self.lockstep.advance()
 
-    def _on_schedule(self, message: VoltageSchedule) -> None:
+    def _on_schedule(self, message: VoltageSchedule, info) -> None:
+        if self.lockstep is not None:
+            self.lockstep.taken(self.schedule_topic, info)
+            if self.lockstep.running:
+                start = message.start_time
+                self.events.schedule(start.sec * 1_000_000_000 + start.nanosec, message)
+                self.lockstep.advance()
+                return
+        self._apply_schedule(message)
+
+    def _apply_schedule(self, message: VoltageSchedule) -> None:
         if not message.output_enabled:
             # A restart after a stop begins off the old period grid: forget its phase.
             self.running_schedule = None
@@ -280,15 +326,46 @@ class ControllerNode(Node):
             if running is None or not math.isclose(running[1], message.period, rel_tol=1e-9):
                 self.running_schedule = (start, message.period)
 
+    # -- lockstep ------------------------------------------------------------
+    def _start_lockstep(self, start_ns: int) -> None:
+        """Lockstep begins: the control steps come from _lockstep_act, tracking is taken
+        reliably (a frame lost would be waited for by its count forever)."""
+        self.timer.cancel()
+        self.destroy_subscription(self.tracking_subscription)
+        self.tracking_subscription = ros_topics.subscription(self, topics.TRACKING, self._on_tracking,
+                                                             profile=topics.SAMPLES)
+        self.events.start(start_ns)
+        self.get_logger().info(f'lockstep simulated time from {start_ns * 1e-9:.6f} s: control '
+                               f'steps every {self.events.tick_ns * 1e-9:g} s of simulated time')
+
+    def _lockstep_act(self, horizon_ns: int) -> int:
+        """Act on every event up to the horizon (lockstep_events); how far it is done."""
+        book = self.lockstep.book
+        for kind, at_ns, message in self.events.due(
+                horizon_ns, lambda sequence: book.arrival_ns(self.cmd_vel_topic, sequence)):
+            now = Time(nanoseconds=at_ns, clock_type=ClockType.ROS_TIME)
+            if kind == SCHEDULE:
+                self._apply_schedule(message)
+            elif kind == COMMAND:
+                self._take_command(message, now)
+            else:
+                self._step(now)
+        return self.events.done_ns
+
     # -- control -------------------------------------------------------------
     def _tick(self) -> None:
-        now = self.get_clock().now()
+        if self.lockstep is not None and self.lockstep.running:
+            return  # the control steps come from _lockstep_act
+        self._step(self.get_clock().now())
+
+    def _step(self, now: Time) -> None:
+        """One control step at `now`: the command timeout, then the decision."""
         if (self.commanded is not None and not self.timed_out and self.command_timeout > 0
                 and self.last_command_time is not None
                 and _seconds(now) - _seconds(self.last_command_time) > self.command_timeout):
             self.timed_out = True
             self.get_logger().info(f'no /cmd_vel for {self.command_timeout:.2f} s: stopping')
-            self._set_command(0.0)
+            self._set_command(0.0, now)
         self._control(now)
 
     def _control(self, now: Time, only_changes: bool = False) -> None:
@@ -297,6 +374,7 @@ class ControllerNode(Node):
         dt = 0.0 if self.last_tick is None else max(0.0, _seconds(now) - _seconds(self.last_tick))
         self.last_tick = now
         self.control_count += 1
+        self.estimate = self.estimator.estimate(until=_seconds(now))
         if self.chooser is None or self.commanded is None:
             if not only_changes:
                 self._publish(now, None, message=self.map_problem or 'waiting for /cmd_vel')
@@ -334,9 +412,10 @@ class ControllerNode(Node):
     def _closed_loop_decision(self, now: Time, commanded: float, dt: float) -> Decision:
         """Integral correction of the target, then the flank blend, one point per PWM period."""
         direction = 1 if commanded > 0 else -1
-        measured = self.estimator.velocity()
-        self.target = self.correction.update(commanded, measured, dt,
-                                             self.chooser.flank_reachable(direction))
+        estimate = self.estimate
+        self.target = self.correction.update(commanded, estimate.velocity, dt,
+                                             self.chooser.flank_reachable(direction),
+                                             estimate.uncertainty)
         blend = self.chooser.blend(self.target)
         faster = self.dither.faster(self._next_period_index(now, blend.slower.period),
                                     blend.fraction)
@@ -372,6 +451,8 @@ class ControllerNode(Node):
         command.duty = duty
         command.amplitude = amplitude
         self.pwm_publisher.publish(command)
+        if self.lockstep is not None:
+            self.lockstep.count(self.pwm_publisher.topic_name)
         self.last_sent = (period, duty, amplitude)
 
     def _publish(self, now: Time, decision: Decision | None, message: str = '') -> None:
@@ -379,7 +460,9 @@ class ControllerNode(Node):
         status.header.stamp = now.to_msg()
         status.commanded_velocity = math.nan if self.commanded is None else self.commanded
         status.target_velocity = self.target if decision is not None else math.nan
-        status.measured_velocity = self.estimator.velocity()
+        status.measured_velocity = self.estimate.velocity
+        status.measured_velocity_uncertainty = self.estimate.uncertainty
+        status.measurement_problem = self.estimate.problem
         status.mode = 'closed_loop' if self.closed_loop else 'open_loop'
         status.policy = self.policy
         status.message = message
@@ -398,19 +481,27 @@ class ControllerNode(Node):
             status.saturated = decision.saturated
             status.stopped = choice.stopped
         self.status_publisher.publish(status)
+        if self.lockstep is not None:
+            self.lockstep.count(self.status_publisher.topic_name)
 
     def stop_output(self) -> None:
         """Send a stop (amplitude 0) if driving and wait, at most STOP_DELIVERY_TIMEOUT_S, until
         every matched reliable subscriber (the driver, a recorder) has it; used on shutdown."""
+        lockstep = self.lockstep is not None and self.lockstep.started
         if not self.stopped and self.last_choice is not None:
-            self._send_pwm(self.get_clock().now(), self.last_choice.period,
-                           self.last_choice.duty, 0.0)
+            now = (Time(nanoseconds=max(0, self.events.done_ns), clock_type=ClockType.ROS_TIME)
+                   if lockstep else self.get_clock().now())
+            self._send_pwm(now, self.last_choice.period, self.last_choice.duty, 0.0)
             self.stopped = True
+            if lockstep:  # nothing more comes from here: nobody need wait for this node
+                self.lockstep.report(self.events.done_ns, leaving=True)
             if not wait_for_acknowledgement(self.pwm_publisher, STOP_DELIVERY_TIMEOUT_S):
                 self.get_logger().warning(
                     f'the final stop on {self.pwm_publisher.topic_name} was not acknowledged by '
                     f'every subscriber within {STOP_DELIVERY_TIMEOUT_S} s; the driver\'s '
                     'command watchdog turns the output off')
+        if lockstep:
+            self.lockstep.report(self.events.done_ns, leaving=True)
 
 
 def _finish(node: ControllerNode, code: int) -> None:

@@ -14,7 +14,11 @@ Rules:
   it starts at `now + lead_time`. A command equal on the grid to the latest
   schedule emits nothing (it only feeds the watchdog).
 - Stops (zero amplitude, watchdog, deactivate, fault...) are immediate:
-  they start at `now` and supersede any schedule that has not started.
+  they start at `now` and supersede any schedule that has not started. In
+  lockstep simulated time (`stops_after_lead`) a commanded or watchdog stop
+  starts `lead_time` after its stamp like any change, because the simulator
+  may already run that far ahead (capsubot_common.lockstep); `force_off`
+  (lifecycle, faults) stays immediate.
 - Only accepted commands feed the watchdog: a stream of invalid commands
   does not keep the output alive. The watchdog cannot be disabled
   (command_timeout > 0).
@@ -113,6 +117,7 @@ class DriverCore:
         if first_sequence < 1:
             raise ValueError(f'first_sequence must be >= 1, got {first_sequence}')
         self.sequence = first_sequence - 1
+        self.stops_after_lead = False
         self.stop_reason = ''
         self.last_rejection = ''
         self._events: list[ScheduleEvent] = []
@@ -192,7 +197,8 @@ class DriverCore:
         latest = self.latest
         if latest is not None and latest.pwm is None:
             return None
-        return self._emit(now_ns, now_ns, None, reason)
+        start_ns = now_ns + seconds_to_ns(self.lead_time) if self.stops_after_lead else now_ns
+        return self._emit(now_ns, start_ns, None, reason)
 
     def force_off(self, reason: str, now_ns: int, stop_reason: str = '') -> ScheduleEvent:
         """Always emit an off schedule (lifecycle transitions, faults): idempotent for the output."""

@@ -27,6 +27,13 @@ latched, and /diagnostics. With the sim backend it also reads the simulator's
 the instrument in backends.py, the parameters and their rules in driver_parameters.py,
 what it reports in driver_status.py; this module wires parameters, topics, timers and
 the lifecycle (capsubot_common.lifecycle refuses invalid transitions).
+
+Lockstep simulated time (a simulator with `pacing: lockstep` owns the clock;
+capsubot_common.lockstep): the driver takes part. It acts on each PWM command at the
+command's stamp and checks its watchdog at multiples of WATCHDOG_PERIOD of simulated time,
+up to the progress of its commanders (lockstep_commands), so the watchdog counts
+simulated time; its stops start schedule_lead_time after their stamp like its changes,
+which it declares as its lookahead; schedule_lead_time may then only grow at run time.
 """
 from __future__ import annotations
 
@@ -43,6 +50,7 @@ from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.lifecycle import GuardedLifecycleNode
 from capsubot_common.node_main import run_node, spin_until_stopped
+from capsubot_common.ros_lockstep import LockstepLink
 from capsubot_common.ros_parameters import declare_parameters, on_parameter_change
 from capsubot_msgs.msg import PwmCommand, SupplyState, VoltageSchedule
 
@@ -51,6 +59,7 @@ from .backends import BackendStatus, OutputBackend, SimBackend
 from .core import CommandRejected, DriverCore, ScheduleEvent
 from .driver_parameters import LIMIT_NAMES, PARAMETERS, limits, runtime_change_problem
 from .driver_status import ERROR, OK, STALE, WARN, DriverReport
+from .lockstep_commands import COMMAND, LockstepCommands
 from .scpi.instrument_profiles import InstrumentError
 from .scpi.transport import ConnectionFault
 
@@ -94,10 +103,18 @@ class DriverNode(GuardedLifecycleNode):
         self._schedule_pub = ros_topics.publisher(self, topics.SCHEDULE)
         self._state_pub = ros_topics.publisher(self, topics.SUPPLY_STATE)
         self._diagnostics_pub = ros_topics.publisher(self, topics.DIAGNOSTICS_TOPIC)
-        ros_topics.subscription(self, topics.PWM, self._on_pwm)
+        commands = ros_topics.subscription(self, topics.PWM, self._on_pwm)
         ros_topics.subscription(self, topics.DIAGNOSTICS_TOPIC, self._on_diagnostics)
+        self._pwm_topic = commands.topic_name
+        self._lockstep: LockstepLink | None = None
+        self._lockstep_commands = LockstepCommands(round(WATCHDOG_PERIOD * 1e9))
+        if self.get_parameter('use_sim_time').value:
+            self._lockstep = LockstepLink(
+                self, inputs=(commands.topic_name,), outputs=(self._schedule_pub.topic_name,),
+                lookahead_s=self._param('schedule_lead_time'),
+                on_start=self._start_lockstep, act=self._lockstep_act)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer)
+        self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer)
         self.create_timer(STATUS_POLL_PERIOD, self._on_status_timer, clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         if self._param('backend') == 'scpi' and self._param('unsafe_disable_instrument_watchdog'):
@@ -141,6 +158,8 @@ class DriverNode(GuardedLifecycleNode):
             msg.duty = pwm.duty
             msg.on_steps = pwm.on_steps
         self._schedule_pub.publish(msg)
+        if self._lockstep is not None:
+            self._lockstep.count(self._schedule_pub.topic_name)
         if pwm is None:
             self.get_logger().info(f'schedule {event.sequence}: output off ({event.reason})')
         self._state_changed = True
@@ -304,7 +323,18 @@ class DriverNode(GuardedLifecycleNode):
         wait_for_acknowledgement(self._state_pub, 0.5)
 
     # -- callbacks -------------------------------------------------------
-    def _on_pwm(self, msg: PwmCommand) -> None:
+    def _on_pwm(self, msg: PwmCommand, info) -> None:
+        if self._lockstep is not None:
+            self._lockstep.taken(self._pwm_topic, info)
+            if self._lockstep.running:
+                stamp = msg.header.stamp
+                self._lockstep_commands.command(stamp.sec * 1_000_000_000 + stamp.nanosec, msg)
+                self._lockstep.advance()
+                return
+        self._handle_pwm(msg, self._now_ns())
+
+    def _handle_pwm(self, msg: PwmCommand, now: int) -> None:
+        """Act on a PWM command at `now` (ns of the ROS clock; its stamp in lockstep)."""
         self._last_command_stamp = msg.header.stamp
         if self._state != 'active' or self._core is None:
             why = f'driver_node is {self._state}, not active: command ignored'
@@ -319,8 +349,7 @@ class DriverNode(GuardedLifecycleNode):
                 return
             self._reject(why)
             return
-        now = self._now_ns()
-        if now == 0:
+        if now == 0 and not (self._lockstep is not None and self._lockstep.started):
             self._reject('ROS clock at 0 (use_sim_time without /clock yet): command ignored')
             return
         status = self._backend.status()
@@ -340,10 +369,29 @@ class DriverNode(GuardedLifecycleNode):
         self._state_changed = True
         self._emit(event)
 
+    def _start_lockstep(self, start_ns: int) -> None:
+        """Lockstep begins: the watchdog is checked up to the commanders' progress instead."""
+        self._watchdog_timer.cancel()
+        self._lockstep_commands.start(start_ns)
+
+    def _lockstep_act(self, horizon_ns: int) -> int:
+        """Lockstep: the commands and watchdog checks up to the horizon; how far it is done."""
+        if self._core is not None:
+            self._core.stops_after_lead = True
+        for kind, at_ns, msg in self._lockstep_commands.due(horizon_ns):
+            if kind == COMMAND:
+                self._handle_pwm(msg, at_ns)
+            else:
+                self._check_watchdog(at_ns)
+        return self._lockstep_commands.done_ns
+
     def _on_watchdog_timer(self) -> None:
+        self._check_watchdog(self._now_ns())
+
+    def _check_watchdog(self, now: int) -> None:
         if self._core is None:
             return
-        event = self._core.check_watchdog(self._now_ns())
+        event = self._core.check_watchdog(now)
         if event is None:
             return
         reason = self._core.stop_reason
@@ -395,6 +443,11 @@ class DriverNode(GuardedLifecycleNode):
         updates = {p.name: p.value for p in parameters}
         values = self._values()
         problem = runtime_change_problem(values, updates)
+        if (not problem and self._lockstep is not None and self._lockstep.started
+                and 'schedule_lead_time' in updates
+                and updates['schedule_lead_time'] < values['schedule_lead_time']):
+            problem = ('schedule_lead_time may only grow in lockstep simulated time (the '
+                       'simulator already runs the lead it was promised ahead)')
         if problem:
             self.get_logger().warning(f'parameter change refused: {problem}')
             return SetParametersResult(successful=False, reason=problem)
@@ -403,6 +456,8 @@ class DriverNode(GuardedLifecycleNode):
         if core is not None:
             core.command_timeout = float(updates.get('command_timeout', core.command_timeout))
             core.lead_time = float(updates.get('schedule_lead_time', core.lead_time))
+        if self._lockstep is not None and 'schedule_lead_time' in updates:
+            self._lockstep.lookahead_ns = round(float(updates['schedule_lead_time']) * 1e9)
             if any(name in updates for name in LIMIT_NAMES):
                 event = core.set_limits(new_limits, self._now_ns())
                 if event is not None:

@@ -142,6 +142,19 @@ def test_zero_amplitude_stops_immediately_with_any_period_and_duty():
     assert restart.start_ns == T0 + 55 * MS  # from stopped: now + lead
 
 
+def test_in_lockstep_commanded_and_watchdog_stops_start_after_the_lead():
+    core = make_core(lead_time=0.1)
+    core.stops_after_lead = True
+    core.command(0.06, 0.7, 12.0, T0)
+    stop = core.command(0.0, 0.0, 0.0, T0 + 33 * MS)
+    assert stop.stamp_ns == T0 + 33 * MS and stop.start_ns == T0 + 133 * MS
+    core.command(0.06, 0.7, 12.0, T0 + 200 * MS)
+    watchdog = core.check_watchdog(T0 + 800 * MS)
+    assert watchdog.reason == 'watchdog' and watchdog.start_ns == T0 + 900 * MS
+    forced = core.force_off('deactivate', T0 + 950 * MS, 'deactivated')
+    assert forced.start_ns == T0 + 950 * MS  # lifecycle and faults: at once, always
+
+
 def test_stop_supersedes_a_pending_change():
     core = make_core()
     first = core.command(0.06, 0.7, 12.0, T0)
