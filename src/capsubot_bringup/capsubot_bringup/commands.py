@@ -22,9 +22,17 @@ def add_subcommands(subparsers) -> None:
     up.add_argument('--record', metavar='BAG', help='record every topic to this rosbag2 MCAP dir')
     up.add_argument('--sim-time', action='store_true',
                     help='simulated time: the simulator publishes /clock, all nodes follow it')
-    up.add_argument('--real-time-factor', type=float, default=1.0, metavar='R',
+    up.add_argument('--real-time-factor', default='1.0', metavar='R',
                     help='with --sim-time: simulated seconds per wall second, 0 = as fast '
-                         'as possible (default 1)')
+                         'as possible (default 1); max = lockstep as fast as the nodes allow')
+    up.add_argument('--pacing', choices=('wall', 'lockstep'), default=None,
+                    help='with --sim-time: wall = the clock runs at the factor and waits for '
+                         'nobody; lockstep = it also waits for every node, so a run does not '
+                         'depend on how busy the machine is, the factor its upper bound '
+                         '(default: wall, lockstep with --real-time-factor max)')
+    up.add_argument('--lockstep-wait-for', action='append', default=[], metavar='NODE',
+                    help='lockstep: the simulator also waits for this node from the start '
+                         '(repeatable), e.g. capsubot_drive, so that a run repeats exactly')
     up.add_argument('--map', dest='map_file', default='', metavar='FILE',
                     help='velocity map for the controller (default: the controller builds '
                          'and caches one)')
@@ -110,8 +118,20 @@ def _positive(value: float, name: str) -> None:
 
 def _run_up(args: argparse.Namespace) -> int:
     from capsubot_bringup import up
-    from capsubot_bringup.plan import UpOptions
+    from capsubot_bringup.plan import UpOptions, parse_real_time_factor
+    try:
+        args.real_time_factor, implied_pacing = parse_real_time_factor(args.real_time_factor)
+    except ValueError as error:
+        raise SystemExit(f'capsubot up: error: --{error}'.replace('--real_time_factor',
+                                                                   '--real-time-factor')) from None
+    if implied_pacing and args.pacing == 'wall':
+        raise SystemExit('capsubot up: error: --real-time-factor max is lockstep; it cannot go '
+                         'with --pacing wall')
+    pacing = implied_pacing or args.pacing or 'wall'
     if args.robots:
+        if pacing != 'wall':
+            raise SystemExit('capsubot up: error: --robots: lockstep pacing with several '
+                             'robots is not supported yet (each follower would run beside it)')
         from capsubot_bringup import robots
         try:
             specs = robots.load_robots(args.robots, args)
@@ -124,7 +144,8 @@ def _run_up(args: argparse.Namespace) -> int:
                             real_time_factor=args.real_time_factor, map_file=args.map_file,
                             closed_loop=args.closed_loop, model_file=args.model_file,
                             namespace=args.namespace, follow_clock=args.follow_clock,
-                            channel=args.channel, shared_instrument=args.shared_instrument)
+                            channel=args.channel, shared_instrument=args.shared_instrument,
+                            pacing=pacing, lockstep_wait_for=tuple(args.lockstep_wait_for))
     except ValueError as error:
         raise SystemExit(f'capsubot up: error: {error}') from None
     return up.run(options)

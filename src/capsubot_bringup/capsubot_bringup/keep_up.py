@@ -7,7 +7,8 @@ silently driving slower. What it watches:
 
 - the simulator's achieved real-time factor against the requested one
   (simulated time: the nodes then see a slower clock, but the simulator could
-  not run at the asked rate);
+  not run at the asked rate); not in lockstep, where the clock waits for the
+  nodes by design and the factor is only an upper bound;
 - how late the simulator published its states (real time);
 - schedules that reached the simulator after their start time (they start
   late, at the next period boundary or at once);
@@ -73,7 +74,8 @@ class KeepUpMonitor:
         if values.get('paused') == 'True' or values.get('end_reached') == 'True':
             return
         achieved = _number(values.get('real_time_factor_achieved'))
-        if (self.sim_time and self.real_time_factor > 0 and achieved is not None
+        lockstep = values.get('pacing') == 'lockstep'
+        if (self.sim_time and not lockstep and self.real_time_factor > 0 and achieved is not None
                 and 0.0 < achieved < FACTOR_TOLERANCE * self.real_time_factor):
             self._note('simulator_rate', achieved,
                        f'the simulator runs at {achieved:.2f}x real time instead of the '

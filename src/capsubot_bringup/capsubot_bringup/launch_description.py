@@ -28,7 +28,7 @@ import tempfile
 
 import yaml
 
-from capsubot_bringup.plan import NodeSpec, UpOptions, check_params_file, config_directory, plan
+from capsubot_bringup.plan import NodeSpec, UpOptions, check_params_file, config_directory, parse_real_time_factor, plan
 from capsubot_common import names
 from capsubot_common.node_args import section_matches
 
@@ -47,7 +47,11 @@ SIM_ARGUMENTS = {
     **COMMON_ARGUMENTS,
     'sim_time': ('false', 'simulated time: the simulator publishes /clock'),
     'real_time_factor': ('1.0', 'with sim_time: simulated seconds per wall second, '
-                                '0 = as fast as possible'),
+                                '0 = as fast as possible; max = lockstep as fast as the nodes '
+                                'allow'),
+    'pacing': ('', 'with sim_time: wall (the clock waits for nobody) or lockstep (it waits '
+                   'for every node; real_time_factor its upper bound); empty: wall, lockstep '
+                   'with real_time_factor max'),
 }
 SUPPLY_ARGUMENTS = {
     'resource': (None, 'VISA resource string of the supply, e.g. TCPIP::192.0.2.10::5025::SOCKET '
@@ -81,12 +85,12 @@ def options_from_arguments(backend: str, values: dict[str, str], pushed_namespac
         if text not in ('true', 'false'):
             raise ValueError(f'{name} must be true or false, got {values[name]!r}')
         return text == 'true'
-    try:
-        real_time_factor = float(values.get('real_time_factor', '1.0'))
-    except ValueError:
-        raise ValueError(f"real_time_factor must be a number, got {values['real_time_factor']!r}"
-                         ) from None
+    real_time_factor, implied_pacing = parse_real_time_factor(values.get('real_time_factor', '1.0'))
+    asked = values.get('pacing', '').strip()
+    if implied_pacing and asked == 'wall':
+        raise ValueError('real_time_factor max is lockstep; it cannot go with pacing wall')
     return UpOptions(backend=backend, resource=values.get('resource', ''),
+                     pacing=implied_pacing or asked or 'wall',
                      params_file=values['params'] or None, record=values['record'] or None,
                      sim_time=bool(flag('sim_time')), real_time_factor=real_time_factor,
                      map_file=values['map'], closed_loop=flag('closed_loop'), model_file=values['model'],

@@ -44,6 +44,29 @@ SIM_TIME_CONTROLLER_WATCHDOG_WALL = 2.0  # s: the controller's command_timeout, 
                                          # stop a run)
 
 
+# Lockstep simulated time (sim_node pacing lockstep): the nodes wait for each other, so no
+# budget of wall time is needed. The schedule lead is then only how far the simulator may
+# compute ahead of the driver (the pipelining that makes it fast; it adds to the closed
+# loop's delay); the watchdogs count simulated time as a real supply's count real time.
+PACINGS = ('wall', 'lockstep')
+AS_FAST_AS_ALLOWED = 'max'  # --real-time-factor max: lockstep, as fast as the nodes allow
+LOCKSTEP_SCHEDULE_LEAD = 0.1               # s of simulated time
+LOCKSTEP_DRIVER_COMMAND_TIMEOUT = 1.0      # s of simulated time
+LOCKSTEP_CONTROLLER_COMMAND_TIMEOUT = 1.0  # s of simulated time
+
+
+def parse_real_time_factor(text: str) -> tuple[float, str | None]:
+    """(factor, pacing) of a --real-time-factor / real_time_factor value: 'max' is lockstep
+    as fast as the nodes allow (factor 0); a number keeps the pacing asked for (None)."""
+    if str(text).strip().lower() == AS_FAST_AS_ALLOWED:
+        return 0.0, 'lockstep'
+    try:
+        return float(text), None
+    except ValueError:
+        raise ValueError(f'real_time_factor must be a number or {AS_FAST_AS_ALLOWED!r}, got '
+                         f'{text!r}') from None
+
+
 def _wall_budget(real_time_factor: float, wall_s: float, low_s: float, high_s: float) -> float:
     """Simulated seconds that are `wall_s` of wall time at this factor, within [low_s, high_s]."""
     if real_time_factor <= 0.0:  # as fast as possible
@@ -105,6 +128,7 @@ COMMON_TOPICS = tuple(SuiteTopic.of(topic) for topic in (
 # loses under load re-sent); a tracker beside a real supply publishes best effort, which a
 # best-effort subscription serves whatever it offers.
 SIM_TOPICS = (SuiteTopic.of(topics.STATE), SuiteTopic.of(topics.TRACKING))
+LOCKSTEP_TOPIC = SuiteTopic.of(topics.LOCKSTEP_PROGRESS)
 TRACKER_TOPICS = (SuiteTopic.of(topics.TRACKING, offered=topics.SENSOR_DATA),)
 CLOCK_TOPIC = SuiteTopic.of(topics.CLOCK_TOPIC)
 
@@ -128,6 +152,12 @@ class UpOptions:
     follow_clock: bool = False
     channel: int | None = None  # the supply's output channel (None: the parameter files')
     shared_instrument: bool = False  # other drivers use other channels of the same supply
+    # wall: simulated time at real_time_factor; lockstep: the simulator also waits for the
+    # nodes (capsubot_common.lockstep), real_time_factor its upper bound (0: none).
+    pacing: str = 'wall'
+    # Lockstep: further nodes (names in the suite's namespace, or fully qualified) the
+    # simulator waits for from the start, e.g. `capsubot_drive` for a run to be repeatable.
+    lockstep_wait_for: tuple[str, ...] = ()
 
     def __post_init__(self):
         if self.channel is not None and not 1 <= self.channel <= 4:
@@ -153,6 +183,20 @@ class UpOptions:
         if self.real_time_factor != 1.0 and not self.sim_time:
             raise ValueError('real_time_factor: only simulated time (--sim-time) can run at '
                              'another rate than the wall clock')
+        if self.pacing not in PACINGS:
+            raise ValueError(f'pacing must be one of {PACINGS}, got {self.pacing!r}')
+        if self.pacing == 'lockstep' and not self.sim_time:
+            raise ValueError('pacing lockstep: only simulated time (--sim-time) can wait for the '
+                             'nodes; a real supply runs on the wall clock')
+        if self.pacing == 'lockstep' and self.follow_clock:
+            raise ValueError('pacing lockstep belongs to the clock owner; a suite that follows '
+                             'another\'s /clock (--follow-clock) runs beside it, not in its lockstep')
+        if self.lockstep_wait_for and self.pacing != 'lockstep':
+            raise ValueError('lockstep_wait_for: only with pacing lockstep')
+
+    @property
+    def lockstep(self) -> bool:
+        return self.pacing == 'lockstep'
 
 
 @dataclass(frozen=True)
@@ -190,6 +234,8 @@ def suite_topics(options: UpOptions) -> tuple[SuiteTopic, ...]:
     topics += SIM_TOPICS if options.backend == 'sim' else TRACKER_TOPICS
     if options.sim_time:
         topics += (CLOCK_TOPIC,)
+    if options.lockstep:
+        topics += (LOCKSTEP_TOPIC,)
     return tuple(topic.qualified(options.namespace) for topic in topics)
 
 
@@ -240,7 +286,9 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
                               namespace=namespace))
     model = {'model_file': str(pathlib.Path(options.model_file).resolve())} if options.model_file else {}
     controller = {**sim_time, **model}
-    if options.sim_time:
+    if options.lockstep:
+        controller['command_timeout'] = LOCKSTEP_CONTROLLER_COMMAND_TIMEOUT
+    elif options.sim_time:
         controller['command_timeout'] = sim_time_controller_command_timeout(options.real_time_factor)
     if options.closed_loop is not None:
         controller['closed_loop'] = options.closed_loop
@@ -254,12 +302,17 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
         # One clock per domain: a follower's simulator advances to the owner's /clock.
         clock = ({'publish_clock': False, 'use_sim_time': True} if options.follow_clock else
                  {'publish_clock': options.sim_time, 'real_time_factor': float(options.real_time_factor)})
+        if options.lockstep:
+            clock.update(pacing='lockstep', lockstep_participants=lockstep_participants(options))
         specs.append(NodeSpec('sim_node', 'capsubot_sim', 'sim_node', files('sim.yaml', 'sim_node'),
                               {**clock, **model},
                               ready_subscriptions=(names.qualify(names.SCHEDULE, namespace),),
                               namespace=namespace))
     driver = {**sim_time, 'backend': options.backend, 'autostart': False}
-    if options.sim_time:
+    if options.lockstep:
+        driver['schedule_lead_time'] = LOCKSTEP_SCHEDULE_LEAD
+        driver['command_timeout'] = LOCKSTEP_DRIVER_COMMAND_TIMEOUT
+    elif options.sim_time:
         driver['schedule_lead_time'] = sim_time_schedule_lead(options.real_time_factor)
         driver['command_timeout'] = sim_time_driver_command_timeout(options.real_time_factor)
     if options.resource:
@@ -271,6 +324,14 @@ def plan(options: UpOptions, config_dir: pathlib.Path) -> list[NodeSpec]:
     specs.append(NodeSpec('driver_node', 'capsubot_driver', 'driver_node', files('driver.yaml', 'driver_node'),
                           driver, lifecycle=True, namespace=namespace))
     return specs
+
+
+def lockstep_participants(options: UpOptions) -> list[str]:
+    """The fully qualified nodes a lockstep simulator waits for from the start: the suite's
+    recorder, controller and driver, and the ones asked for."""
+    own = (['recorder'] if options.record else []) + ['controller_node', 'driver_node']
+    return list(dict.fromkeys(names.qualify(name, options.namespace)
+                              for name in (*own, *options.lockstep_wait_for)))
 
 
 def check_params_file(path: str, namespace: str = names.ROOT) -> list[str]:

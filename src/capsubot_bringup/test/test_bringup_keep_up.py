@@ -24,6 +24,15 @@ def test_a_slow_simulator_in_simulated_time_is_reported_with_the_rates():
     assert '2.50x real time instead of the requested 5x' in monitor.summary()
 
 
+def test_a_lockstep_clock_slower_than_its_bound_is_no_problem_but_late_schedules_are():
+    monitor = KeepUpMonitor(sim_time=True, real_time_factor=4.0)
+    monitor.simulator_diagnostics({'real_time_factor_achieved': '1.20', 'pacing': 'lockstep'})
+    assert monitor.keeping_up
+    monitor.simulator_diagnostics({'real_time_factor_achieved': '1.20', 'pacing': 'lockstep',
+                                   'late': '1'})
+    assert [p.key for p in monitor.take_new()] == ['late_schedules']
+
+
 def test_paused_simulation_is_not_falling_behind():
     monitor = KeepUpMonitor(sim_time=True, real_time_factor=1.0)
     monitor.simulator_diagnostics({'real_time_factor_achieved': '0.000', 'paused': 'True'})
