@@ -1,21 +1,22 @@
-"""End to end: `capsubot up` in simulated time, a /cmd_vel profile from another
-process, SIGINT, then checks made on the recorded bag alone (issue 7)."""
+"""End to end: `capsubot up` in lockstep simulated time (`--real-time-factor max`), a
+/cmd_vel profile from another process, SIGINT, then checks made on the recorded bag alone
+(issue 7). The simulator waits for `capsubot drive` from the start (`--lockstep-wait-for`), so
+the run does not depend on how busy the machine is."""
 import os
 import re
 import signal
 
 import pytest
 
-from capsubot_bringup.plan import sim_time_driver_command_timeout
+from capsubot_bringup.plan import LOCKSTEP_DRIVER_COMMAND_TIMEOUT
 from support.bags.reading import commanded_stretches, housing_velocity, read_bag
 from support.processes import NodeProcess, wait_for
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 SPEED = 0.012        # m/s, well inside the default map's reach in both directions
 STRETCH = 8.0        # s of simulated time per stretch
 SETTLE = 3.0         # s excluded at the start of each stretch
-RTF = 2.0            # simulated seconds per wall second (more starves the nodes on 2 cores)
 
 
 def capsubot(*args) -> list[str]:
@@ -25,8 +26,9 @@ def capsubot(*args) -> list[str]:
 @pytest.fixture
 def suite(tmp_path):
     bag = tmp_path / 'bag'
-    up = NodeProcess(capsubot('up', '--sim-time', '--real-time-factor', str(RTF),
-                              '--record', str(bag)), tmp_path / 'up.log')
+    up = NodeProcess(capsubot('up', '--sim-time', '--real-time-factor', 'max',
+                              '--lockstep-wait-for', 'capsubot_drive', '--record', str(bag)),
+                     tmp_path / 'up.log')
     with up:
         wait_for(lambda: 'suite ready' in up.output() or up.returncode is not None, 120,
                  what='capsubot up ready')
@@ -88,8 +90,9 @@ def test_killing_the_controller_stops_the_output_and_is_reported(suite, ros_clie
     off = [(t * 1e-9, s) for t, s in messages['/capsubot/schedule']
            if t * 1e-9 >= last_command and not s.output_enabled]
     assert off, 'no output-off schedule after the last command'
-    command_timeout = sim_time_driver_command_timeout(RTF)  # what capsubot up gives the driver
-    assert off[0][0] - last_command <= command_timeout + 0.1
+    # The clock waits for the controller that died (it is a lockstep participant), so the
+    # output goes off within the driver's watchdog of simulated time, as `capsubot up` stops.
+    assert off[0][0] - last_command <= LOCKSTEP_DRIVER_COMMAND_TIMEOUT + 0.1
     assert not messages['/capsubot/supply_state'][-1][1].output_enabled
 
 

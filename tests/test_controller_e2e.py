@@ -1,48 +1,41 @@
-"""End to end in simulated time, every node in its own process (issue 5):
-sim_node (publish_clock) -> driver_node (sim backend) -> controller_node, /cmd_vel
-from the test. The velocity is measured here, independently of the controller,
-from the simulator's /capsubot/state (exact housing position x) over whole PWM
-periods of the schedule the driver published.
+"""End to end in lockstep simulated time, every node in its own process (issue 5, 21):
+sim_node (publish_clock, pacing lockstep) -> driver_node (sim backend) -> controller_node,
+/cmd_vel from the test, which takes part in the lockstep (support/ros/lockstep.py): the
+commands go out at exact instants of simulated time and the clock waits for every node and
+for the test, so no wall-clock margin or CPU load decides the result. The velocity is
+measured here, independently of the controller, from the simulator's /capsubot/state (exact
+housing position x) over whole PWM periods of the schedule the driver published.
 """
 import math
 import random
-import threading
 import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from capsubot_bringup.plan import sim_time_schedule_lead
+from capsubot_bringup.plan import LOCKSTEP_DRIVER_COMMAND_TIMEOUT, LOCKSTEP_SCHEDULE_LEAD
+from capsubot_common import topics
 from capsubot_controller import velocity_map as vm
 from capsubot_controller.choice import VelocityChooser
 from capsubot_msgs.msg import CapsuleState, ControllerStatus, VoltageSchedule
 from support.processes import NodeProcess, wait_for
 from support.ros.client import TestClient
+from support.ros.lockstep import LockstepPeer
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
-RTF = 4.0              # simulated seconds per wall second
 OPEN_LOOP_RUN = 8.0    # s of simulated time per open-loop command
 SETTLE = 3.0           # s excluded at the start of an open-loop run
 CLOSED_LOOP_RUN = 24.0  # s of simulated time observed per closed-loop command
 # s: the closed-loop velocity is averaged over the whole PWM periods spanning this (32 at the
 # fastest period, ~45 mm of travel at half speed). The controller alternates two neighbouring
-# duties period by period; on this shared machine the chain sometimes runs a few tenths of a
-# simulated second behind the simulator (its schedules start late), which shifts that pattern
-# and moves 2 s averages by up to ~3 % now and then.
+# duties period by period, so shorter averages see that pattern.
 WINDOW = 4.0
 MU_MAP = 0.29
-
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
-SCHEDULE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+WALL_TIMEOUT = 300.0   # s: a hung node is reported as a timeout, never a result
+STATE, SCHEDULE, STATUS = '/capsubot/state', '/capsubot/schedule', '/capsubot/controller_status'
 
 
 @pytest.fixture(scope='module')
@@ -52,118 +45,99 @@ def default_map(tmp_path_factory):
     return vm.build(jobs=2).save(path)
 
 
+def stamp(message) -> float:
+    return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+
+
+def start_time(schedule) -> float:
+    return schedule.start_time.sec + schedule.start_time.nanosec * 1e-9
+
+
 class Suite:
-    """The three nodes, the test's /cmd_vel stream and its recordings."""
+    """The three nodes and the test, in lockstep."""
 
     def __init__(self, tmp_path, client, map_file, sim_mu):
         self.client = client
-        self.states = []  # (t s, x m)
-        self.lock = threading.Lock()
-        client.node.create_subscription(CapsuleState, '/capsubot/state', self._on_state,
-                                        STATE_QOS)
-        client.collect(VoltageSchedule, '/capsubot/schedule', SCHEDULE_QOS)
-        client.collect(ControllerStatus, '/capsubot/controller_status')
-        self.cmd_vel = client.publisher(Twist, '/cmd_vel', 10)
-        self.velocity = None
+        self.peer = LockstepPeer(client, inputs={STATE: (CapsuleState, topics.SAMPLES),
+                                                 SCHEDULE: (VoltageSchedule, topics.SCHEDULE_QUEUE)},
+                                 collected={STATUS: (ControllerStatus, topics.COMMANDS)})
         self.processes = [
             NodeProcess.node('capsubot_sim', 'sim_node', tmp_path, parameters={
-                'publish_clock': True, 'real_time_factor': RTF, 'model.mu': sim_mu,
-                'state_rate': 200.0}),
+                'publish_clock': True, 'real_time_factor': 0.0, 'pacing': 'lockstep',
+                'lockstep_participants': ['/controller_node', '/driver_node', self.peer.name],
+                'model.mu': sim_mu, 'state_rate': 200.0}),
             NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, parameters={
                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,
-                'command_timeout': 2.0, 'schedule_lead_time': sim_time_schedule_lead(RTF)}),
+                'command_timeout': LOCKSTEP_DRIVER_COMMAND_TIMEOUT,
+                'schedule_lead_time': LOCKSTEP_SCHEDULE_LEAD}),
             NodeProcess.node('capsubot_controller', 'controller_node', tmp_path, parameters={
                 'use_sim_time': True, 'map_file': str(map_file), 'command_timeout': 0.0}),
         ]
         for process in self.processes:
             process.start()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drive, daemon=True)
-        self._thread.start()
 
-    def _on_state(self, message):
-        stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
-        with self.lock:
-            self.states.append((stamp, message.x))
-
-    def _drive(self):
-        while not self._stop.is_set():
-            if self.velocity is not None:
-                message = Twist()
-                message.linear.x = float(self.velocity)
-                self.cmd_vel.publish(message)
-            time.sleep(0.05)
-
-    def now(self) -> float:
-        """Simulated time (s) of the latest state received."""
-        with self.lock:
-            return self.states[-1][0] if self.states else 0.0
-
-    def wait_until(self, sim_time: float) -> None:
-        timeout = 60 + 3 * (sim_time - self.now()) / RTF
-        wait_for(lambda: self.now() >= sim_time or self._died(), timeout,
-                 what=f'simulated time {sim_time:.1f} s')
-        assert not self._died(), self._died()
+    def messages(self, topic: str) -> list:
+        with self.peer.lock:
+            return list(self.peer.messages[topic])
 
     def _died(self) -> str:
         return next((f'{p.command[0]} exited:\n{p.output()[-2000:]}' for p in self.processes
                      if p.returncode is not None), '')
 
     def wait_ready(self) -> None:
-        """Until the simulator runs, the controller publishes its status and hears /cmd_vel."""
-        wait_for(lambda: (self.now() > 0 and self.client.messages('/capsubot/controller_status')
-                          and self.client.node.count_publishers('/clock')) or self._died(),
-                 60, what='simulator and controller')
+        """Until the clock runs, the test is its participant and the controller hears it."""
+        wait_for(lambda: (self.peer.now() >= 0 and self.client.node.count_subscribers('/cmd_vel'))
+                 or self._died(), 60, what='simulator, driver and controller')
         assert not self._died(), self._died()
-        self.client.wait_for_subscribers(self.cmd_vel, 1, timeout=30)
         self.check_alone()
 
     def check_alone(self) -> None:
         """Only this suite's simulator publishes /clock and states on the domain."""
-        for topic in ('/clock', '/capsubot/state'):
+        for topic in ('/clock', STATE):
             count = self.client.node.count_publishers(topic)
             assert count == 1, f'{count} publishers on {topic}: another suite shares the domain'
-        with self.lock:
-            times = [t for t, _ in self.states]
+        times = [stamp(m) for m in self.messages(STATE)]
         assert all(b > a for a, b in zip(times, times[1:], strict=False)), 'simulated time went back'
 
-    def drive(self, velocity: float, seconds: float) -> tuple[float, float]:
-        """Command `velocity` until `seconds` of simulated time after the schedule it causes
-        starts; (start of that schedule, end) in s."""
-        issued = self.now()
-        count = len(self.client.messages('/capsubot/schedule'))
-
-        def first_schedule():
-            return next((s for s in self.client.messages('/capsubot/schedule')[count:]
-                         if s.output_enabled and s.header.stamp.sec + s.header.stamp.nanosec
-                         * 1e-9 >= issued), None)
-        self.check_alone()
-        self.velocity = velocity
+    def wait_until(self, sim_time: float) -> None:
         try:
-            schedule = wait_for(lambda: first_schedule() or self._died(), 30,
-                                what=f'a schedule for {velocity:+.5f} m/s')
+            self.peer.wait_until(sim_time, WALL_TIMEOUT)
         except TimeoutError as error:
-            raise AssertionError(f'{error} (issued at {issued:.3f} s, now {self.now():.3f} s)\n'
-                                 f'{self.history()}') from None
+            raise AssertionError(f'{error}\n{self.history()}') from None
         assert not self._died(), self._died()
-        start = schedule.start_time.sec + schedule.start_time.nanosec * 1e-9
+
+    def drive(self, velocity: float, seconds: float) -> tuple[float, float]:
+        """Command `velocity` at the next free instant, until `seconds` of simulated time after
+        the schedule it causes starts; (start of that schedule, end) in s."""
+        self.check_alone()
+        issued = self.peer.command(velocity)
+        self.wait_until(issued + 2.0)
+        schedule = next((s for s in self.messages(SCHEDULE)
+                         if s.output_enabled and stamp(s) >= issued), None)
+        assert schedule is not None, (f'no schedule for {velocity:+.5f} m/s within 2 s of '
+                                      f'simulated time (issued at {issued:.3f} s)\n{self.history()}')
+        start = start_time(schedule)
         self.wait_until(start + seconds)
         self.check_alone()
-        return start, self.now()
+        return start, self.peer.now()
 
     def set_controller(self, name: str, value: bool) -> None:
+        """Set a controller parameter at an instant of simulated time: the test holds the
+        clock there while it calls the service, so the change takes effect there."""
+        self.peer.hold(self.peer.now() + 0.5)
+        self.peer.held(WALL_TIMEOUT)
         service = self.client.node.create_client(SetParameters, '/controller_node/set_parameters')
         assert service.wait_for_service(timeout_sec=10)
         future = service.call_async(SetParameters.Request(parameters=[Parameter(
             name=name, value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value))]))
         wait_for(future.done, 10, what=f'set {name}')
+        self.peer.release()
         assert future.result().results[0].successful, future.result().results[0].reason
 
     def boundaries(self, t0: float, t1: float) -> np.ndarray:
         """Period boundaries (s) in [t0, t1] of the schedules running there (one period only)."""
-        schedules = [s for s in self.client.messages('/capsubot/schedule') if s.output_enabled]
-        starts = [s.start_time.sec + s.start_time.nanosec * 1e-9 for s in schedules]
-        running = [(start, s.period) for start, s in zip(starts, schedules, strict=False) if start <= t1]
+        schedules = [s for s in self.messages(SCHEDULE) if s.output_enabled]
+        running = [(start_time(s), s.period) for s in schedules if start_time(s) <= t1]
         last_start, period = running[-1]
         in_window = {round(p, 9) for start, p in running if start > t0} | {round(period, 9)}
         assert len(in_window) == 1, f'the period changed within [{t0}, {t1}]: {in_window}'
@@ -171,8 +145,7 @@ class Suite:
         return np.arange(first, t1 + 1e-12, period)
 
     def positions(self, times: np.ndarray) -> np.ndarray:
-        with self.lock:
-            samples = np.array(self.states)
+        samples = np.array([(stamp(m), m.x) for m in self.messages(STATE)])
         return np.interp(times, samples[:, 0], samples[:, 1])
 
     def velocity_between(self, t0: float, t1: float) -> float:
@@ -186,29 +159,24 @@ class Suite:
         the controller's last statuses and the processes' last output."""
         texts = [process.output() for process in self.processes]
         outputs = ''.join(texts)
-        statuses = self.client.messages('/capsubot/controller_status')
+        statuses = self.messages(STATUS)
         lines = [f'{outputs.count(" late: start time ")} schedule(s) started late; watchdog latched: '
                  f'{"latched off:" in outputs}; measured velocity NaN in '
                  f'{sum(math.isnan(m.measured_velocity) for m in statuses if m.mode == "closed_loop")} '
                  f'closed-loop status(es)']
-        lines += [f'schedule {s.sequence} {s.reason}: start '
-                  f'{s.start_time.sec + s.start_time.nanosec * 1e-9:.3f} s, period {s.period} s, '
-                  f'duty {s.duty:.4f}, on {s.output_enabled}'
-                  for s in self.client.messages('/capsubot/schedule')]
-        lines += [f'status {m.header.stamp.sec + m.header.stamp.nanosec * 1e-9:.3f} s: commanded '
-                  f'{m.commanded_velocity:+.5f}, target {m.target_velocity:+.5f}, measured '
-                  f'{m.measured_velocity:+.5f} m/s, period {m.period} s, duty {m.duty:.4f}, '
-                  f'{m.amplitude} V: {m.message}'
+        lines += [f'schedule {s.sequence} {s.reason}: start {start_time(s):.3f} s, period '
+                  f'{s.period} s, duty {s.duty:.4f}, on {s.output_enabled}'
+                  for s in self.messages(SCHEDULE)]
+        lines += [f'status {stamp(m):.3f} s: commanded {m.commanded_velocity:+.5f}, target '
+                  f'{m.target_velocity:+.5f}, measured {m.measured_velocity:+.5f} m/s '
+                  f'(+-{m.measured_velocity_uncertainty:.5f} {m.measurement_problem}), '
+                  f'period {m.period} s, duty {m.duty:.4f}, {m.amplitude} V: {m.message}'
                   for m in statuses[-15:]]
         for process, text in zip(self.processes, texts, strict=False):
             lines += [f'--- {process.command[0]}', text[-1500:]]
         return '\n'.join(lines)
 
     def close(self) -> None:
-        self.velocity = 0.0
-        time.sleep(0.3)
-        self._stop.set()
-        self._thread.join(timeout=2)
         for process in reversed(self.processes):
             process.stop()
 

@@ -1,17 +1,19 @@
-"""`capsubot demo` (the README's `make demo`) runs green with a short profile."""
+"""`capsubot demo` (the README's `make demo`) runs green with a short profile, in lockstep
+(`--real-time-factor max`: the result does not depend on how busy the machine is)."""
 import json
 
 import pytest
 
 from support.processes import NodeProcess
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 
 def test_demo_runs_and_reports_each_stretch(tmp_path):
     out = tmp_path / 'demo'
     demo = NodeProcess(['capsubot', 'demo', '--profile', '+0.012:7,0:2,-0.012:7',
-                        '--out', str(out), '--settle', '2'], tmp_path / 'demo.log')
+                        '--out', str(out), '--settle', '2', '--real-time-factor', 'max'],
+                       tmp_path / 'demo.log')
     with demo:
         assert demo.wait(timeout=300) == 0, demo.output()[-3000:]
     text = demo.output()

@@ -16,7 +16,7 @@ from capsubot_bringup.plan import UpOptions, suite_topics
 from support.bags.reading import read_bag, stamp_seconds
 from support.processes import ROOT, NodeProcess, wait_for
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 COUNT = 200
 RATE_HZ = 20.0
@@ -92,7 +92,7 @@ def test_a_real_time_recording_holds_every_command_and_every_sample(tmp_path, ro
 
 
 def test_a_simulated_time_recording_has_nothing_before_the_first_clock(tmp_path):
-    up = _up(tmp_path, '--sim-time', '--real-time-factor', '2')
+    up = _up(tmp_path, '--sim-time', '--real-time-factor', 'max')  # lockstep
     with up:
         _ready(up)
         drive = NodeProcess(['capsubot', 'drive', '--sim-time', '--profile', '+0.01:3',

@@ -89,9 +89,11 @@ def add_subcommands(subparsers) -> None:
     demo.add_argument('--profile', default=None,
                       help='velocity profile V:T,... (default: forward, stop, backward at about '
                            'half the fastest speed)')
-    demo.add_argument('--real-time-factor', type=float, default=2.0,
+    demo.add_argument('--real-time-factor', default='2.0',
                       help='simulated seconds per wall second (default 2: faster runs leave '
-                           'the nodes too little CPU on a 2-core machine to keep up)')
+                           'the nodes too little CPU on a 2-core machine to keep up); max: '
+                           'lockstep, as fast as the nodes allow, the same result on a busy '
+                           'machine')
     demo.add_argument('--closed-loop', action='store_true', help='closed-loop controller')
     demo.add_argument('--settle', type=float, default=3.0,
                       help='seconds excluded at the start of each stretch (default 3)')

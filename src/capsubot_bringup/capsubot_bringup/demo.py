@@ -37,16 +37,23 @@ def run(args: argparse.Namespace, out=sys.stdout) -> int:
         stretches = parse_profile(args.profile or DEFAULT_PROFILE)
     except ValueError as error:
         raise SystemExit(f'capsubot demo: error: --profile: {error}') from None
-    if not args.real_time_factor > 0:
+    from capsubot_bringup.plan import AS_FAST_AS_ALLOWED, parse_real_time_factor
+    try:
+        factor, pacing = parse_real_time_factor(args.real_time_factor)
+    except ValueError as error:
+        raise SystemExit(f'capsubot demo: error: --{error}') from None
+    if pacing is None and not factor > 0:
         raise SystemExit('capsubot demo: error: --real-time-factor must be > 0 (the profile '
-                         'runs on the simulated clock alongside the nodes)')
+                         'runs on the simulated clock alongside the nodes) or max (lockstep)')
     out_dir = pathlib.Path(args.out).resolve()
     bag = out_dir / 'bag'
     if bag.exists():
         shutil.rmtree(bag)
     out_dir.mkdir(parents=True, exist_ok=True)
-    command = ['capsubot', 'up', '--sim-time', '--real-time-factor', str(args.real_time_factor),
-               '--record', str(bag)]
+    command = ['capsubot', 'up', '--sim-time', '--real-time-factor',
+               AS_FAST_AS_ALLOWED if pacing else str(factor), '--record', str(bag)]
+    if pacing:  # lockstep: the clock waits for the demo's own drive node from the start
+        command += ['--lockstep-wait-for', 'capsubot_drive']
     if args.closed_loop:
         command.append('--closed-loop')
     out.write(f'demo: starting the suite: {" ".join(command)}\n')

@@ -39,6 +39,8 @@
     # time from 0 published on /clock, for nodes run with use_sim_time.
     publish_clock: false
     real_time_factor: 1.0     # with publish_clock: simulated s per wall s; 0 = as fast as possible (runtime)
+    pacing: wall              # with publish_clock: wall, or lockstep (the clock waits for its participants)
+    lockstep_participants: [] # with lockstep: fully qualified nodes waited for from the start
     chunk_duration: 0.005     # longest simulated time between callbacks (s); as fast as possible runs use exactly this
     end_time: 0.0             # with publish_clock: pause at this simulated time (s); 0 = never (runtime)
     start_paused: false       # with publish_clock: start paused, resume with ~/pause false
