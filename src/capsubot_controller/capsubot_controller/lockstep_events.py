@@ -27,6 +27,7 @@ class LockstepEvents:
     def __init__(self, tick_ns: int):
         self.tick_ns = self._checked(tick_ns)
         self.done_ns = -1  # every event up to this time was released
+        self._next_tick_ns = 0
         self._commands: deque[tuple[int, Any]] = deque()
         self._schedules: list[tuple[int, int, Any]] = []
         self._order = itertools.count()
@@ -41,10 +42,12 @@ class LockstepEvents:
         """Lockstep begins at `at_ns` (the first horizon): the first step is the first
         multiple of the period at or after it."""
         self.done_ns = int(at_ns) - 1
+        self._next_tick_ns = -(-int(at_ns) // self.tick_ns) * self.tick_ns
 
     def set_tick(self, tick_ns: int) -> None:
         """A new control period: steps on its multiples from the next one after done_ns."""
         self.tick_ns = self._checked(tick_ns)
+        self._next_tick_ns = (self.done_ns // self.tick_ns + 1) * self.tick_ns
 
     def command(self, sequence: int, message: Any) -> None:
         """A /cmd_vel taken, with its DDS publication sequence number."""
@@ -53,9 +56,6 @@ class LockstepEvents:
     def schedule(self, start_ns: int, message: Any) -> None:
         """A schedule taken; it is released at its start time."""
         heapq.heappush(self._schedules, (start_ns, next(self._order), message))
-
-    def next_tick_ns(self) -> int:
-        return (self.done_ns // self.tick_ns + 1) * self.tick_ns
 
     def due(self, horizon_ns: int, arrival_ns: Callable[[int], int | None]
             ) -> Iterator[tuple[str, int, Any]]:
@@ -67,7 +67,7 @@ class LockstepEvents:
         joined late) is released at once.
         """
         while True:
-            tick = self.next_tick_ns()
+            tick = self._next_tick_ns
             command_at = None
             if self._commands:
                 sent = arrival_ns(self._commands[0][0])
@@ -82,7 +82,7 @@ class LockstepEvents:
                 _, message = self._commands.popleft()
                 yield COMMAND, command_at, message
             else:
-                self.done_ns = tick
+                self._next_tick_ns = tick + self.tick_ns
                 yield TICK, tick, None
             self.done_ns = max(self.done_ns, at)
         self.done_ns = max(self.done_ns, horizon_ns)
