@@ -3,10 +3,10 @@
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
-.PHONY: help setup lint test demo bench lock clean
+.PHONY: help setup lint test test-fast demo bench lock clean
 
 help:  ## list the targets
-	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-7s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-9s %s\n", $$1, $$2}'
 
 setup:  ## venv with pinned wheels, CMake path rewrite, colcon build
 	@bash scripts/setup.sh
@@ -16,6 +16,9 @@ lint: setup  ## ruff (lint, import order) and mypy (the pure modules)
 
 test: setup  ## lint, then every test (unit, nodes over DDS, end to end)
 	@bash scripts/test.sh $(PYTEST_ARGS)
+
+test-fast: setup  ## lint, then the unit layer alone (src/*/test: no ROS graph)
+	@bash scripts/test.sh src $(PYTEST_ARGS)
 
 demo: setup  ## the suite in simulated time driven through a velocity profile, recorded and analysed
 	@bash scripts/demo.sh $(DEMO_ARGS)

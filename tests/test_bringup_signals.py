@@ -24,7 +24,7 @@ from support.instruments.supply_emulator import SupplyEmulator
 from support.processes import NodeProcess, alive, describe_process, wait_for
 from support.ros.driver_session import Session
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 GONE_WITHIN = 5.0  # s: the acceptance criterion
 COMMAND = PwmCommand(period=0.06, duty=0.7, amplitude=12.0)

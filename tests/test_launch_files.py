@@ -32,8 +32,7 @@ from support.processes import ROOT, alive, wait_for
 from support.ros.driver_session import Session
 from support.ros.ros2cli import ros2, ros2_environment
 
-pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli,
-              pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = [pytest.mark.e2e, pytest.mark.ros2cli]
 LAUNCH_TEST = ROOT / 'tests' / 'launch' / 'deactivate_sticks_launch_test.py'
 ACTIVE_TIMEOUT = 90.0
 NODES = ('recorder', 'sim_node', 'driver_node', 'controller_node')

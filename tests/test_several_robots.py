@@ -10,7 +10,7 @@ import pytest
 from support.bags.reading import commanded_stretches, housing_velocity, read_bag
 from support.processes import NodeProcess, wait_for
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 SPEED = 0.010        # m/s: +10 mm/s for /a, -10 mm/s for /b
 STRETCH = 8.0        # s of simulated time driven
