@@ -1,4 +1,4 @@
-"""Session-wide test environment: DDS on loopback, one ROS domain per run."""
+"""Session-wide test environment: DDS on loopback, one ROS domain per run (and per worker)."""
 import os
 import subprocess
 
@@ -10,6 +10,11 @@ if 'CAPSUBOT_TEST_DOMAIN_SET' not in os.environ:
     # machine never see each other's nodes (Fast DDS allows 0..232).
     os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 200)
     os.environ['CAPSUBOT_TEST_DOMAIN_SET'] = '1'
+if 'PYTEST_XDIST_WORKER' in os.environ:
+    # pytest-xdist worker gwK (scripts/test.sh): the run's domain plus K + 1, so the
+    # workers of one run never see each other's nodes either.
+    _worker = int(os.environ['PYTEST_XDIST_WORKER'].lstrip('gw') or 0)
+    os.environ['ROS_DOMAIN_ID'] = str(1 + (int(os.environ['ROS_DOMAIN_ID']) + _worker) % 230)
 
 
 # Property tests (hypothesis) draw the same examples on every run, so a failure in CI is the

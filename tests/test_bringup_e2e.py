@@ -15,8 +15,8 @@ from support.processes import NodeProcess, wait_for
 pytestmark = pytest.mark.e2e
 
 SPEED = 0.012        # m/s, well inside the default map's reach in both directions
-STRETCH = 8.0        # s of simulated time per stretch
-SETTLE = 3.0         # s excluded at the start of each stretch
+STRETCH = 6.0        # s of simulated time per stretch
+SETTLE = 2.0         # s excluded at the start of each stretch
 
 
 def capsubot(*args) -> list[str]:

@@ -26,9 +26,12 @@ from support.ros.lockstep import LockstepPeer
 
 pytestmark = pytest.mark.e2e
 
-OPEN_LOOP_RUN = 8.0    # s of simulated time per open-loop command
-SETTLE = 3.0           # s excluded at the start of an open-loop run
-CLOSED_LOOP_RUN = 24.0  # s of simulated time observed per closed-loop command
+OPEN_LOOP_RUN = 6.0    # s of simulated time per open-loop command
+SETTLE = 2.0           # s excluded at the start of an open-loop run
+CLOSED_LOOP_RUN = 16.0  # s of simulated time observed per closed-loop command
+# s: each closed-loop command must be reached (every WINDOW average within 3 %) this soon. In
+# lockstep the run is the same on every machine; measured 4.0-7.0 s (docs/controller.md).
+CLOSED_LOOP_REACH = 12.0
 # s: the closed-loop velocity is averaged over the whole PWM periods spanning this (32 at the
 # fastest period, ~45 mm of travel at half speed). The controller alternates two neighbouring
 # duties period by period, so shorter averages see that pattern.
@@ -263,4 +266,4 @@ def test_closed_loop_corrects_a_friction_20_percent_off(default_map, suite_facto
         print(f'closed loop: commanded {velocity:+.5f} m/s, every {WINDOW:.0f} s average within '
               f'3 % from {reach:.1f} s of simulated time on; last {final:+.5f} m/s '
               f'({100 * (final / velocity - 1):+.2f} %)')
-        assert reach < 20.0, suite.history()
+        assert reach < CLOSED_LOOP_REACH, suite.history()

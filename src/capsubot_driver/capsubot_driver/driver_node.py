@@ -456,13 +456,13 @@ class DriverNode(GuardedLifecycleNode):
         if core is not None:
             core.command_timeout = float(updates.get('command_timeout', core.command_timeout))
             core.lead_time = float(updates.get('schedule_lead_time', core.lead_time))
-        if self._lockstep is not None and 'schedule_lead_time' in updates:
-            self._lockstep.lookahead_ns = round(float(updates['schedule_lead_time']) * 1e9)
             if any(name in updates for name in LIMIT_NAMES):
                 event = core.set_limits(new_limits, self._now_ns())
                 if event is not None:
                     self._stop_reason = core.stop_reason
                     self._emit(event)
+        if self._lockstep is not None and 'schedule_lead_time' in updates:
+            self._lockstep.lookahead_ns = round(float(updates['schedule_lead_time']) * 1e9)
         if self._backend is not None and ('max_voltage' in updates or 'max_current' in updates):
             self._backend.set_limits(new_limits.max_voltage,
                                      float(updates.get('max_current', self._param('max_current'))))
