@@ -147,6 +147,46 @@ def test_sweep_dwells_in_simulated_seconds_with_sim_time(tmp_path, ros_client):
     assert seconds[2] - seconds[1] == pytest.approx(3.0, abs=0.3)
 
 
+def test_sweep_in_lockstep_commands_at_exact_instants_and_the_driver_runs_them(tmp_path, ros_client):
+    """Against a lockstep simulator the sweep takes part: its commands are stamped on the
+    keep-alive grid of simulated time, each point exactly its dwell after the one before, and
+    the driver turns each into a schedule (none started late), however busy the machine."""
+    from capsubot_common import ros_topics, topics
+    ros_client.collect(PwmCommand, '/capsubot/pwm', ros_topics.qos_profile(topics.COMMANDS))
+    ros_client.collect(VoltageSchedule, '/capsubot/schedule', ros_topics.qos_profile(topics.SCHEDULE_QUEUE))
+    nodes = [NodeProcess.node('capsubot_sim', 'sim_node', tmp_path, parameters={
+                 'publish_clock': True, 'real_time_factor': 0.0, 'pacing': 'lockstep',
+                 'lockstep_participants': ['/driver_node', '/sweep'], 'state_rate': 100.0}),
+             NodeProcess.node('capsubot_driver', 'driver_node', tmp_path, parameters={
+                 'backend': 'sim', 'autostart': True, 'use_sim_time': True,
+                 'schedule_lead_time': 0.1, 'command_timeout': 1.0})]
+    for node in nodes:
+        node.start()
+    try:
+        sweep = subprocess.run(
+            [CAPSUBOT, 'sweep', '--duty', '0.3', '--periods', '0.06,0.09', '--amplitude', '6',
+             '--dwell', '1', '--sim-time'], capture_output=True, text=True, timeout=120)
+        assert sweep.returncode == 0, sweep.stdout + sweep.stderr
+        assert 'lockstep, from' in sweep.stdout
+        wait_for(lambda: any(not s.output_enabled and s.reason == 'stop'
+                             for s in ros_client.messages('/capsubot/schedule')), 30,
+                 what='the final stop scheduled')
+    finally:
+        for node in nodes:
+            node.stop()
+    firsts = {}
+    for message in ros_client.messages('/capsubot/pwm'):
+        firsts.setdefault((message.period, message.amplitude), message.header.stamp)
+    starts = [firsts[(0.06, 6.0)], firsts[(0.09, 6.0)], firsts[(0.09, 0.0)]]
+    nanoseconds = [stamp.sec * 10 ** 9 + stamp.nanosec for stamp in starts]
+    assert nanoseconds[1] - nanoseconds[0] == 10 ** 9 and nanoseconds[2] - nanoseconds[1] == 10 ** 9
+    assert all(n % 100_000_000 == 0 for n in nanoseconds), 'on the 10 Hz keep-alive grid'
+    periods = [s.period for s in ros_client.messages('/capsubot/schedule') if s.output_enabled]
+    assert periods == [0.06, 0.09], periods
+    log = ''.join(node.output() for node in nodes)
+    assert ' late: ' not in log and 'latched' not in log, log[-2000:]
+
+
 def test_sweep_refuses_a_bad_plan():
     result = subprocess.run([CAPSUBOT, 'sweep', '--period', '0.1', '--duties', '0.5,1.5',
                              '--amplitude', '6', '--dwell', '1'], capture_output=True, text=True, timeout=60)

@@ -6,7 +6,11 @@ driver's command watchdog (0.5 s) never stops the output, holds it for the
 point's dwell measured on the node clock (simulated seconds when use_sim_time
 is true, so the dwell follows the simulation however fast it runs), and ends
 with a stop command (amplitude 0), also when interrupted by SIGINT/SIGTERM/SIGHUP, and
-exits only once every subscriber acknowledged it (or says it did not).
+exits only once every subscriber acknowledged it (or says it did not). Against a lockstep
+simulator (capsubot_common.lockstep) it takes part in the lockstep: each command goes out
+stamped at an exact instant of simulated time on the keep-alive grid, promised before, so
+the clock neither runs away from the sweep nor waits for it, and the final stop counts as
+delivered once every participant is done past it.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from rclpy.parameter import Parameter
 from capsubot_common import names, ros_topics, topics
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import LockstepCommander
 from capsubot_msgs.msg import PwmCommand
 
 from .sweep import SweepPoint
@@ -39,26 +44,31 @@ class SweepRunner(Node):
         self.publisher = ros_topics.publisher(self, topics.PWM, name=topic)
         self.current: SweepPoint | None = None
         self.published = 0
-        self.create_timer(1.0 / keepalive_rate, self._keep_alive)
+        self.keepalive_period = 1.0 / keepalive_rate
+        self.keepalive_timer = self.create_timer(self.keepalive_period, self._keep_alive)
 
     def command(self, point: SweepPoint) -> None:
         """Publish `point` now and keep re-publishing it."""
         self.current = point
-        self._publish(point)
+        self.send(point)
 
     def stop(self) -> None:
         """Publish a stop (amplitude 0, at the last period and duty) once; end the keep-alive."""
         last = self.current or SweepPoint(0.1, 0.5, 0.0, 0.0)
         self.current = None
-        self._publish(dataclasses.replace(last, amplitude=0.0))
+        self.send(dataclasses.replace(last, amplitude=0.0))
 
     def _keep_alive(self) -> None:
         if self.current is not None:
-            self._publish(self.current)
+            self.send(self.current)
 
-    def _publish(self, point: SweepPoint) -> None:
+    def send(self, point: SweepPoint, stamp_ns: int | None = None) -> None:
+        """Publish `point`'s command once, stamped now on the node clock or at `stamp_ns`."""
         message = PwmCommand()
-        message.header.stamp = self.get_clock().now().to_msg()
+        if stamp_ns is None:
+            message.header.stamp = self.get_clock().now().to_msg()
+        else:
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         message.period, message.duty, message.amplitude = point.period, point.duty, point.amplitude
         self.publisher.publish(message)
         self.published += 1
@@ -94,13 +104,18 @@ def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_
             report(f'no subscriber on {topic} after {wait_for_subscriber_s:.0f} s: is the driver running?')
             return 1
         executor.spin_once(timeout_sec=0.05)
+    lockstep = (LockstepCommander(node, (topic,), lambda seconds: executor.spin_once(timeout_sec=seconds),
+                                  stop) if sim_time else None)
     if sim_time:
         deadline = time.monotonic() + wait_for_subscriber_s
-        while node.now_s() == 0.0 and not stop.is_set():
+        while (node.now_s() == 0.0 or lockstep.owner_on_graph()) and not lockstep.active \
+                and not stop.is_set():
             if time.monotonic() > deadline:
                 report('no /clock received: is the simulation running with publish_clock?')
                 return 1
             executor.spin_once(timeout_sec=0.05)
+    if lockstep is not None and lockstep.active:
+        return _sweep_in_lockstep(node, lockstep, stop, points, report)
     for number, point in enumerate(points, start=1):
         report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
                f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s')
@@ -117,6 +132,40 @@ def _sweep(node: SweepRunner, executor, stop, points: Sequence[SweepPoint], sim_
     if not wait_for_acknowledgement(node.publisher, DELIVERY_TIMEOUT_S):
         report(f'the final stop (amplitude 0) was not acknowledged by every subscriber of '
                f'{topic} within {DELIVERY_TIMEOUT_S:g} s: check the driver')
+        return code or 1
+    report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
+    return code
+
+
+def _sweep_in_lockstep(node: SweepRunner, lockstep: LockstepCommander, stop,
+                       points: Sequence[SweepPoint], report: Callable[[str], None]) -> int:
+    """The plan at exact instants of simulated time: each point from the instant the last one
+    ended, re-sent every keep-alive interval, each command sent once simulated time has
+    reached the one before; the stop at the end (or when interrupted)."""
+    topic = node.publisher.topic_name
+    interval = max(1, round(1e9 * node.keepalive_period))
+    node.keepalive_timer.cancel()  # every command goes out at its instant, from here
+    at = lockstep.begin(interval)
+    code = 0
+    for number, point in enumerate(points, start=1):
+        report(f'point {number}/{len(points)}: T = {point.period:.6g} s, tau = {point.duty:.6g}, '
+               f'U = {point.amplitude:.6g} V for {point.dwell:.6g} s (lockstep, from {at * 1e-9:.3f} s)')
+        end = at + round(point.dwell * 1e9)
+        while at < end and code == 0:
+            if not lockstep.wait_until(at - interval):
+                code = 130
+                break
+            node.send(point, at)
+            lockstep.sent(topic, at, at + interval)
+            at += interval
+        if code:
+            break
+    node.send(dataclasses.replace(points[-1] if points else SweepPoint(0.1, 0.5, 0.0, 0.0),
+                                  amplitude=0.0), at)
+    lockstep.sent(topic, at, at + interval)
+    if not lockstep.leave(DELIVERY_TIMEOUT_S):
+        report(f'the final stop (amplitude 0) was not taken by every lockstep participant within '
+               f'{DELIVERY_TIMEOUT_S:g} s: check the driver')
         return code or 1
     report('stopped (amplitude 0)' if not code else 'interrupted: stopped (amplitude 0)')
     return code

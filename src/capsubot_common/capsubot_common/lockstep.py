@@ -130,12 +130,16 @@ class ProgressBook:
         for each writer): the topic then counts from it.
         """
         last = self._taken.get(topic)
-        if last is not None and sequence <= last:
-            writer = self._topic_writer.get(topic)
-            if writer in self._writers and not self._writers[writer].latest.leaving:
-                self.warnings.append(
-                    f'{topic}: a new publisher while {writer} still publishes there; lockstep '
-                    'counts the new one (two at once cannot be told apart)')
+        current = self._topic_writer.get(topic)
+        if last is not None and sequence <= last and current is not None \
+                and current in self._writers and not self._writers[current].latest.leaving:
+            self.warnings.append(
+                f'{topic}: a new publisher while {current} still publishes there; lockstep '
+                'counts the new one (two at once cannot be told apart)')
+        elif last is not None and sequence > last + 1 and current is not None:
+            self.warnings.append(
+                f'{topic}: {sequence - last - 1} message(s) from {current} never arrived (lost in '
+                'transport before the publisher could repeat them): this run is not exact')
         self._taken[topic] = sequence
         for node, writer in list(self._writers.items()):
             if writer.pending and topic in writer.pending[0].counts:
@@ -181,6 +185,10 @@ class ProgressBook:
                                              and covered.lists_any(self.inputs)) else 0
         return covered.done_until_ns + lookahead
 
+    def _bounding(self) -> list[str]:
+        """The participants that bound the horizon: the upstream ones and the clock owner."""
+        return sorted({*self.upstream(), *([self.clock_owner] if self.clock_owner else [])})
+
     def horizon_ns(self) -> int | None:
         """How far this participant may take itself as done: the least of its upstream
         participants' and the clock owner's progress; None until the clock owner and every
@@ -188,7 +196,7 @@ class ProgressBook:
         if not self.active:
             return None
         horizon = FOREVER_NS
-        for node in {*self.upstream(), self.clock_owner}:
+        for node in self._bounding():
             done = self.done_until_ns(node)
             if done is None:
                 return None
@@ -201,7 +209,7 @@ class ProgressBook:
         if not self.active:
             return None
         worst: tuple[str, int | None] | None = None
-        for node in sorted({*self.upstream(), self.clock_owner}):
+        for node in self._bounding():
             done = self.done_until_ns(node)
             if done is None:
                 return node, None
@@ -287,10 +295,6 @@ class ClockGate:
     def missing(self) -> list[str]:
         """Required participants that have not reported yet."""
         return [node for node in self.required if node not in self.seen]
-
-    def left_required(self) -> list[str]:
-        """Required participants that left."""
-        return [node for node in self.book.left if node in self.required]
 
     def window_ns(self) -> int:
         lookaheads = [self.book.participants[node].lookahead_ns for node in self.book.upstream()]

@@ -19,8 +19,8 @@ from capsubot_msgs.msg import LockstepProgress
 from . import names, ros_topics, topics
 from .lockstep import NS_PER_S, Progress, ProgressBook
 
-#: A participant missing from the graph for this long (wall s) has disappeared; one that
-#: reported only this long ago may not have been discovered yet.
+#: A participant seen on the graph and then missing from it for this long (wall s) has
+#: disappeared.
 VANISHED_AFTER_S = 2.0
 
 
@@ -132,7 +132,6 @@ class LockstepLink:
         progress = progress_from_message(message)
         if progress.node == self.name:
             return
-        self._graph.reported(progress.node)
         if self.book is not None:
             self.book.record(progress)
         if self._on_progress is not None:
@@ -181,17 +180,17 @@ class LockstepLink:
 
 
 class GraphWatch:
-    """Which reported participants are gone from the ROS graph (checked at most every 1 s)."""
+    """Which reported participants are gone from the ROS graph (checked at most every 1 s).
+
+    Only a node that was seen on the graph and then missing for VANISHED_AFTER_S counts: DDS
+    discovery of a node can take seconds on a busy machine, longer than its first progress.
+    """
 
     def __init__(self, node):
         self.node = node
-        self._first_report: dict[str, float] = {}
+        self._seen: set[str] = set()
         self._missing_since: dict[str, float] = {}
         self._next_check = 0.0
-        self._gone: list[str] = []
-
-    def reported(self, name: str) -> None:
-        self._first_report.setdefault(name, time.monotonic())
 
     def vanished(self, names: Iterable[str]) -> list[str]:
         now = time.monotonic()
@@ -202,13 +201,17 @@ class GraphWatch:
                    in self.node.get_node_names_and_namespaces()}
         gone = []
         for name in names:
-            if name in present or now - self._first_report.get(name, now) < VANISHED_AFTER_S:
+            if name in present:
+                self._seen.add(name)
                 self._missing_since.pop(name, None)
+                continue
+            if name not in self._seen:
                 continue
             since = self._missing_since.setdefault(name, now)
             if now - since >= VANISHED_AFTER_S:
                 gone.append(name)
                 self._missing_since.pop(name, None)
+                self._seen.discard(name)
         return gone
 
 

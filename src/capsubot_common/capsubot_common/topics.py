@@ -79,10 +79,11 @@ CLOCK = QosProfile(
     'as Gazebo and rosbag2 publish /clock and rclpy\'s time source subscribes: only the '
     'latest time matters')
 PROGRESS = QosProfile(
-    'progress', 100, 'reliable', 'transient_local',
+    'progress', 1000, 'reliable', 'transient_local',
     'lockstep progress (capsubot_common.lockstep): reliable, and a participant that joins '
-    'late gets where each one is at once (transient local); each progress supersedes the '
-    'one before, so a short history does')
+    'late gets where each one is at once (transient local); 1000 kept, about 25 s of one '
+    'participant\'s progress, longer than the 3 s a Fast DDS writer takes to repair a lost '
+    'sample (a progress lost for good would give a /cmd_vel the wrong instant)')
 PROGRESS_QUEUE = QosProfile(
     'progress_queue', 1000, 'reliable', 'transient_local',
     'a participant takes every progress of every other one, even when it was busy while '

@@ -105,6 +105,16 @@ def test_a_leaving_participant_is_waited_for_until_its_last_messages_are_taken()
     assert DRIVER not in book.participants and book.left == [DRIVER]
 
 
+def test_messages_that_never_arrived_are_reported():
+    book = controller_book()
+    book.record(sim(0))
+    book.record(driver(10, schedules=2))
+    book.taken(SCHEDULE, 1)
+    book.taken(SCHEDULE, 4)
+    assert 'message(s) from /driver_node never arrived' in book.warnings[0]
+    assert book.warnings[0].startswith(f'{SCHEDULE}: 2 ')
+
+
 def test_a_second_publisher_at_once_is_reported():
     book = controller_book()
     book.record(sim(0))
@@ -158,8 +168,8 @@ def test_a_tool_that_promises_its_next_output_lets_the_clock_run_to_it():
     assert clock.allowance().until_ns == 250 * MS - 1 + 5 * MS  # no driver: the step
 
 
-def test_a_required_participant_that_leaves_is_reported():
+def test_a_required_participant_that_leaves_is_no_longer_waited_for():
     clock = gate(CONTROLLER)
     clock.record(Progress(CONTROLLER, 70 * MS, {PWM: 2}, leaving=True))
-    assert clock.left_required() == [CONTROLLER]
+    assert clock.book.left == [CONTROLLER] and clock.missing() == []
     assert clock.allowance().until_ns == FOREVER_NS

@@ -271,6 +271,10 @@ class ControllerNode(Node):
                 self.events.command(sequence_number(info), message)
                 self.lockstep.advance()
                 return
+            if self.lockstep.book.participants:
+                self.get_logger().warning(
+                    'lockstep: a /cmd_vel before the lockstep clock owner was heard of: taken at '
+                    'the ROS clock', throttle_duration_sec=5.0)
         self._take_command(message, self.get_clock().now())
 
     def _take_command(self, message: Twist, now: Time) -> None:

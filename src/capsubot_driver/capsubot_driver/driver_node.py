@@ -67,6 +67,8 @@ WATCHDOG_PERIOD = 0.02     # s of ROS time between watchdog checks
 STATUS_POLL_PERIOD = 0.02  # s (steady clock) between backend status polls
 DIAGNOSTICS_PERIOD = 1.0   # s (steady clock)
 MAX_CONSECUTIVE_ERRORS = 3  # instrument errors in a row before the output is latched off
+# Lockstep: a command stamped this far (ns) beyond the simulated time is on another clock.
+FOREIGN_STAMP_NS = 60 * 1_000_000_000
 SIMULATOR_DIAGNOSTIC_NAME = 'capsubot_sim: simulator'  # what sim_node names its status
 LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR,
           STALE: DiagnosticStatus.STALE}
@@ -319,6 +321,8 @@ class DriverNode(GuardedLifecycleNode):
         if self.finalized:
             return
         self.trigger_shutdown()
+        if self._lockstep is not None and self._lockstep.started:  # nothing more from here
+            self._lockstep.report(self._lockstep_commands.done_ns, leaving=True)
         wait_for_acknowledgement(self._schedule_pub, 1.0)
         wait_for_acknowledgement(self._state_pub, 0.5)
 
@@ -327,8 +331,13 @@ class DriverNode(GuardedLifecycleNode):
         if self._lockstep is not None:
             self._lockstep.taken(self._pwm_topic, info)
             if self._lockstep.running:
-                stamp = msg.header.stamp
-                self._lockstep_commands.command(stamp.sec * 1_000_000_000 + stamp.nanosec, msg)
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                book = self._lockstep.book
+                if stamp > book.participants[book.clock_owner].done_until_ns + FOREIGN_STAMP_NS:
+                    # Stamped on another clock (a tool on the wall clock, not in the lockstep):
+                    # acted on at once, as it arrived.
+                    stamp = self._lockstep_commands.done_ns
+                self._lockstep_commands.command(stamp, msg)
                 self._lockstep.advance()
                 return
         self._handle_pwm(msg, self._now_ns())

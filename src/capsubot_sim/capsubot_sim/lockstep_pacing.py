@@ -6,9 +6,9 @@ at the same instants on every run) only as far as `ClockGate.allowance` lets it,
 its progress (its state and tracking counts, `clock_owner` true) at least every
 REPORT_INTERVAL_NS of simulated time and whenever it must wait, and takes its schedules
 counted like any participant's inputs. It names the participant it waits for in its
-diagnostics and its log, and pauses, saying why, when one disappears without leaving or a
-required one leaves. Everything here runs in sim_node's simulation thread; the progress of
-the others is posted there by the executor's callback.
+diagnostics and its log, and pauses, saying why, when one disappears without leaving; one
+that leaves in order is no longer waited for. Everything here runs in sim_node's simulation
+thread; the progress of the others is posted there by the executor's callback.
 """
 from __future__ import annotations
 
@@ -51,7 +51,10 @@ class LockstepPacing:
         self.gate.record(progress)
 
     def schedule_taken(self, sequence: int) -> None:
-        self.gate.book.taken(self.schedule_topic, sequence)
+        book = self.gate.book
+        book.taken(self.schedule_topic, sequence)
+        while book.warnings:
+            self._log.warning(f'lockstep: {book.warnings.pop(0)}')
 
     def limit(self, sim_ns: int, target_ns: int) -> int:
         """`target_ns` (from the wall-clock pacer) bounded by what the participants allow,
@@ -95,15 +98,16 @@ class LockstepPacing:
 
     def problems(self) -> list[str]:
         """Why the simulation must pause now: participants gone from the graph without
-        leaving (forgotten, so that a resume goes on without them), required ones that left."""
+        leaving (forgotten, so that a resume goes on without them). One that left in order
+        is only logged: its last messages were taken, and nobody waits for it any more."""
         found = []
         for node in self.link.vanished(list(self.gate.book.participants)):
             self.gate.book.forget(node)
             found.append(f'lockstep participant {node} disappeared without leaving')
-        for node in self.gate.left_required():
+        for node in self.gate.book.left:
             if node not in self._reported_left:
                 self._reported_left.add(node)
-                found.append(f'required lockstep participant {node} left')
+                self._log.info(f'lockstep participant {node} left; no longer waiting for it')
         return found
 
     def values(self) -> dict[str, str]:
