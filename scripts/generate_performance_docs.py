@@ -323,6 +323,44 @@ def tracker(data: dict) -> Section:
     return rows, detail
 
 
+def lockstep(data: dict) -> Section:
+    cases = field(data, 'cases')
+    same = field(data, 'idle_vs_loaded')
+    goals, goals_met = field(data, 'goals'), field(data, 'met')
+    idle, loaded = field(data, 'cases.lockstep_idle'), field(data, 'cases.lockstep_loaded')
+    real_time = cases.get('real_time')
+    baseline = (f"; real time {real_time['wall_s']:.3g} s" if real_time else '')
+    rows = [
+        (f"lockstep at `--real-time-factor max`, {field(data, 'profile_s'):g} s closed-loop "
+         'profile with the recorder: the same run idle and beside '
+         f"{field(data, 'busy_loops')} busy loops",
+         f"{same['stretches']} stretches, largest velocity difference "
+         f"**{same['max_velocity_difference_m_s']:.3g} m/s**, largest housing position "
+         f"difference {same['max_position_difference_m']:.3g} m over "
+         f"{same['compared_positions']:,} samples",
+         f"within {goals['same_within_m_s']:g} m/s", met(goals_met['same'])),
+        ('lockstep at `--real-time-factor max` against real time, recorder on',
+         f"**{field(data, 'speedup_over_real_time'):.3g}x** ({idle['wall_s']:.3g} s wall, load "
+         f"average {idle['load_average_1min_before']:.1f}; beside the busy loops "
+         f"{loaded['wall_s']:.3g} s{baseline})",
+         f">= {goals['speedup']:g}x on an idle 2-core machine", met(goals_met['speedup'])),
+    ]
+    headers = ['case', 'wall s', 'simulated s per wall s', 'load before', 'recorder drops',
+               'CPU s per simulated s (node: s)']
+    lines = [[case, f"{result['wall_s']:.3g}", f"{field(data, 'profile_s') / result['wall_s']:.3g}",
+              f"{result['load_average_1min_before']:.1f}", str(result['recorder_dropped']),
+              ', '.join(f'{node} {value:.3g}' for node, value in result['cpu_s_per_simulated_s'].items())]
+             for case, result in cases.items()]
+    stretches = [[f"{a['commanded_m_s']:+.4f}", f"{a['measured_m_s']:+.6f}",
+                  f"{b['measured_m_s']:+.6f}", f"{abs(a['measured_m_s'] - b['measured_m_s']):.2g}"]
+                 for a, b in zip(idle['stretches'], loaded['stretches'], strict=False)]
+    detail = (f"Profile `{field(data, 'profile')}` driven by `capsubot drive` at 20 Hz; each "
+              f"stretch measured after {field(data, 'settle_s'):g} s as `capsubot demo` measures it."
+              '\n\n' + table(headers, lines) + '\n\n'
+              + table(['commanded m/s', 'idle m/s', 'loaded m/s', 'difference m/s'], stretches))
+    return rows, detail
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     # results file stem: (heading, benchmark script, renderer)
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
@@ -332,6 +370,7 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
                      model_family),
     'cold_start': ('Start-up', 'bench/bench_cold_start.py', cold_start),
     'sim': ('Simulator', 'bench/bench_sim.py', simulator),
+    'lockstep': ('Lockstep simulated time', 'bench/bench_lockstep.py', lockstep),
     'driver_latency': ('Driver latency', 'bench/bench_driver_latency.py', driver_latency),
     'recorder': ('Recorder', 'bench/bench_recorder.py', recorder),
     'tracker': ('Marker tracker', 'bench/bench_tracker.py', tracker),
