@@ -26,7 +26,7 @@ import yaml
 from support.bags.reading import commanded_stretches, housing_velocity, read_bag, stamp_seconds
 from support.processes import NodeProcess, wait_for
 
-pytestmark = [pytest.mark.e2e, pytest.mark.flaky(reruns=1)]  # rerun once: see conftest.py
+pytestmark = pytest.mark.e2e
 
 # Simulated seconds per wall second, and the camera's frame rate: the simulated camera and the
 # tracker cost about 5 ms of CPU per frame between them, beside the simulator, the recorder and

@@ -11,9 +11,11 @@ or rejecting a command ends the profile with exit code 1, naming the stretch los
 With --sim-time the profile's durations are simulated seconds (the node follows
 /clock); once the clock owner is gone or every /cmd_vel subscriber has left
 (capsubot_common.clock_watch), it says so and exits 1 within a few wall seconds.
-With --namespace NS it drives the robot of the suite
-under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code 130
-when stopped by a signal).
+Against a lockstep simulator it takes part in the lockstep (capsubot_common.lockstep):
+it sends at exact instants of simulated time and counts as delivered once every
+participant is done past its final stop. With --namespace NS it drives the robot of
+the suite under NS (NS/cmd_vel). capsubot_common.node_main runs the node (exit code
+130 when stopped by a signal).
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from capsubot_common import names, ros_topics, topics
 from capsubot_common.clock_watch import ClockWatch
 from capsubot_common.delivery import wait_for_acknowledgement
 from capsubot_common.node_main import run_node
+from capsubot_common.ros_lockstep import LockstepCommander
 from capsubot_driver.verdict import VerdictFollower, rearm_command
 
 DELIVERY_TIMEOUT_S = 5.0
@@ -53,6 +56,13 @@ class CmdVelPublisher:
         self._clock_watch = ClockWatch()
         if self.sim_time:
             ros_topics.subscription(node, topics.CLOCK_TOPIC, lambda _: self._clock_watch.tick())
+        self.lockstep = (LockstepCommander(node, (self.topic,), self.spin_for, stop)
+                         if self.sim_time else None)
+        self.next_send_ns = 0  # lockstep: the instant the next message is for
+
+    @property
+    def in_lockstep(self) -> bool:
+        return self.lockstep is not None and self.lockstep.active
 
     def lost_suite(self) -> str:
         """With simulated time: why the clock owner or the subscribers count as gone ('' while
@@ -70,9 +80,12 @@ class CmdVelPublisher:
         self.executor.spin_once(timeout_sec=seconds)
 
     def wait_for_clock(self, timeout: float) -> bool:
-        """With simulated time, wait until /clock has started (or a stop is asked for)."""
+        """With simulated time, wait until /clock has started, or a lockstep clock owner has
+        reported (or a stop is asked for)."""
         deadline = time.monotonic() + timeout
-        while self.sim_time and self.now() == 0.0 and not self.stop.is_set():
+        while self.sim_time and not self.in_lockstep and not self.stop.is_set():
+            if self.now() != 0.0 and not self.lockstep.owner_on_graph():
+                break
             if time.monotonic() > deadline:
                 return False
             self.spin_for(0.05)
@@ -119,15 +132,24 @@ class CmdVelPublisher:
             self.spin_for(0.05)
         return True
 
-    def send(self, velocity: float) -> None:
+    def send(self, velocity: float, next_ns: int | None = None) -> None:
+        """Publish `velocity`; in lockstep for the instant next_send_ns, the next one coming
+        at `next_ns`."""
         message = self._twist()
         message.linear.x = float(velocity)
         self.publisher.publish(message)
+        if self.in_lockstep:
+            at = self.next_send_ns
+            self.next_send_ns = next_ns if next_ns is not None else at + 1
+            self.lockstep.sent(self.topic, at, self.next_send_ns)
 
     def stop_and_wait(self, timeout: float = DELIVERY_TIMEOUT_S) -> bool:
         """Send 0 m/s; True once every matched subscriber acknowledged it within `timeout` s
-        (a recorder then holds the final stop)."""
+        (a recorder then holds the final stop); in lockstep, once every participant is done
+        past it."""
         self.send(0.0)
+        if self.in_lockstep:
+            return self.lockstep.leave(timeout)
         return wait_for_acknowledgement(self.publisher, timeout)
 
 
@@ -184,6 +206,8 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
             out.write(f'drive: {driver.verdict.ready_problem()}: nothing driven; re-arm it with '
                       f'`{rearm_command(namespace)}`\n')
             return 1
+        if driver.in_lockstep:
+            return _drive_in_lockstep(driver, stretches, rate, namespace, out)
         start = driver.now()
         total = profile_duration(stretches)
         current = None
@@ -204,16 +228,69 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
                 if driver.verdict.latest is not None:
                     driver.verdict.begin(stretch_label(stretches, number))
             if driver.verdict.loss is not None:
-                out.write(f'drive: {driver.verdict.loss.text(namespace)}\n')
-                if number + 1 < len(stretches):
-                    out.write(f'drive: not run: stretches {number + 2}-{len(stretches)} of the profile\n'
-                              if number + 2 < len(stretches) else
-                              f'drive: not run: stretch {len(stretches)} of the profile\n')
+                _report_loss(driver, stretches, number, namespace, out)
                 return 1
             driver.send(velocity)
             _sleep_on_clock(driver, 1.0 / rate)
         return 0
     return _run_driver(drive, sim_time, namespace, out)
+
+
+def _drive_in_lockstep(driver: CmdVelPublisher, stretches: list[Stretch], rate: float,
+                       namespace: str, out) -> int:
+    """The profile at exact instants of simulated time, one every 1/rate s from the next
+    whole interval on; each sent once simulated time has reached the one before. Follows
+    the driver's verdict and the clock owner as the wall-clock loop does."""
+    interval = max(1, round(1e9 / rate))
+    start = driver.next_send_ns = driver.lockstep.begin(interval)
+    total = profile_duration(stretches)
+    current = None
+    out.write(f'drive: lockstep simulated time, starting at {start * 1e-9:.3f} s\n')
+    while not driver.stop.is_set():
+        at = driver.next_send_ns
+        elapsed = (at - start) * 1e-9
+        number = stretch_at(stretches, elapsed)
+        if number is None:
+            out.write('drive: profile done, sending 0 m/s\n')
+            break
+        if not _wait_in_lockstep(driver, at - interval):
+            if driver.lost:
+                out.write(f'drive: {driver.lost}; stopping\n')
+                return 1
+            break
+        velocity = stretches[number].velocity
+        if number != current:
+            out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
+            out.flush()
+            current = number
+            if driver.verdict.latest is not None:
+                driver.verdict.begin(stretch_label(stretches, number))
+        if driver.verdict.loss is not None:
+            _report_loss(driver, stretches, number, namespace, out)
+            return 1
+        driver.send(velocity, at + interval)
+    return 0
+
+
+def _wait_in_lockstep(driver: CmdVelPublisher, t_ns: int) -> bool:
+    """Serve the node until simulated time reaches t_ns; False when stopped, out of lockstep
+    or the suite is gone (driver.lost says why) first."""
+    lockstep = driver.lockstep
+    while not driver.stop.is_set() and lockstep.active and lockstep.now_ns() < t_ns:
+        if driver.lost_suite():
+            return False
+        driver.spin_for(0.01)
+    return lockstep.active and lockstep.now_ns() >= t_ns
+
+
+def _report_loss(driver: CmdVelPublisher, stretches: list[Stretch], number: int, namespace: str,
+                 out) -> None:
+    """Say which stretch the driver's verdict ended and which were not run."""
+    out.write(f'drive: {driver.verdict.loss.text(namespace)}\n')
+    if number + 1 < len(stretches):
+        out.write(f'drive: not run: stretches {number + 2}-{len(stretches)} of the profile\n'
+                  if number + 2 < len(stretches) else
+                  f'drive: not run: stretch {len(stretches)} of the profile\n')
 
 
 def _exit_code(code: int, delivered: bool, out, topic: str = '/cmd_vel') -> int:
@@ -250,6 +327,9 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
         velocity = 0.0
         settings = termios.tcgetattr(sys.stdin)
         out.write(KEY_HELP + '\n')
+        interval = max(1, round(1e9 / rate))
+        if driver.wait_for_clock(timeout=30.0) and driver.in_lockstep:  # keys at simulated instants
+            driver.next_send_ns = driver.lockstep.begin(interval)
         try:
             tty.setcbreak(sys.stdin.fileno())
             while not driver.stop.is_set():
@@ -266,7 +346,11 @@ def drive_keys(step: float, rate: float, sim_time: bool, out=sys.stdout,
                         velocity = 0.0
                     out.write(f'\rcommand {velocity:+.4f} m/s   ')
                     out.flush()
-                driver.send(velocity)
+                if driver.in_lockstep:
+                    driver.lockstep.wait_until(driver.next_send_ns - interval)
+                    driver.send(velocity, driver.next_send_ns + interval)
+                else:
+                    driver.send(velocity)
                 driver.spin_for(0.0)
         finally:
             termios.tcsetattr(sys.stdin, termios.TCSADRAIN, settings)

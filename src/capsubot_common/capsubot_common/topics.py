@@ -93,6 +93,16 @@ CLOCK = QosProfile(
     'clock', 1, 'best_effort', 'volatile',
     'as Gazebo and rosbag2 publish /clock and rclpy\'s time source subscribes: only the '
     'latest time matters')
+PROGRESS = QosProfile(
+    'progress', 1000, 'reliable', 'transient_local',
+    'lockstep progress (capsubot_common.lockstep): reliable, and a participant that joins '
+    'late gets where each one is at once (transient local); 1000 kept, about 25 s of one '
+    'participant\'s progress, longer than the 3 s a Fast DDS writer takes to repair a lost '
+    'sample (a progress lost for good would give a /cmd_vel the wrong instant)')
+PROGRESS_QUEUE = QosProfile(
+    'progress_queue', 1000, 'reliable', 'transient_local',
+    'a participant takes every progress of every other one, even when it was busy while '
+    'several arrived')
 DIAGNOSTICS = QosProfile(
     'diagnostics', 10, 'reliable', 'volatile',
     'status arrays at about 1 Hz, as diagnostic_updater publishes them')
@@ -106,7 +116,7 @@ ROSOUT = QosProfile(
     'rosout', 1000, 'reliable', 'transient_local',
     'set by rcl for /rosout, not by the suite')
 PROFILES = (COMMANDS, COMMAND_QUEUE, LATCHED, LATCHED_HISTORY, SCHEDULE_QUEUE, SAMPLES, SENSOR_DATA, CAMERA,
-            CLOCK,
+            CLOCK, PROGRESS, PROGRESS_QUEUE,
             DIAGNOSTICS, ROS_DEFAULT, PARAMETER_EVENTS_QOS, ROSOUT)
 
 
@@ -193,6 +203,15 @@ CLOCK_TOPIC = Topic(
     ('sim_node', 'player'),
     ('sim_node', 'every node with use_sim_time', 'recorder', 'capsubot drive'),
     'simulated time (publish_clock true), or the bag time being replayed (player clock true)')
+LOCKSTEP_PROGRESS = Topic(
+    names.LOCKSTEP_PROGRESS, 'capsubot_msgs/msg/LockstepProgress', PROGRESS,
+    ('sim_node', 'controller_node', 'driver_node', 'recorder', 'capsubot drive', 'capsubot pwm',
+     'capsubot sweep'),
+    ('sim_node', 'controller_node', 'driver_node', 'recorder', 'capsubot drive', 'capsubot pwm',
+     'capsubot sweep'),
+    'lockstep simulated time (sim_node pacing lockstep): how far each participant is done '
+    '(s of simulated time) and how many messages it published on each topic',
+    subscription=PROGRESS_QUEUE)
 DIAGNOSTICS_TOPIC = Topic(
     names.DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS,
     ('sim_node', 'driver_node', 'recorder', 'tracker_node', 'capsubot up'),
@@ -211,8 +230,8 @@ PARAMETER_EVENTS = Topic(
     ('every node',), ('recorder',), 'parameter changes (rclpy)')
 
 TOPICS = (CMD_VEL, PWM, SCHEDULE, SUPPLY_STATE, STATE, TRACKING, SIM_TRACKING, IMAGE_RAW,
-          CAMERA_INFO, CONTROLLER_STATUS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TRANSITION_EVENT,
-          ROSOUT_TOPIC, PARAMETER_EVENTS)
+          CAMERA_INFO, CONTROLLER_STATUS, CLOCK_TOPIC, LOCKSTEP_PROGRESS, DIAGNOSTICS_TOPIC,
+          TRANSITION_EVENT, ROSOUT_TOPIC, PARAMETER_EVENTS)
 
 
 def topic(name: str) -> Topic:
