@@ -95,7 +95,9 @@ def test_repeated_signals_to_the_process_group_still_close_the_bag_whole(tmp_pat
 
 def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client):
     """The recorder is stopped (SIGSTOP) while a best-effort publisher sends more than DDS can
-    hold for it: what is missing from the bag is exactly what it reports as dropped."""
+    hold for it: what is missing from the bag is exactly what it reports as dropped. A
+    best-effort topic's transport losses are lost by design: counted on /diagnostics and in
+    the bag's report, said once at the end, never a WARN status or a warning every second."""
     topic = '/lossless/burst'
     publisher = ros_client.publisher(String, topic, BEST_EFFORT)
     quiet = ros_client.publisher(String, '/lossless/quiet', 10)  # a topic without drops beside it
@@ -123,9 +125,12 @@ def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client)
             recorder.send_signal(signal.SIGCONT)
         time.sleep(0.5)
         send(200, 0.002)
-        wait_for(lambda: any(s.name == 'capsubot_bag: recorder' and s.level == s.WARN
-                             for m in ros_client.messages('/diagnostics') for s in m.status),
-                 20.0, what='a WARN status of the recorder on /diagnostics')
+        def counted_drops() -> int:
+            values = [{kv.key: kv.value for kv in s.values} for m in ros_client.messages('/diagnostics')
+                      for s in m.status if s.name == 'capsubot_bag: recorder']
+            return int(values[-1].get(f'{topic} dropped', 0)) if values else 0
+        wait_for(lambda: counted_drops() > 1000, 20.0,
+                 what='the recorder counting the stall\'s losses on /diagnostics')
         time.sleep(1.0)
         assert recorder.stop() == 0, recorder.output()
     texts = [text for _, text in _read(tmp_path / 'bag')[topic]]
@@ -135,14 +140,15 @@ def test_a_stalled_recorder_counts_every_message_it_missed(tmp_path, ros_client)
     assert counts['written'] == len(texts) == counts['received']
     assert counts['dropped'] == counts['dropped_by_reason']['missed_in_dds'] == missing
     assert re.search(rf'{topic}: received {len(texts)}, written {len(texts)}, dropped {missing} '
-                     rf'\(dropped: missed_in_dds {missing}\)', recorder.output())
-    assert 'messages dropped in the last' in recorder.output()
+                     r'\(lost in transport: best effort by design\)', recorder.output())
+    assert 'messages dropped in the last' not in recorder.output(), 'expected losses are no warning'
     # The final report logs drops as warnings and the rest as information, every line of it.
     assert 'Logger severity' not in recorder.output() and 'Traceback' not in recorder.output()
     assert re.search(r'/lossless/quiet: received 1, written 1, dropped 0', recorder.output())
     assert re.search(r'recorded \d+ of \d+ received messages on 2 topics', recorder.output())
     statuses = [s for m in ros_client.messages('/diagnostics') for s in m.status
                 if s.name == 'capsubot_bag: recorder']
+    assert all(s.level == s.OK for s in statuses), [s.message for s in statuses if s.level != s.OK]
     values = {kv.key: kv.value for kv in statuses[-1].values}
     assert int(values[f'{topic} dropped']) == int(values[f'{topic} dropped missed_in_dds']) > 1000
 
