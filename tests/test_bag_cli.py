@@ -214,15 +214,17 @@ def test_sweep_in_lockstep_commands_at_exact_instants_and_the_driver_runs_them(t
     finally:
         for node in nodes:
             node.stop()
-    firsts = {}
-    for message in ros_client.messages('/capsubot/pwm'):
-        firsts.setdefault((message.period, message.amplitude), message.header.stamp)
-    starts = [firsts[(0.06, 6.0)], firsts[(0.09, 6.0)], firsts[(0.09, 0.0)]]
-    nanoseconds = [stamp.sec * 10 ** 9 + stamp.nanosec for stamp in starts]
-    assert nanoseconds[1] - nanoseconds[0] == 10 ** 9 and nanoseconds[2] - nanoseconds[1] == 10 ** 9
-    assert all(n % 100_000_000 == 0 for n in nanoseconds), 'on the 10 Hz keep-alive grid'
-    periods = [s.period for s in ros_client.messages('/capsubot/schedule') if s.output_enabled]
-    assert periods == [0.06, 0.09], periods
+    def nanoseconds(stamp) -> int:
+        return stamp.sec * 10 ** 9 + stamp.nanosec
+    schedules = ros_client.messages('/capsubot/schedule')
+    driven = [s for s in schedules if s.output_enabled]
+    assert [s.period for s in driven] == [0.06, 0.09], [s.period for s in driven]
+    stop = next(s for s in schedules if not s.output_enabled and s.reason == 'stop')
+    stamps = [nanoseconds(s.header.stamp) for s in (*driven, stop)]
+    assert stamps[1] - stamps[0] == 10 ** 9 and stamps[2] - stamps[1] == 10 ** 9, stamps
+    assert all(n % 100_000_000 == 0 for n in stamps), 'on the 10 Hz keep-alive grid'
+    assert all(nanoseconds(s.start_time) - nanoseconds(s.header.stamp) >= 100_000_000 for s in driven), \
+        'each starts no earlier than its schedule_lead_time after its command'
     log = ''.join(node.output() for node in nodes)
     assert ' late: ' not in log and 'latched' not in log, log[-2000:]
 

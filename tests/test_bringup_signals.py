@@ -50,7 +50,9 @@ class Feeder(Session):
             return
         self.wait_driving(lambda: any(m.force for m in self.client.messages('/capsubot/state')),
                           'the simulator pulling')
-        self.wait_driving(lambda: self.schedules()[-1].output_enabled, 'the output on')
+        # The state may reach this client before the latched schedule that caused it does.
+        self.wait_driving(lambda: bool(self.schedules()) and self.schedules()[-1].output_enabled,
+                          'the output on')
 
 
 def wait_ready(output, process, what='capsubot up ready'):

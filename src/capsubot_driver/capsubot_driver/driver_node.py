@@ -68,6 +68,7 @@ from .verdict import rearm_command
 WATCHDOG_PERIOD = 0.02     # s of ROS time between watchdog checks
 STATUS_POLL_PERIOD = 0.02  # s (steady clock) between backend status polls
 DIAGNOSTICS_PERIOD = 1.0   # s (steady clock)
+MAX_HELD_COMMANDS = 100  # commands held at clock 0 waiting for lockstep (then: rejected)
 MAX_CONSECUTIVE_ERRORS = 3  # instrument errors in a row before the output is latched off
 # Lockstep: a command stamped this far (ns) beyond the simulated time is on another clock.
 FOREIGN_STAMP_NS = 60 * 1_000_000_000
@@ -106,6 +107,10 @@ class DriverNode(GuardedLifecycleNode):
         self._pwm_topic = commands.topic_name
         self._lockstep: LockstepLink | None = None
         self._lockstep_commands = LockstepCommands(round(WATCHDOG_PERIOD * 1e9))
+        # Commands that came while the ROS clock was at 0, before the clock owner's first
+        # progress reached this node (a commander in lockstep may have seen it first: DDS
+        # keeps one writer's order, not several writers'); acted on once lockstep starts.
+        self._held_commands: list[PwmCommand] = []
         if self.get_parameter('use_sim_time').value:
             self._lockstep = LockstepLink(
                 self, inputs=(commands.topic_name,), outputs=(self._schedule_pub.topic_name,),
@@ -317,16 +322,27 @@ class DriverNode(GuardedLifecycleNode):
         if self._lockstep is not None:
             self._lockstep.taken(self._pwm_topic, info)
             if self._lockstep.running:
-                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                book = self._lockstep.book
-                if stamp > book.participants[book.clock_owner].done_until_ns + FOREIGN_STAMP_NS:
-                    # Stamped on another clock (a tool on the wall clock, not in the lockstep):
-                    # acted on at once, as it arrived.
-                    stamp = self._lockstep_commands.done_ns
-                self._lockstep_commands.command(stamp, msg)
+                self._lockstep_command(msg)
                 self._lockstep.advance()
                 return
+            now = self._now_ns()
+            if now == 0 and len(self._held_commands) < MAX_HELD_COMMANDS:
+                self._held_commands.append(msg)
+                return
+            for held in self._held_commands:  # /clock runs without lockstep: as before
+                self._handle_pwm(held, now)
+            self._held_commands.clear()
         self._handle_pwm(msg, self._now_ns())
+
+    def _lockstep_command(self, msg: PwmCommand) -> None:
+        """Queue a command in lockstep at its stamp."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        book = self._lockstep.book
+        if stamp > book.participants[book.clock_owner].done_until_ns + FOREIGN_STAMP_NS:
+            # Stamped on another clock (a tool on the wall clock, not in the lockstep):
+            # acted on at once, as it arrived.
+            stamp = self._lockstep_commands.done_ns
+        self._lockstep_commands.command(stamp, msg)
 
     def _handle_pwm(self, msg: PwmCommand, now: int) -> None:
         """Act on a PWM command at `now` (ns of the ROS clock; its stamp in lockstep)."""
@@ -368,6 +384,9 @@ class DriverNode(GuardedLifecycleNode):
         """Lockstep begins: the watchdog is checked up to the commanders' progress instead."""
         self._watchdog_timer.cancel()
         self._lockstep_commands.start(start_ns)
+        for held in self._held_commands:
+            self._lockstep_command(held)
+        self._held_commands.clear()
 
     def _lockstep_act(self, horizon_ns: int) -> int:
         """Lockstep: the commands and watchdog checks up to the horizon; how far it is done."""

@@ -74,6 +74,8 @@ class TrackerNode(Node):
         config = tracker_config(values)
         self._stop_requested = stop_requested
         self._frame_id = values['frame_id']
+        self._play_after = tuple(names.qualify(node, self.get_namespace())
+                                 for node in values['play_after_subscribers'])
         self._lock = threading.Lock()
         self._last_level = ''
         self._tracking_pub = ros_topics.publisher(self, topics.TRACKING)
@@ -163,12 +165,20 @@ class TrackerNode(Node):
             self.get_logger().info(status)
 
     def _wait_for_subscribers(self) -> bool:
-        """Until capsubot/tracking has subscribers and their number held for FILE_DISCOVERY_S
-        (each subscriber matches on its own: one found first is no sign the others are);
-        False when asked to stop meanwhile."""
+        """Until the nodes of play_after_subscribers subscribe to capsubot/tracking and every
+        subscription the graph shows is matched; without such nodes, until capsubot/tracking
+        has subscribers and their number held for FILE_DISCOVERY_S (each subscriber matches on
+        its own: one found first is no sign the others are). False when asked to stop."""
         count, since = 0, time.monotonic()
+        topic = self._tracking_pub.topic_name
         while not self._stop_requested.wait(0.05):
             now_count = self._tracking_pub.get_subscription_count()
+            if self._play_after:
+                on_graph = self.get_subscriptions_info_by_topic(topic)
+                subscribers = {names.qualify(info.node_name, info.node_namespace) for info in on_graph}
+                if set(self._play_after) <= subscribers and now_count >= len(on_graph):
+                    return True
+                continue
             if now_count != count:
                 count, since = now_count, time.monotonic()
             elif count and time.monotonic() - since >= FILE_DISCOVERY_S:

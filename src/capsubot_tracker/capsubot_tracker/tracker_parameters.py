@@ -10,7 +10,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, ParameterSpec, ParameterTable
+from capsubot_common.parameters import BOOL, DOUBLE, INTEGER, STRING, STRING_ARRAY, ParameterSpec, ParameterTable
 
 from .calibration_files import CameraCalibration, load_camera_calibration, load_rail_calibration
 from .detection import (
@@ -37,6 +37,11 @@ PARAMETERS = ParameterTable(NODE_NAME, 'capsubot_tracker', (
                   'path = that video file, played at its frame rate once capsubot/tracking has '
                   'subscribers, stamped from the time it started plus each frame\'s time in the file',
                   read_only=True),
+    ParameterSpec('play_after_subscribers', STRING_ARRAY, [], '', 'a video file plays once each '
+                  'of these nodes (names in the node\'s namespace, or fully qualified) subscribes '
+                  'to capsubot/tracking and every subscription on the graph is matched (capsubot up '
+                  'names its recorder and controller); empty: once the number of subscribers held '
+                  'for 1 s', read_only=True),
     ParameterSpec('fps', DOUBLE, 0.0, 'Hz', 'a video file: time its frames as index / fps '
                   "instead of the container's times; a device: the frame rate asked of it; 0: "
                   "the file's or the device's own", range=(0.0, 100000.0), read_only=True),
@@ -88,7 +93,7 @@ PARAMETERS = ParameterTable(NODE_NAME, 'capsubot_tracker', (
 ))
 
 #: The parameters only the node has (its frame source and its reports), not `capsubot track`.
-NODE_ONLY = ('source', 'fps', 'use_camera_info', 'diagnostics_period')
+NODE_ONLY = ('source', 'play_after_subscribers', 'fps', 'use_camera_info', 'diagnostics_period')
 
 
 def source_kind(source: str) -> str:
