@@ -26,9 +26,11 @@ ones (/capsubot/schedule, /capsubot/supply_state, /diagnostics,
 while the graph has a node, whatever its name and namespace, that subscribes
 to a command topic (NS/cmd_vel, NS/capsubot/pwm: a driver, a controller, a
 recorder) or publishes a driver topic (NS/capsubot/schedule,
-NS/capsubot/supply_state: a driver); the graph is watched for DISCOVERY_S
-before the first message and every GUARD_PERIOD_S while replaying, and replay
-stops (exit 1) when such a node appears.
+NS/capsubot/supply_state: a driver); the graph is watched before the first
+message for DISCOVERY_S and until it has not changed for DISCOVERY_S (a busy
+machine discovers nodes late), every GUARD_PERIOD_S while replaying, and before
+any command message once a new subscriber has matched its topic; replay stops
+(exit 1) when such a node appears.
 
 Parameters: player_parameters.py, read at start; capsubot_common.node_main runs the node.
 """
@@ -59,7 +61,10 @@ COMMAND_TOPICS = (names.CMD_VEL, names.PWM)
 DRIVER_TOPICS = (names.SCHEDULE, names.SUPPLY_STATE)
 DRIVER_NODE = names.DRIVER_NODE
 DISCOVERY_S = 3.0
-"""Seconds the player looks at the graph before replaying commands (discovery takes time)."""
+"""Seconds the player looks at the graph before replaying commands, and that the graph must
+have stayed unchanged (discovery takes time, more on a busy machine)."""
+DISCOVERY_LIMIT_S = 30.0
+"""Longest look at a graph that keeps changing before replaying commands."""
 GUARD_PERIOD_S = 0.1
 """Seconds between looks at the graph while the commands are replayed."""
 NAMING_S = 2.0
@@ -80,6 +85,11 @@ def protected(topic: str) -> bool:
             or topic == names.DIAGNOSTICS or f'/{DRIVER_NODE}/' in topic + '/')
 
 
+def is_command_topic(topic: str) -> bool:
+    """/cmd_vel or /capsubot/pwm, in any namespace."""
+    return any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS)
+
+
 def live_users(node: Node) -> list[str]:
     """What on the graph replayed commands would reach, or replayed driver topics be mixed
     into: every other node subscribing to a command topic or publishing a driver topic, in
@@ -87,7 +97,7 @@ def live_users(node: Node) -> list[str]:
     own = node.get_fully_qualified_name()
     found = []
     for topic, _ in node.get_topic_names_and_types():
-        if any(names.is_relative_name(topic, name) for name in COMMAND_TOPICS):
+        if is_command_topic(topic):
             found += [f'{who} subscribes to {topic}' for who in
                       _node_names(node.get_subscriptions_info_by_topic(topic)) if who != own]
         if any(names.is_relative_name(topic, name) for name in DRIVER_TOPICS):
@@ -156,6 +166,10 @@ class Player(Node):
         if value['clock']:
             self._clock_publisher = ros_topics.publisher(self, topics.CLOCK_TOPIC)
             self.create_timer(1.0 / value['clock_frequency'], self._publish_clock)
+        # Replayed command topics, and how many subscribers each publisher had matched at the
+        # last look at the graph (a new one is looked at before the next command goes out).
+        self._command_topics = {t for t in self._publishers_by_topic if is_command_topic(t)} if guarded else set()
+        self._matched: dict[str, int] = {}
         if guarded:
             self.create_timer(GUARD_PERIOD_S, self._guard)
         self.create_service(Trigger, '~/pause', self._on_pause)
@@ -172,8 +186,13 @@ class Player(Node):
 
     def _refuse_if_in_use(self) -> None:
         """ValueError when live_users() finds a node (replayed commands would reach it)."""
-        deadline = time.monotonic() + DISCOVERY_S
-        while time.monotonic() < deadline:
+        start = time.monotonic()
+        deadline = start + DISCOVERY_S
+        graph = None
+        while time.monotonic() < min(deadline, start + DISCOVERY_LIMIT_S):
+            seen = sorted(self.get_node_names_and_namespaces())
+            if seen != graph:
+                graph, deadline = seen, max(deadline, time.monotonic() + DISCOVERY_S)
             users = live_users(self)
             if users:
                 named_by = time.monotonic() + NAMING_S
@@ -184,6 +203,13 @@ class Player(Node):
                                  'commands would drive a live suite (or its driver\'s reports be '
                                  'mixed with the recorded ones); stop those nodes first')
             time.sleep(0.05)
+
+    def _new_subscriber(self, publisher) -> bool:
+        """True when `publisher` has matched more subscribers than at the last call."""
+        count = publisher.get_subscription_count()
+        before = self._matched.get(publisher.topic_name, count)
+        self._matched[publisher.topic_name] = count
+        return count > before
 
     def _guard(self) -> None:
         """While replaying commands: stop at once when live_users() finds a node."""
@@ -211,7 +237,12 @@ class Player(Node):
                 for message in messages:
                     if not self.clock.wait_until(message.log_time, self._stop):
                         return
-                    self._publishers_by_topic[message.topic].publish(message.data)
+                    publisher = self._publishers_by_topic[message.topic]
+                    if message.topic in self._command_topics and self._new_subscriber(publisher):
+                        self._guard()  # at once: a driver matched since the last look
+                        if self._stop.is_set():
+                            return
+                    publisher.publish(message.data)
                     self.published[message.topic] += 1
                 if not self.loop:
                     return

@@ -396,7 +396,7 @@ def _camera_specs(options: UpOptions, tracker_files: tuple[str, ...], camera_fil
         raise ValueError(f'tracker: source {source!r} in its parameter files, but the simulated camera '
                          'publishes the frames on image_raw: leave source empty with --camera-sim')
     tracker = dataclasses.replace(tracker, ready_subscriptions=() if source else (image_raw,))
-    if 'play_after_subscribers' not in resolved_parameters(tracker):
+    if source and 'play_after_subscribers' not in resolved_parameters(tracker):
         # A video file plays once the suite's own subscribers are matched, so none misses its start.
         tracker.parameters['play_after_subscribers'] = (['recorder'] if options.record else []) + ['controller_node']
     if not options.camera_sim:

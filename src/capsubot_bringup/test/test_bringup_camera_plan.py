@@ -34,6 +34,19 @@ def test_a_tracker_beside_the_supply_reads_its_file_over_the_installed_one(tmp_p
     assert 'exclude' not in without[0].parameters
 
 
+def test_a_video_file_plays_once_the_suites_recorder_and_controller_subscribe(tmp_path):
+    video = tmp_path / 'camera.yaml'
+    video.write_text('tracker_node:\n  ros__parameters:\n    source: run.mp4\n')
+    recorded = by_name(plan(UpOptions(**SUPPLY, tracker=str(video), record='bag'), config_directory()))
+    assert recorded['tracker_node'].parameters['play_after_subscribers'] == ['recorder', 'controller_node']
+    unrecorded = by_name(plan(UpOptions(**SUPPLY, tracker=str(video)), config_directory()))
+    assert unrecorded['tracker_node'].parameters['play_after_subscribers'] == ['controller_node']
+    video.write_text('tracker_node:\n  ros__parameters:\n    source: run.mp4\n'
+                     '    play_after_subscribers: [lab_logger]\n')
+    own = by_name(plan(UpOptions(**SUPPLY, tracker=str(video)), config_directory()))
+    assert 'play_after_subscribers' not in own['tracker_node'].parameters, 'the file says whom to wait for'
+
+
 def test_a_tracker_from_the_installed_file_waits_for_image_raw_in_its_namespace():
     specs = by_name(plan(UpOptions(**SUPPLY, tracker='', namespace='/rail1'), config_directory()))
     tracker = specs['tracker_node']

@@ -107,9 +107,10 @@ class DriverNode(GuardedLifecycleNode):
         self._pwm_topic = commands.topic_name
         self._lockstep: LockstepLink | None = None
         self._lockstep_commands = LockstepCommands(round(WATCHDOG_PERIOD * 1e9))
-        # Commands that came while the ROS clock was at 0, before the clock owner's first
-        # progress reached this node (a commander in lockstep may have seen it first: DDS
-        # keeps one writer's order, not several writers'); acted on once lockstep starts.
+        # Commands stamped on a simulated clock that came while this node's clock was at 0,
+        # before the clock owner's first progress reached it (a commander in lockstep may have
+        # seen it first: DDS keeps one writer's order, not several writers'); acted on once
+        # lockstep starts, or as before (rejected) once /clock runs without it.
         self._held_commands: list[PwmCommand] = []
         if self.get_parameter('use_sim_time').value:
             self._lockstep = LockstepLink(
@@ -326,8 +327,9 @@ class DriverNode(GuardedLifecycleNode):
                 self._lockstep.advance()
                 return
             now = self._now_ns()
-            if now == 0 and len(self._held_commands) < MAX_HELD_COMMANDS:
-                self._held_commands.append(msg)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if now == 0 and 0 < stamp < FOREIGN_STAMP_NS and len(self._held_commands) < MAX_HELD_COMMANDS:
+                self._held_commands.append(msg)  # stamped on a simulated clock that has begun
                 return
             for held in self._held_commands:  # /clock runs without lockstep: as before
                 self._handle_pwm(held, now)
