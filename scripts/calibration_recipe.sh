@@ -67,7 +67,7 @@ model:
 EOF
 
 # 1. sweep the prototype and record it (terminal 1: the suite; terminal 2: the sweeps)
-start_suite sweeps.log capsubot up --sim-time --real-time-factor 2 --sim-model prototype.yaml --record sweeps
+start_suite sweeps.log capsubot up --sim-time --real-time-factor max --sim-model prototype.yaml --record sweeps
 run capsubot sweep --sim-time --period 0.06 --duties 0.1:0.9:0.2 --amplitude 12 --dwell 6
 run capsubot sweep --sim-time --duty 0.3 --periods 0.03:0.15:0.03 --amplitude 12 --dwell 6
 stop_suite
@@ -76,7 +76,7 @@ run capsubot identify sweeps --settle 3 --fit mu,F0,coil_time_constant,force_gra
 # 3. the map of the identified model, over the periods the sweeps measured
 run capsubot map build --model robot.yaml --period-min 0.03 --period-max 0.15 --out robot_map.npz
 # 4. drive the same prototype by the identified map, recorded (terminal 1, terminal 2)
-start_suite drive.log capsubot up --sim-time --real-time-factor 2 --sim-model prototype.yaml --model robot.yaml \
+start_suite drive.log capsubot up --sim-time --real-time-factor max --sim-model prototype.yaml --model robot.yaml \
   --map robot_map.npz --record drive
 run capsubot drive --sim-time --profile +0.012:8,0:2,-0.012:8
 stop_suite

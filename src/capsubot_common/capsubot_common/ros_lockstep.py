@@ -215,6 +215,12 @@ class GraphWatch:
         return gone
 
 
+JOIN_MARGIN_NS = 1_000_000_000
+"""Simulated ns between the time a tool joins lockstep and its first send instant."""
+CATCH_UP_S = 10.0
+"""Longest wall wait (s) for the clock owner's newest progress when a tool joins."""
+
+
 class LockstepCommander:
     """A command-line tool's part in lockstep (`capsubot drive`): it sends on a grid of
     simulated time, promising the instant before each send, so the clock runs on up to it
@@ -248,11 +254,42 @@ class LockstepCommander:
         return book.participants[book.clock_owner].done_until_ns
 
     def begin(self, interval_ns: int) -> int:
-        """The first send instant, the next multiple of `interval_ns` after the simulated time
-        now, promised as the next output."""
-        first = (self.now_ns() // interval_ns + 1) * interval_ns
+        """The first send instant, promised as the next output: the next multiple of
+        `interval_ns` at least JOIN_MARGIN_NS after the simulated time now (once the clock
+        owner's latest progress is known), so that the clock, which runs on without a tool
+        that was not waited for from the start, has not passed it when the promise arrives."""
+        self._catch_up()
+        self._wait_matched()
+        first = ((self.now_ns() + JOIN_MARGIN_NS) // interval_ns + 1) * interval_ns
         self.link.report(first - 1)
         return first
+
+    def _wait_matched(self, timeout_s: float = CATCH_UP_S) -> None:
+        """Serve the node until each of its output publishers has matched every subscription
+        the graph shows on its topic: a reliable volatile message reaches only the readers
+        already matched, and a lockstep reader that counts on a message which never comes
+        waits for it (and the clock with it) until a later one arrives."""
+        node = self.link.node
+        outputs = [p for p in node.publishers if p.topic_name in self.link.counts]
+        deadline = time.monotonic() + timeout_s
+        while not self._stop.is_set() and time.monotonic() < deadline:
+            if all(p.get_subscription_count() >= len(node.get_subscriptions_info_by_topic(p.topic_name))
+                   for p in outputs):
+                return
+            self._spin(0.01)
+
+    def _catch_up(self, timeout_s: float = CATCH_UP_S) -> None:
+        """Serve the node until the book holds the clock owner's newest progress: a tool that
+        joins late first gets the history the progress topic keeps (transient local), oldest
+        first, while /clock, published with each progress, carries the newest."""
+        clock = self.link.node.get_clock()
+        deadline = time.monotonic() + timeout_s
+        while not self._stop.is_set() and time.monotonic() < deadline:
+            clock_ns = clock.now().nanoseconds
+            known_ns = self.now_ns()
+            if (clock_ns == 0 and known_ns == 0) or (clock_ns > 0 and known_ns >= clock_ns):
+                return
+            self._spin(0.01)
 
     def wait_until(self, t_ns: int) -> bool:
         """Serve the node until simulated time reaches t_ns; False when stopped first."""
