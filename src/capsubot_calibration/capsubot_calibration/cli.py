@@ -22,7 +22,7 @@ from capsubot_common.arguments import available_cores, bounded_float, positive_i
 from capsubot_controller.cli import map_commands
 from capsubot_sim.arguments import add_model_argument, load_model_argument
 
-EXIT_IDENTIFIED, EXIT_NOT_IDENTIFIED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_IDENTIFIED, EXIT_NOT_EXPLAINED, EXIT_BAD_INPUT, EXIT_NOT_IDENTIFIABLE = 0, 1, 2, 3
 
 
 def add_subcommands(subparsers) -> None:
@@ -99,38 +99,75 @@ def _add_identify(subparsers) -> None:
 
     parser = subparsers.add_parser(
         'identify', help='fit model parameters to measured average velocities',
-        description='Fit the parameters named by --fit (any of: ' + ', '.join(FIELDS) + ') to measured '
-                    'average velocities by weighted least squares, the others fixed at the starting '
-                    'model (--model, default Table 1). Prints the values with 95 % confidence '
-                    'intervals, correlations and the residual, and says which parameters the data do '
-                    'not determine. Exit status 0: every fitted parameter identified; 1: some not '
-                    '(they keep their starting values in --out); 2: bad input.')
+        description='Fit the parameters named by --fit (any of: ' + ', '.join(FIELDS) + '; or auto: those '
+                    'the data determine, chosen by forward selection) to measured average velocities by '
+                    'weighted least squares, the others fixed at the starting model (--model, default '
+                    'Table 1): a global stage (a Sobol design over the search ranges, in parallel) and '
+                    'local least squares from the best starts, in bounded coordinates (log, logit), so '
+                    'no interval leaves the physical range. Prints the verdict, the values with 95 % '
+                    'confidence intervals, correlations and the residual. Exit status 0: identified; 1: '
+                    'the model does not explain the data (chi2/dof far above 1; the worst points are '
+                    'named); 3: it explains them but they do not determine every fitted parameter; '
+                    '2: bad input.')
     parser.add_argument('bags', nargs='*', metavar='BAG',
                         help='recordings of sweeps (bag directory or .mcap file): one point per stretch')
     parser.add_argument('--points', action='append', default=[], metavar='FILE.csv',
                         help='a points table: columns period_s, duty, amplitude_v, velocity_mps'
                              '[, velocity_uncertainty_mps], SI units (repeatable)')
     parser.add_argument('--fit', required=True, type=_names, metavar='NAMES',
-                        help='comma-separated parameters to fit, e.g. mu,F0,coil_time_constant,force_gradient')
+                        help='comma-separated parameters to fit, e.g. mu,F0,coil_time_constant,force_gradient, '
+                             'or auto')
+    parser.add_argument('--candidates', type=_names, default=None, metavar='NAMES',
+                        help='with --fit auto: the parameters it may choose from (default mu, F0, '
+                             'coil_time_constant, force_exponent and the start model\'s force law)')
+    parser.add_argument('--range', action='append', default=[], metavar='NAME=LOW:HIGH', dest='ranges',
+                        help='bounds (SI) of a fitted parameter, also its search range, e.g. F0=1.0:1.6 '
+                             '(repeatable; default: its physical range, searched over a typical span)')
     add_model_argument(parser, 'the starting point and the fixed parameters')
     parser.add_argument('--settle', type=bounded_float(0.0, low_inclusive=True, unit='s'), default=0.0,
                         metavar='S', help='seconds after each command change left out of a bag\'s stretches')
     parser.add_argument('--out', default=None, metavar='FILE.yaml',
-                        help='write the identified model file (with the fit\'s statistics in its '
-                             'identification: section), for --model and model_file')
+                        help='write the fitted model file (with the fit\'s statistics and what was fixed in '
+                             'its identification: section), for --model and model_file')
     parser.add_argument('--plot', default=None, metavar='FILE.png',
                         help='plot of measured against fitted V (default with --out: FILE.png beside it)')
     parser.add_argument('--json', action='store_true',
-                        help='print one JSON object: parameters, ci95, residual_rms_mps, points, ...')
+                        help='print one JSON object: verdict, parameters, ci95, residual_rms_mps, points, ...')
     parser.add_argument('--jobs', type=positive_int, default=None, metavar='N',
-                        help='processes for the Jacobian (default: the cores available)')
-    parser.add_argument('--max-evaluations', type=positive_int, default=400, metavar='N',
-                        help='model evaluations of all points at most (default %(default)s)')
+                        help='processes evaluating parameter sets at once (default: the cores available)')
+    parser.add_argument('--max-evaluations', type=positive_int, default=None, metavar='N',
+                        help='model evaluations of all points at most, every stage counted (default 1000)')
+    parser.add_argument('--design-points', type=non_negative_int, default=None, metavar='N',
+                        help='points of the global stage\'s design (default 16 per fitted parameter, rounded '
+                             'up to a power of 2; 0: a local fit from the start only)')
+    parser.add_argument('--starts', type=positive_int, default=4, metavar='N',
+                        help='local fits at most: from the start model, then from the best distinct design '
+                             'points (default %(default)s)')
+    parser.add_argument('--seed', type=non_negative_int, default=0, metavar='N',
+                        help='seed of the design (default %(default)s)')
+    parser.add_argument('--excursion-limit', type=bounded_float(0.0, unit='m'), default=0.1, metavar='M',
+                        help='the core\'s swing beyond which a motion on a side without a stop is no valid '
+                             'prediction (m, default %(default)s)')
     parser.set_defaults(func=run_identify)
 
 
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {text!r}') from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {value}')
+    return value
+
+
 def run_identify(args: argparse.Namespace) -> int:
+    from capsubot_calibration import fit_verdict
     from capsubot_calibration import identify as ident
+    from capsubot_calibration.fit_objective import EvaluationOptions
+    from capsubot_calibration.fit_search import SearchSettings
+    from capsubot_calibration.fit_space import parse_range
     from capsubot_calibration.identification_plot import plot_identification
     from capsubot_sim.model import save_model_file
 
@@ -140,8 +177,13 @@ def run_identify(args: argparse.Namespace) -> int:
 
     if not args.bags and not args.points:
         return fail('no measurements: give sweep bags and/or --points FILE.csv')
+    auto = args.fit == [ident.AUTO]
     try:
-        fitted = ident.check_fit_names(args.fit)
+        fit = ident.AUTO if auto else ident.check_fit_names(args.fit)
+        if args.candidates is not None and not auto:
+            raise ValueError('--candidates: only with --fit auto')
+        candidates = None if args.candidates is None else ident.check_fit_names(args.candidates)
+        ranges = dict(parse_range(text) for text in args.ranges)
     except ValueError as error:
         return fail(str(error))
     start = load_model_argument(args.model, 'capsubot identify')
@@ -158,8 +200,12 @@ def run_identify(args: argparse.Namespace) -> int:
             print(f'\rmodel evaluations: {evaluations}', end='', file=sys.stderr, flush=True)
 
     try:
-        result = ident.identify(points, fitted, start, jobs=available_cores() if args.jobs is None else args.jobs,
-                                max_evaluations=args.max_evaluations, progress=progress)
+        result = ident.identify(
+            points, fit, start, jobs=available_cores() if args.jobs is None else args.jobs,
+            max_evaluations=args.max_evaluations or ident.DEFAULT_MAX_EVALUATIONS, progress=progress,
+            ranges=ranges, candidates=candidates,
+            settings=SearchSettings(design_points=args.design_points, starts=args.starts, seed=args.seed),
+            options=EvaluationOptions(excursion_limit=args.excursion_limit))
     except ValueError as error:
         return fail(str(error))
     finally:
@@ -169,10 +215,10 @@ def run_identify(args: argparse.Namespace) -> int:
     record['sources'] = sources
     files = {}
     if args.out:
-        described = f'identified by capsubot identify from {len(points)} points ({", ".join(sources)})'
-        if result.not_identifiable:
-            described += '; not identified, kept at the start: ' + ', '.join(result.not_identifiable)
-        path = save_model_file(args.out, result.identified_params, description=described,
+        described = (f'fitted by capsubot identify to {len(points)} points ({", ".join(sources)}): '
+                     f'{result.verdict.replace("_", " ")}; fitted {", ".join(result.fitted)}, every other '
+                     'field fixed at the start model')
+        path = save_model_file(args.out, result.params, description=described,
                                identification=ident.identification_section(result, sources))
         files['model'] = str(path)
     plot = args.plot or (str(pathlib.Path(args.out).with_suffix('.png')) if args.out else None)
@@ -185,8 +231,8 @@ def run_identify(args: argparse.Namespace) -> int:
         print(result.summary_text())
         for kind, path in files.items():
             print(f'wrote {kind}: {path}')
-    identified = result.converged and not result.not_identifiable
-    return EXIT_IDENTIFIED if identified else EXIT_NOT_IDENTIFIED
+    return {fit_verdict.IDENTIFIED: EXIT_IDENTIFIED, fit_verdict.NOT_EXPLAINED: EXIT_NOT_EXPLAINED,
+            fit_verdict.NOT_IDENTIFIABLE: EXIT_NOT_IDENTIFIABLE}[result.verdict]
 
 
 def _read_measurements(points_files, bags, settle: float, points_option: str = '', bag_option: str = ''):

@@ -45,8 +45,8 @@ def plot_identification(points: MeasuredPoints, identification: Identification, 
     error = np.where(np.isfinite(points.uncertainty), points.uncertainty, 0.0)
     parity = axes[0]
     parity.errorbar(identification.predicted, points.velocity, yerr=error, fmt='o', ms=3, lw=0.8)
-    span = [float(min(points.velocity.min(), identification.predicted.min())),
-            float(max(points.velocity.max(), identification.predicted.max()))]
+    span = [float(min(points.velocity.min(), np.nanmin(identification.predicted, initial=np.inf))),
+            float(max(points.velocity.max(), np.nanmax(identification.predicted, initial=-np.inf)))]
     parity.plot(span, span, color='grey', lw=0.8)
     parity.set_xlabel('fitted V (m/s)')
     parity.set_ylabel('measured V (m/s)')
@@ -67,12 +67,11 @@ def plot_identification(points: MeasuredPoints, identification: Identification, 
             axis.set_title(rf'$\tau$ = {fixed:g}, {amplitude:g} V', fontsize=10)
         curve_set = MeasuredPoints(periods, duties, np.full_like(grid, amplitude), np.zeros_like(grid),
                                    np.full_like(grid, np.nan), ('curve',) * grid.size)
-        fitted, converged, _ = predict(identification.params, curve_set)
-        axis.plot(grid, np.where(converged, fitted, np.nan), lw=1.5, label='fitted model')
+        fitted, _, _ = predict(identification.params, curve_set)  # NaN where the model has no valid motion
+        axis.plot(grid, fitted, lw=1.5, label='fitted model')
         if start is not None:
-            initial, converged, _ = predict(start, curve_set)
-            axis.plot(grid, np.where(converged, initial, np.nan), lw=1.0, ls='--', color='grey',
-                      label='starting model')
+            initial, _, _ = predict(start, curve_set)
+            axis.plot(grid, initial, lw=1.0, ls='--', color='grey', label='starting model')
         axis.errorbar(x, points.velocity[index], yerr=error[index], fmt='o', ms=3, lw=0.8, color='black',
                       label='measured')
         axis.axhline(0.0, color='grey', lw=0.5)

@@ -1,9 +1,10 @@
-"""Identification of model parameters from measured velocities (capsubot_calibration.identify), issue 12.
+"""Identification of model parameters from measured velocities (capsubot_calibration.identify), issues 12, 18.
 
-Acceptance: synthetic measurements made by the project's own model at
-parameter values hidden from the fit, plus 1 % noise; the fit starts from
-Table 1 and must recover mu and F0 within 3 %, the coil time constant and
-the force gradient within 25 %, and predict held-out points within 3 %.
+Synthetic measurements made by the project's own model at parameter values
+hidden from the fit, plus 1 % noise; the fit starts from Table 1 and must
+recover mu and F0 within 3 %, the coil time constant and the force gradient
+within 25 %, and predict held-out points within 3 %. (The acceptance tests
+against independent integrators are in test_calibration_acceptance.py.)
 """
 import math
 
@@ -38,8 +39,8 @@ def synthetic(params, period, duty, rng=None, noise=0.01):
     largest |V|) and that noise as the stated uncertainty."""
     exact = MeasuredPoints(period, duty, np.full(period.size, 12.0), np.zeros(period.size),
                            np.full(period.size, np.nan), ('synthetic',) * period.size)
-    velocity, converged, _ = predict(params, exact)
-    assert converged.all()
+    velocity, usable, _ = predict(params, exact)
+    assert usable.all()
     sigma = noise * np.maximum(np.abs(velocity), 0.1 * np.abs(velocity).max())
     measured = velocity if rng is None else velocity + sigma * rng.standard_normal(velocity.size)
     return MeasuredPoints(period, duty, exact.amplitude, measured, sigma, exact.origin), velocity
@@ -55,7 +56,7 @@ def fitted():
 
 def test_identify_recovers_hidden_parameters_from_noisy_measurements(fitted):
     points, result = fitted
-    assert result.converged and not result.not_identifiable, result.summary_text()
+    assert result.verdict == 'identified' and result.converged, result.summary_text()
     assert result.values['mu'] == pytest.approx(HIDDEN.mu, rel=0.03)
     assert result.values['F0'] == pytest.approx(HIDDEN.F0, rel=0.03)
     assert result.values['coil_time_constant'] == pytest.approx(HIDDEN.coil_time_constant, rel=0.25)
@@ -76,8 +77,8 @@ def test_the_identified_model_predicts_held_out_points_within_3_percent(fitted):
     period = rng.uniform(0.03, 0.15, 20)
     duty = rng.uniform(0.1, 0.9, 20)
     held_out, truth = synthetic(HIDDEN, period, duty)
-    predicted, converged, _ = predict(result.identified_params, held_out)
-    assert converged.all()
+    predicted, usable, _ = predict(result.params, held_out)
+    assert usable.all()
     scale = np.maximum(np.abs(truth), 0.1 * np.abs(truth).max())  # relative, a tenth of the largest near zeros
     assert np.max(np.abs(predicted - truth) / scale) <= 0.03
     # Table 1 (where the fit started) does not: the prototype differs from it.
@@ -93,9 +94,13 @@ def test_the_report_lists_values_intervals_correlations_and_the_model(fitted):
     assert record['correlations']['mu']['mu'] == pytest.approx(1.0)
     assert record['correlations']['F0']['mu'] == pytest.approx(record['correlations']['mu']['F0'])
     assert record['model']['force_exponent'] == 1.0 and record['model']['M'] == 0.193  # fixed ones kept
-    assert record['residual_rms_mps'] == result.residual_rms_mps
+    assert record['fixed']['M'] == 0.193 and 'mu' not in record['fixed']
+    assert record['model']['mu'] == result.values['mu'] == result.params.mu  # the fitted model, whole
+    assert record['residual_rms_mps'] == result.residual_rms_mps and record['verdict'] == 'identified'
+    assert record['evaluations'] <= record['max_evaluations'] and record['design_points'] > 0
     text = result.summary_text()
-    assert 'coil_time_constant' in text and '95 % CI' in text and 'NOT IDENTIFIABLE' not in text
+    assert 'coil_time_constant' in text and '95 % CI' in text and 'NOT DETERMINED' not in text
+    assert text.splitlines()[1].startswith('verdict: identified')
 
 
 def test_parameters_the_data_cannot_tell_apart_are_reported_not_returned():
@@ -106,16 +111,20 @@ def test_parameters_the_data_cannot_tell_apart_are_reported_not_returned():
     model = ModelParams(mu=0.33)
     points, _ = synthetic(model, period, duty, rng)
     result = identify(points, ['mu', 'g', 'F0'], jobs=1)
-    assert set(result.not_identifiable) == {'mu', 'g'}
+    assert result.verdict == 'not_identifiable' and set(result.not_identifiable) == {'mu', 'g'}
     assert 'combination of it with g' in result.not_identifiable['mu']
     assert 'F0' not in result.not_identifiable
     assert result.values['F0'] == pytest.approx(1.25, rel=0.03)
     record = result.as_dict()
     assert record['parameters']['mu'] is None and record['parameters']['g'] is None
     assert record['parameters']['F0'] == pytest.approx(result.values['F0'])
-    identified = result.identified_params
-    assert (identified.mu, identified.g) == (0.29, 9.81)  # left at the start, not a meaningless number
-    assert 'NOT IDENTIFIABLE' in result.summary_text()
+    # The fitted model is the one the statistics describe: its mu g is what the data determine.
+    fitted = result.params
+    assert (fitted.mu, fitted.g) == (result.values['mu'], result.values['g'])
+    assert fitted.mu * fitted.g == pytest.approx(0.33 * 9.81, rel=0.03)
+    # No interval leaves the physical range, however loosely the data hold a parameter.
+    assert result.ci95['mu'][0] > 0.0 and result.ci95['g'][0] > 0.0
+    assert 'NOT DETERMINED' in result.summary_text()
 
 
 def test_a_parameter_the_velocities_do_not_depend_on_is_not_identifiable():
