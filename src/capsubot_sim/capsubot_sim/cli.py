@@ -103,7 +103,7 @@ def run_paper(args: argparse.Namespace) -> int:
             return 2
     summary = reproduce(args.out, model=model, model_label=args.model_label or pathlib.Path(args.model or '').stem)
     print((pathlib.Path(args.out) / 'summary.md').read_text())
-    matched = all(match['within_tolerance'] for match in summary['paper_matches'])
+    matched = all(match['within_tolerance'] for match in summary['reproduction']['paper_matches'])
     return 0 if matched else 1
 
 

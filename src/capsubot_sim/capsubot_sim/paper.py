@@ -5,13 +5,15 @@ period, V c / (F0 omega) for the average velocity (named *_dimensionless or
 omega_T), with the scales of the reproduced model (Table 1). Another model
 (e.g. one identified from the prototype) can be overlaid: it is evaluated at
 the same periods in seconds and on-voltage (its nominal voltage), and its V
-shown in the same scales, beside what the paper measured (Table 2, the sign
-changes of sect. 7.2). Plots are written with matplotlib's Agg backend.
+shown in the same scales, beside what the paper measured (Table 2, Table 3's
+tau_c, the sign changes of sect. 7.2: capsubot_sim.paper_measurements). Plots
+are written with matplotlib's Agg backend.
 """
 from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import pathlib
 
@@ -19,6 +21,13 @@ import numpy as np
 from scipy.optimize import brentq
 
 from capsubot_sim.model import ModelParams, steady_state, steady_state_grid
+from capsubot_sim.paper_measurements import (
+    MEASURED_EXTREMES,
+    MEASURED_SIGN_CHANGES_2PI,
+    compare,
+    comparison_lines,
+    model_velocity_dimensionless,
+)
 
 TWO_PI = 2.0 * math.pi
 # Fig. 2: post- and pre-resonance periods, omega*T / (2 pi).
@@ -31,13 +40,6 @@ FIG3_RANGE_2PI = (0.2, 2.5)
 SIGN_CHANGE_TOLERANCE_2PI = 0.01
 # Step either side of a sign change at which V is sampled to tell a jump (through resonance) from a zero.
 _SIDE_STEP_2PI = 1e-3
-# What the paper measured on the prototype (sect. 7): Table 2's extremes of V at the Fig. 2 periods
-# (dimensionless, value and uncertainty) and the sign changes of V(omega T) at tau = 0.3 and 0.7.
-MEASURED_EXTREMES = {0.66: {'max': (0.032, 0.0008), 'min': (-0.029, 0.0015)},
-                     1.10: {'max': (0.104, 0.0009), 'min': (-0.112, 0.0023)}}
-MEASURED_SIGN_CHANGES_2PI = {0.3: 0.82, 0.7: 0.77}
-
-
 @dataclasses.dataclass(frozen=True)
 class SignChange:
     """A sign change of V(omega*T) at fixed duty.
@@ -128,45 +130,15 @@ def _write_csv(path: pathlib.Path, header: list[str], columns: list[np.ndarray])
             writer.writerow([f'{value:.12g}' for value in row])
 
 
-def overlay_velocity_dimensionless(params: ModelParams, model: ModelParams, omega_T: np.ndarray,
-                                   duties: np.ndarray) -> np.ndarray:
-    """V of `model` on the outer grid omega_T x duties, in the dimensionless units of `params`.
-
-    The periods are omega_T / params.omega seconds, the on-voltage the model's
-    nominal voltage; V is divided by params' F0 omega / c. NaN where unconverged.
-    """
-    omega_T = np.asarray(omega_T, dtype=float)
-    duties = np.asarray(duties, dtype=float)
-    periods = np.repeat(omega_T / params.omega, duties.size)
-    result = steady_state_grid(model, periods, np.tile(duties, omega_T.size), amplitude=model.nominal_voltage)
-    values = np.where(result.converged, result.velocity / params.velocity_scale, np.nan)
-    return values.reshape(omega_T.size, duties.size)
-
-
-def _overlay_sign_changes(params: ModelParams, model: ModelParams, omega_T: np.ndarray, duty: float) -> list[float]:
-    """omega*T / 2 pi (in params' omega) where the overlaid model's V changes sign at `duty` (brentq)."""
-    def velocity(w: float) -> float:
-        return float(overlay_velocity_dimensionless(params, model, np.array([w]), np.array([duty]))[0, 0])
-
-    values = overlay_velocity_dimensionless(params, model, omega_T, np.array([duty]))[:, 0]
-    finite = np.flatnonzero(np.isfinite(values) & (values != 0.0))
-    changes = []
-    for i, j in zip(finite[:-1], finite[1:], strict=False):
-        if np.sign(values[i]) != np.sign(values[j]):
-            try:
-                changes.append(brentq(velocity, omega_T[i], omega_T[j], xtol=1e-4) / TWO_PI)
-            except ValueError:  # NaN inside the bracket (no steady state at a resonance)
-                changes.append(0.5 * (omega_T[i] + omega_T[j]) / TWO_PI)
-    return changes
-
-
 def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
               model: ModelParams | None = None, model_label: str = 'identified model') -> dict:
-    """Write fig2.png/.csv, fig3.png/.csv and summary.md into out_dir; return the summary figures.
+    """Write fig2.png/.csv, fig3.png/.csv, summary.md and summary.json into out_dir; return the summary.
 
     params: the reproduced model (Table 1 by default); model: a second model
     to overlay on Figs. 2 and 3 beside the paper's measurements (labelled
-    model_label), with its own section in the summary.
+    model_label). The summary: {'reproduction': the sign changes, extrema and
+    symmetry of params; 'prototype': model (params where none) beside the
+    prototype's measurements, paper_measurements.compare}.
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -180,7 +152,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
     fig2_omega_T = np.array(FIG2_PERIODS_2PI) * TWO_PI
     fig2 = grid_velocity_dimensionless(params, fig2_omega_T, duties)
     columns = [f'V_dimensionless_omegaT_{k:.2f}x2pi' for k in FIG2_PERIODS_2PI]
-    fig2_model = None if model is None else overlay_velocity_dimensionless(params, model, fig2_omega_T, duties)
+    fig2_model = None if model is None else model_velocity_dimensionless(params, model, fig2_omega_T, duties)
     if fig2_model is not None:
         columns += [f'V_model_dimensionless_omegaT_{k:.2f}x2pi' for k in FIG2_PERIODS_2PI]
     _write_csv(out / 'fig2.csv', ['duty'] + columns,
@@ -216,7 +188,7 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
     model_duties = tuple(MEASURED_SIGN_CHANGES_2PI)
     fig3_model = None
     if model is not None:
-        fig3_model = overlay_velocity_dimensionless(params, model, fig3_omega_T, np.array(model_duties))
+        fig3_model = model_velocity_dimensionless(params, model, fig3_omega_T, np.array(model_duties))
         fig3_columns += [f'V_model_dimensionless_duty_{duty:g}' for duty in model_duties]
         fig3_values += [fig3_model[:, i] for i in range(len(model_duties))]
     _write_csv(out / 'fig3.csv', fig3_columns, fig3_values)
@@ -225,14 +197,12 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
     axis.axhline(0.0, color='grey', lw=0.5)
     for change in changes:
         axis.axvline(change.omega_T_2pi, color='tab:red', lw=0.7, ls='--')
-    model_changes = {}
     if fig3_model is not None:
         for i, (duty, color) in enumerate(zip(model_duties, ('tab:orange', 'tab:purple'), strict=False)):
             axis.plot(fig3_omega_T / TWO_PI, fig3_model[:, i], lw=1.5, ls='--', color=color,
                       label=rf'{model_label}, $\tau = {duty:g}$')
             axis.axvline(MEASURED_SIGN_CHANGES_2PI[duty], color=color, lw=1.0, ls=':',
                          label=rf'measured sign change, $\tau = {duty:g}$')
-            model_changes[duty] = _overlay_sign_changes(params, model, fig3_omega_T, duty)
         axis.legend(fontsize=7, loc='best')
     axis.set_xlabel(r'$\omega T / 2\pi$')
     axis.set_ylabel(r'$V c / (F_0 \omega)$')
@@ -304,48 +274,23 @@ def reproduce(out_dir: str | pathlib.Path, params: ModelParams | None = None,
         f'- max |V(1/2)| = {v_half:.3e}',
         '',
     ]
-    if model is not None:
-        summary['overlay'] = _overlay_summary(params, model, duties, fig2_model, model_changes)
-        lines += _overlay_lines(summary['overlay'], model_label)
+    if model is None:  # the reproduced model itself beside the prototype
+        model, model_label, fig2_model = params, 'Table 1 (the paper\'s model)', fig2
+        fig3_model = model_velocity_dimensionless(params, model, fig3_omega_T, np.array(model_duties))
+    prototype = compare(params, model, duties, fig2_model, fig3_omega_T, fig3_model, model_label)
+    lines += comparison_lines(prototype)
     (out / 'summary.md').write_text('\n'.join(lines))
-    return summary
+    record = {'reproduction': summary, 'prototype': prototype}
+    (out / 'summary.json').write_text(json.dumps(_plain(record), indent=2) + '\n')
+    return record
 
 
-def _overlay_summary(params: ModelParams, model: ModelParams, duties: np.ndarray, fig2_model: np.ndarray,
-                     model_changes: dict[float, list[float]]) -> dict:
-    """The overlaid model's Fig. 2 extremes and Fig. 3 sign changes beside the paper's measurements."""
-    extremes = {}
-    for i, k in enumerate(FIG2_PERIODS_2PI):
-        row = fig2_model[i]
-        extremes[f'{k:.2f}x2pi'] = {
-            'max': float(np.nanmax(row)), 'duty_of_max': float(duties[np.nanargmax(row)]),
-            'min': float(np.nanmin(row)), 'duty_of_min': float(duties[np.nanargmin(row)]),
-            'measured_max': MEASURED_EXTREMES[k]['max'][0], 'measured_min': MEASURED_EXTREMES[k]['min'][0]}
-    sign_changes = {f'{duty:g}': {'model_2pi': values, 'measured_2pi': MEASURED_SIGN_CHANGES_2PI[duty]}
-                    for duty, values in model_changes.items()}
-    return {'model': model.as_dict(), 'fig2_extremes': extremes, 'fig3_sign_changes': sign_changes,
-            'dimensionless_scales_of': 'the reproduced model (omega, F0 omega / c)'}
-
-
-def _overlay_lines(overlay: dict, label: str) -> list[str]:
-    model = overlay['model']
-    lines = [
-        f'## Overlay: {label}',
-        '',
-        'Parameters: ' + ', '.join(f'{name} = {value:.6g}' for name, value in model.items()) + '.',
-        'Evaluated at the same periods in seconds and at its nominal voltage; V in the same dimensionless',
-        'units as above.',
-        '',
-        '| omega*T / 2pi | model max V | measured max (Table 2) | model min V | measured min (Table 2) |',
-        '|---|---|---|---|---|',
-    ]
-    for key, extremes in overlay['fig2_extremes'].items():
-        lines.append(f"| {key[:-4]} | {extremes['max']:+.4f} at tau {extremes['duty_of_max']:.3f} | "
-                     f"{extremes['measured_max']:+.3f} | {extremes['min']:+.4f} at tau "
-                     f"{extremes['duty_of_min']:.3f} | {extremes['measured_min']:+.3f} |")
-    lines += ['', '| tau | model sign changes of V(omega*T), omega*T / 2pi | measured (sect. 7.2) |', '|---|---|---|']
-    for duty, changes in overlay['fig3_sign_changes'].items():
-        found = ', '.join(f'{value:.3f}' for value in changes['model_2pi']) or 'none'
-        lines.append(f"| {duty} | {found} | {changes['measured_2pi']:.2f} |")
-    lines.append('')
-    return lines
+def _plain(value):
+    """value with NaN and infinities as None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
