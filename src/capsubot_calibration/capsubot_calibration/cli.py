@@ -145,9 +145,9 @@ def _add_identify(subparsers) -> None:
                              'points (default %(default)s)')
     parser.add_argument('--seed', type=non_negative_int, default=0, metavar='N',
                         help='seed of the design (default %(default)s)')
-    parser.add_argument('--excursion-limit', type=bounded_float(0.0, unit='m'), default=0.1, metavar='M',
+    parser.add_argument('--excursion-limit', type=bounded_float(0.0, unit='m'), default=1.0, metavar='M',
                         help='the core\'s swing beyond which a motion on a side without a stop is no valid '
-                             'prediction (m, default %(default)s)')
+                             'prediction (m, default %(default)s; e.g. the stroke, for a plausible fit)')
     parser.set_defaults(func=run_identify)
 
 

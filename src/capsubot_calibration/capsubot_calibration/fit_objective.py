@@ -10,10 +10,16 @@ prediction is:
   periods): the same, with sigma widened by the average's own standard error,
   sigma_eff = hypot(sigma, velocity_spread / sqrt(average_blocks));
 * infeasible (the motion diverges, the force law reverses, the core swings
-  beyond excursion_limit on a side without a stop): no velocity at all; the
-  residual is a finite penalty, twice the largest measured |V| over sigma,
-  growing with how far beyond the bound the motion goes (capped at ten times
-  that), so the optimiser is pushed back and never sees a NaN.
+  beyond excursion_limit on a side without a stop): no prediction; the
+  residual is a finite penalty that grows with how far beyond the bound the
+  motion goes (`infeasibility`, capped at PENALTY_CAP): PENALTY_FACTOR times
+  the largest measured |V| over sigma per unit of it, added to the
+  residual of the invalid motion's own V where it has one (a steady orbit
+  beyond the force law's or the excursion's bound), so that the penalty
+  starts from the feasible residual at the bound and the optimiser meets a
+  slope there, not a wall; where it has none (diverged, or the long-run
+  average left the validity), the cap.
+The optimiser never sees a NaN.
 
 sigma is the points' uncertainty when every point has one, else 1 m/s (unit
 weights). Several parameter sets are evaluated in parallel in a pool of
@@ -33,15 +39,17 @@ import numpy as np
 
 from capsubot_calibration.fit_space import FitSpace
 from capsubot_calibration.points import MeasuredPoints
-from capsubot_sim.model import ModelParams, evaluate_grid
+from capsubot_sim.model import GridResult, ModelParams, evaluate_grid
 
-# Penalty of an infeasible point: PENALTY_FACTOR * max|measured V| / sigma times (1 + infeasibility),
-# the infeasibility capped at PENALTY_CAP - 1 (a diverged motion's is infinite).
+# Penalty of an infeasible point: PENALTY_FACTOR * max|measured V| / sigma per unit of infeasibility, capped
+# at PENALTY_CAP units (a diverged motion's is infinite); see the module docstring.
 PENALTY_FACTOR = 2.0
 PENALTY_CAP = 10.0
 # Step of the finite-difference Jacobian in the internal coordinates (log: a relative step): above the
 # ~1e-8 relative accuracy of the steady states and small against the curvature of V.
 DIFF_STEP = 1e-5
+# How capsubot_sim's integrator says it stalled at an event (a RuntimeError), for predict_points.
+INTEGRATOR_STALLED = 'capsule model: no progress'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +61,7 @@ class EvaluationOptions:
     no steady state converges.
     """
 
-    excursion_limit: float = 0.1
+    excursion_limit: float = 1.0
     max_periods: int = 400
     average_blocks: int = 10
     block_periods: int = 20
@@ -61,11 +69,13 @@ class EvaluationOptions:
 
 @dataclasses.dataclass(frozen=True)
 class Prediction:
-    """The model at every point (SI): velocity (NaN where infeasible), status and reason (as
-    evaluate_grid's), velocity_spread (m/s), infeasibility, orbits (n x 3, NaN rows where no
-    steady state converged: warm starts of the next evaluation), xi_min/xi_max (m), stop_hit."""
+    """The model at every point (SI): velocity (NaN where infeasible), invalid_velocity (the V of an
+    infeasible point's motion where it has one, for the penalty only; NaN elsewhere), status and
+    reason (as evaluate_grid's), velocity_spread (m/s), infeasibility, orbits (n x 3, NaN rows where
+    no steady state converged: warm starts of the next evaluation), xi_min/xi_max (m), stop_hit."""
 
     velocity: np.ndarray
+    invalid_velocity: np.ndarray
     status: np.ndarray
     reason: np.ndarray
     velocity_spread: np.ndarray
@@ -83,27 +93,55 @@ class Prediction:
 def predict_points(params: ModelParams, points: MeasuredPoints, options: EvaluationOptions | None = None,
                    start_orbits: np.ndarray | None = None) -> Prediction:
     """The model's prediction at every point, one evaluate_grid per on-voltage (warm-started from
-    start_orbits, n x 3, when given; options default EvaluationOptions())."""
+    start_orbits, n x 3, when given; options default EvaluationOptions()).
+
+    Where the integrator stalls at an event (capsubot_sim's RuntimeError 'capsule model: no
+    progress ...'), the points are evaluated one by one, and a point where it stalls again is
+    infeasible with the reason 'integrator' (and the cap as its penalty).
+    """
     options = EvaluationOptions() if options is None else options
     n = len(points)
-    velocity, spread, infeasibility = np.empty(n), np.zeros(n), np.zeros(n)
-    status, reason = np.empty(n, dtype=object), np.empty(n, dtype=object)
-    orbits, xi_min, xi_max = np.full((n, 3), np.nan), np.empty(n), np.empty(n)
-    stop_hit = np.zeros(n, dtype=bool)
-    for amplitude in np.unique(points.amplitude):
-        at = np.flatnonzero(points.amplitude == amplitude)
-        result = evaluate_grid(params, points.period[at], points.duty[at], amplitude=float(amplitude),
-                               start_orbits=None if start_orbits is None else start_orbits[at],
-                               excursion_limit=options.excursion_limit, max_periods=options.max_periods,
-                               average_blocks=options.average_blocks, block_periods=options.block_periods)
+    velocity, invalid, spread = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
+    infeasibility, orbits = np.full(n, math.inf), np.full((n, 3), np.nan)
+    xi_min, xi_max, stop_hit = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=bool)
+    status, reason = np.full(n, 'infeasible', dtype=object), np.full(n, 'integrator', dtype=object)
+    for at, result in _grids(params, points, options, start_orbits):
         usable = result.usable
         velocity[at] = np.where(usable, result.velocity, np.nan)
+        invalid[at] = np.where(usable, np.nan, result.velocity)
         spread[at] = np.where(result.status == 'averaged', result.velocity_spread, 0.0)
         infeasibility[at] = np.where(usable, 0.0, result.infeasibility)
         status[at], reason[at] = result.status, result.reason
         orbits[at] = np.where(result.converged[:, np.newaxis] & usable[:, np.newaxis], result.orbit, np.nan)
         xi_min[at], xi_max[at], stop_hit[at] = result.xi_min, result.xi_max, result.stop_hit
-    return Prediction(velocity, status, reason, spread, infeasibility, orbits, xi_min, xi_max, stop_hit)
+    return Prediction(velocity, invalid, status, reason, spread, infeasibility, orbits, xi_min, xi_max, stop_hit)
+
+
+def _grids(params: ModelParams, points: MeasuredPoints, options: EvaluationOptions,
+           start_orbits: np.ndarray | None) -> list[tuple[np.ndarray, GridResult]]:
+    """(indices, evaluate_grid's result) per on-voltage, or per point where the integrator stalled."""
+    def grid(at: np.ndarray) -> GridResult:
+        return evaluate_grid(params, points.period[at], points.duty[at], amplitude=float(points.amplitude[at[0]]),
+                             start_orbits=None if start_orbits is None else start_orbits[at],
+                             excursion_limit=options.excursion_limit, max_periods=options.max_periods,
+                             average_blocks=options.average_blocks, block_periods=options.block_periods)
+
+    results = []
+    for amplitude in np.unique(points.amplitude):
+        at = np.flatnonzero(points.amplitude == amplitude)
+        try:
+            results.append((at, grid(at)))
+            continue
+        except RuntimeError as error:
+            if not str(error).startswith(INTEGRATOR_STALLED):
+                raise
+        for i in at:
+            try:
+                results.append((np.array([i]), grid(np.array([i]))))
+            except RuntimeError as error:
+                if not str(error).startswith(INTEGRATOR_STALLED):
+                    raise
+    return results
 
 
 def effective_sigma(points: MeasuredPoints, prediction: Prediction, options: EvaluationOptions) -> np.ndarray:
@@ -119,8 +157,12 @@ def weighted_residuals(points: MeasuredPoints, prediction: Prediction, options: 
     residuals = np.empty(len(points))
     usable = prediction.usable
     residuals[usable] = (prediction.velocity[usable] - points.velocity[usable]) / sigma[usable]
-    excess = np.minimum(prediction.infeasibility[~usable], PENALTY_CAP - 1.0)
-    residuals[~usable] = PENALTY_FACTOR * scale / sigma[~usable] * (1.0 + excess)
+    bad = ~usable
+    penalty = PENALTY_FACTOR * scale / sigma[bad] * np.minimum(prediction.infeasibility[bad], PENALTY_CAP)
+    own = (prediction.invalid_velocity[bad] - points.velocity[bad]) / sigma[bad]
+    has_own = np.isfinite(own)
+    residuals[bad] = np.where(has_own, own + np.where(own < 0.0, -penalty, penalty),
+                              PENALTY_FACTOR * scale / sigma[bad] * PENALTY_CAP)
     return residuals
 
 
@@ -215,7 +257,12 @@ class Objective:
 
     def jacobian(self, base: Trial) -> np.ndarray:
         """d residual / d u at base by forward differences (len(u) evaluations, in parallel),
-        each column warm-started from base's orbits; a step that would leave the bounds goes back."""
+        each column warm-started from base's orbits; a step that would leave the bounds goes back.
+
+        A point averaged at base or in a step has a zero row: its long-run average moves with the
+        parameters by more than its slope at so small a step (a motion that never repeats), so a
+        difference quotient is noise; it still counts in chi2, and adds no information to the intervals.
+        """
         steps = np.where(base.u + DIFF_STEP > self.space.upper, -DIFF_STEP, DIFF_STEP)
         shifted = []
         for j, step in enumerate(steps):
@@ -223,8 +270,11 @@ class Objective:
             u[j] += step
             shifted.append(u)
         trials = self.evaluate_many(shifted, seeds=base.prediction.orbits)
-        return np.column_stack([(trial.residuals - base.residuals) / step
-                                for trial, step in zip(trials, steps, strict=True)])
+        columns = []
+        for trial, step in zip(trials, steps, strict=True):
+            averaged = (base.prediction.status == 'averaged') | (trial.prediction.status == 'averaged')
+            columns.append(np.where(averaged, 0.0, (trial.residuals - base.residuals) / step))
+        return np.column_stack(columns)
 
     def _executor(self) -> concurrent.futures.ProcessPoolExecutor:
         if self._pool is None:

@@ -7,16 +7,20 @@ design point one model evaluation from rest, in parallel. Where the fit can
 follow the family's similarity (every force and length times lambda gives
 every velocity times lambda, FitSpace.similarity), each design point is
 moved along it to the velocity scale that fits best, at no cost: the design
-then samples the shape of V(T, tau), and its amplitude comes free.
+then samples the shape of V(T, tau), and its amplitude comes free; mu is
+drawn as the ratio of friction to force there (design_box).
 
 Local stage: scipy.optimize.least_squares (trust-region reflective within
 the coordinates' bounds, forward-difference Jacobian in parallel columns,
 warm starts from the previous evaluation's orbits), first from the start
 model, then from the design's candidates of lowest chi2, skipping one
 within MIN_START_DISTANCE (as a share of the search box) of one already
-chosen. It stops when a fit is as good as the scatter allows
-(fit_verdict.explains_well), when `starts` fits have run, or when the budget
-is spent; the best trial of all is the result. Every
+chosen, and those where the robot hardly moves (no slope to follow). It
+stops when a fit is as good as the scatter allows (fit_verdict.explains_well),
+when `starts` fits have run, or when the budget is spent; the best is then
+restarted from where it stopped (a fresh trust region: the map's kinks stall
+trust-region steps) while that lowers chi2 by RESTART_GAIN. The best trial of
+all is the result. Every
 evaluation, the design's and the Jacobians' included, counts against
 max_evaluations; the Jacobian at the result is kept (its evaluations
 reserved) for the statistics.
@@ -30,8 +34,16 @@ import numpy as np
 
 from capsubot_calibration import fit_verdict
 from capsubot_calibration.fit_objective import BudgetExhausted, Objective, Trial, effective_sigma
+from capsubot_calibration.fit_space import FitSpace
 
 MIN_START_DISTANCE = 0.15
+MOVING_SHARE = 0.25
+# Restarts of the best local fit at most, each while it lowers chi2 by RESTART_GAIN or more.
+RESTARTS = 4
+RESTART_GAIN = 0.01
+# N / F0 of the design points where the fit follows the similarity: friction below the force, or above it
+# by as much as resonance lets the force overcome.
+FRICTION_RATIO = (0.15, 1.5)
 TOLERANCE = 1e-10  # least_squares' ftol, xtol and gtol
 
 
@@ -148,6 +160,27 @@ def _distinct(candidates: list[tuple[float, np.ndarray]], span: np.ndarray, coun
     return chosen
 
 
+def design_box(space: FitSpace, sample: np.ndarray) -> list[np.ndarray]:
+    """The design's u: the sample (in the unit cube) scaled to the search box; where the fit follows the
+    similarity, mu is drawn as the ratio of friction to force N / F0, log-uniform in FRICTION_RATIO,
+    where the robot moves (the similarity then sets the scale of both)."""
+    box = space.search_lower + sample * (space.search_upper - space.search_lower)
+    if space.similarity() is not None:
+        f0, mu = space.index['F0'], space.index['mu']
+        low, high = (math.log(value) for value in FRICTION_RATIO)
+        weight = (space.start.M + space.start.m) * space.start.g
+        box[:, mu] = low + sample[:, mu] * (high - low) + box[:, f0] - math.log(weight)
+    return [space.clip(u) for u in box]
+
+
+def moves(objective: Objective, trial: Trial) -> bool:
+    """True when the trial's robot moves at MOVING_SHARE of the points or more (|V| above a hundredth
+    of the largest measured): a design point where it hardly moves has no slope to follow."""
+    scale = 0.01 * float(np.max(np.abs(objective.points.velocity)))
+    moving = np.abs(np.nan_to_num(trial.prediction.velocity)) > scale
+    return bool(np.mean(moving) >= MOVING_SHARE)
+
+
 def similar_candidate(objective: Objective, trial: Trial) -> tuple[float, np.ndarray]:
     """(chi2, u) of the design trial moved along the family's similarity (FitSpace.similarity) to the
     velocity scale that fits the points best, by linear least squares in the scale (no evaluation:
@@ -182,9 +215,8 @@ def search(objective: Objective, start_u: np.ndarray, settings: SearchSettings) 
     candidates: list[tuple[float, np.ndarray]] = []
     if design:
         sample = qmc.Sobol(d=p, scramble=True, seed=settings.seed).random(design)
-        box = qmc.scale(sample, space.search_lower, space.search_upper)
         candidates = [similar_candidate(objective, trial)
-                      for trial in objective.evaluate_many([space.clip(u) for u in box])]
+                      for trial in objective.evaluate_many(design_box(space, sample)) if moves(objective, trial)]
     span = np.maximum(space.search_upper - space.search_lower, 1e-12)
     others = [u for u in _distinct(candidates, span, max(1, settings.starts))
               if np.max(np.abs(u - start.u) / span) > MIN_START_DISTANCE][:max(0, settings.starts - 1)]
@@ -214,6 +246,19 @@ def search(objective: Objective, start_u: np.ndarray, settings: SearchSettings) 
         best = best_of_fits
     else:
         converged = False
+    # A fit that stalled on the map's kinks (its trust region shrunk to nothing) goes on from where it
+    # stopped with a fresh trust region, while that still helps.
+    for _ in range(RESTARTS):
+        limit = objective.remaining - reserve
+        if fit_verdict.explains_well(objective.points, best.residuals, len(objective.points) - p, p) \
+                or limit < 2 * (p + 1):
+            break
+        trial, fit = local_fit(objective, best, limit=limit, reserve=reserve, jacobians=jacobians)
+        fits.append(fit)
+        exhausted = exhausted or fit.budget_spent
+        if not trial.chi2 < (1.0 - RESTART_GAIN) * best.chi2:
+            break
+        best, converged = trial, fit.converged
     jacobian = jacobians.get(best.u.tobytes())
     if jacobian is None and objective.remaining >= p:
         jacobian = objective.jacobian(best)

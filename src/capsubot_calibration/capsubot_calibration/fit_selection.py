@@ -140,20 +140,21 @@ def _try(objective: Objective, space: FitSpace, model: ModelParams, name: str, r
     except ValueError:
         return None
     objective.space = wider
-    base = wider.internal(model)
-    probes = [base]
-    for value in np.linspace(wider.search_lower[-1], wider.search_upper[-1], SCREEN_VALUES):
-        probe = base.copy()
-        probe[-1] = value
-        probes.append(probe)
-    screened = objective.evaluate_many(probes)
-    first = min(screened, key=lambda trial: trial.chi2)
-    jacobians: dict[bytes, np.ndarray] = {}
-    limit = LOCAL_EVALUATIONS_PER_PARAMETER * (len(names) + 1)
-    best, _ = local_fit(objective, first, limit=min(limit, objective.remaining - len(names)), reserve=len(names),
-                        jacobians=jacobians)
-    jacobian = jacobians.get(best.u.tobytes())
-    if jacobian is None:
-        jacobian = objective.jacobian(best)
-    objective.space = space
+    try:
+        base = wider.internal(model)
+        probes = [base]
+        for value in np.linspace(wider.search_lower[-1], wider.search_upper[-1], SCREEN_VALUES):
+            probe = base.copy()
+            probe[-1] = value
+            probes.append(probe)
+        first = min(objective.evaluate_many(probes), key=lambda trial: trial.chi2)
+        jacobians: dict[bytes, np.ndarray] = {}
+        limit = LOCAL_EVALUATIONS_PER_PARAMETER * (len(names) + 1)
+        best, _ = local_fit(objective, first, limit=min(limit, objective.remaining - len(names)),
+                            reserve=len(names), jacobians=jacobians)
+        jacobian = jacobians.get(best.u.tobytes())
+        if jacobian is None:
+            jacobian = objective.jacobian(best)
+    finally:
+        objective.space = space
     return name, wider, best, jacobian

@@ -55,7 +55,8 @@ EXPLAINED, UNVERIFIED = 'explained', 'unverified'
 class Statistics:
     """What the fit says (SI): chi2 (weighted, or the residual sum of squares in (m/s)^2 without
     uncertainties), dof, chi2_reduced, residual_rms_mps; quality: 'explained', 'not_explained' or
-    'unverified', quality_text; standard_errors, ci95 (name -> (low, high)), correlations (p x p);
+    'unverified', quality_text; standard_errors, ci95 (name -> (low, high)), correlations (p x p),
+    correlated: (name, name, r) of the pairs above MAX_CORRELATION;
     undetermined: name -> why the data do not determine it (the tests of item 2, always made);
     not_identifiable: the same, but empty unless the fit explains the data; verdict: 'identified',
     'not_identifiable' or 'not_explained'; worst_points: dicts of the points that miss most."""
@@ -69,6 +70,7 @@ class Statistics:
     standard_errors: dict
     ci95: dict
     correlations: np.ndarray
+    correlated: list
     undetermined: dict
     not_identifiable: dict
     verdict: str
@@ -242,22 +244,20 @@ def statistics(space: FitSpace, points: MeasuredPoints, u: np.ndarray, predictio
         if name in rank_problems:
             problems[name] = rank_problems[name]
             continue
-        partners = [(abs(correlations[i, j]), names[j]) for j in range(p)
-                    if j != i and math.isfinite(correlations[i, j]) and abs(correlations[i, j]) > MAX_CORRELATION]
         span = space.upper[i] - space.lower[i]
         why = _interval_problem(space, i, value, low, high)
-        if why is None and partners:
-            r, other = max(partners)
-            why = f'correlation {r:.3f} with {other}: the data determine only a combination'
         if why is None and (u[i] - space.lower[i] <= 1e-6 * span or space.upper[i] - u[i] <= 1e-6 * span):
             why = 'the fit ends at the bound of its range'
         if why is not None:
             problems[name] = why
+    correlated = [(names[i], names[j], float(correlations[i, j])) for i in range(p) for j in range(i + 1, p)
+                  if math.isfinite(correlations[i, j]) and abs(correlations[i, j]) > MAX_CORRELATION]
     if quality == NOT_EXPLAINED:
         verdict, shown = NOT_EXPLAINED, {}
     else:
         verdict, shown = (NOT_IDENTIFIABLE if problems else IDENTIFIED), problems
     return Statistics(chi2=chi2, dof=dof, chi2_reduced=chi2 / dof, residual_rms_mps=rms, quality=quality,
                       quality_text=quality_text, standard_errors=standard_errors, ci95=ci95,
-                      correlations=correlations, undetermined=problems, not_identifiable=shown, verdict=verdict,
+                      correlations=correlations, correlated=correlated, undetermined=problems,
+                      not_identifiable=shown, verdict=verdict,
                       worst_points=worst_points(points, prediction, residuals, options))

@@ -134,6 +134,7 @@ class Identification:
             'correlations': {a: {b: finite(stats.correlations[i, j]) for j, b in enumerate(self.fitted)}
                              for i, a in enumerate(self.fitted)},
             'not_identifiable': dict(stats.not_identifiable),
+            'strongly_correlated': [list(pair) for pair in stats.correlated],
             'worst_points': stats.worst_points,
             'residual_rms_mps': finite(stats.residual_rms_mps),
             'chi2': stats.chi2,
@@ -192,6 +193,9 @@ class Identification:
             lines.append('  correlations: ' + ', '.join(
                 f'{a}/{b} {stats.correlations[i, j]:+.3f}' for i, a in enumerate(self.fitted)
                 for j, b in enumerate(self.fitted) if j > i))
+        if stats.correlated:
+            lines.append('  strongly correlated (the data determine their combination best; the intervals '
+                         'include it): ' + ', '.join(f'{a}/{b} {r:+.3f}' for a, b, r in stats.correlated))
         lines.append(f'  residual RMS {stats.residual_rms_mps:.4g} m/s, chi2/dof {stats.chi2_reduced:.4g} '
                      f'({stats.dof} dof)')
         averaged = int(np.count_nonzero(self.prediction.status == 'averaged'))

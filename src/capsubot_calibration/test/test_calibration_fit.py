@@ -80,7 +80,10 @@ def test_infeasible_points_get_a_finite_penalty_never_their_velocity():
     residuals = weighted_residuals(points, prediction, EvaluationOptions())
     assert np.all(np.isfinite(residuals))
     assert residuals[0] == pytest.approx((prediction.velocity[0] + 0.0106) / 1e-4)
-    assert residuals[1] >= fit_objective.PENALTY_FACTOR * np.max(np.abs(points.velocity)) / points.uncertainty[1]
+    # The penalty grows from the invalid motion's own residual with how far beyond the bound it is.
+    own = (prediction.invalid_velocity[1] - 0.001) / 1e-4
+    penalty = fit_objective.PENALTY_FACTOR * 0.0106 / 1e-4 * prediction.infeasibility[1]
+    assert abs(residuals[1]) == pytest.approx(abs(own) + penalty, rel=1e-9) and penalty > 0.0
 
 
 def test_max_evaluations_bounds_every_model_evaluation_of_every_stage(monkeypatch):

@@ -76,7 +76,12 @@ def test_the_identified_model_predicts_held_out_points_within_3_percent(fitted):
     rng = np.random.default_rng(7)
     period = rng.uniform(0.03, 0.15, 20)
     duty = rng.uniform(0.1, 0.9, 20)
-    held_out, truth = synthetic(HIDDEN, period, duty)
+    # Only where the truth has a valid motion (one point swings the core to -42 mm, where the linear
+    # force law 1 + 25 xi reverses): no lab measures a robot outside its model's validity.
+    blank = MeasuredPoints(period, duty, np.full(20, 12.0), np.zeros(20), np.full(20, np.nan), ('synthetic',) * 20)
+    _, valid, _ = predict(HIDDEN, blank)
+    assert np.count_nonzero(valid) >= 18
+    held_out, truth = synthetic(HIDDEN, period[valid], duty[valid])
     predicted, usable, _ = predict(result.params, held_out)
     assert usable.all()
     scale = np.maximum(np.abs(truth), 0.1 * np.abs(truth).max())  # relative, a tenth of the largest near zeros
