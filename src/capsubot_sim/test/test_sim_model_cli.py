@@ -104,5 +104,23 @@ def test_paper_reproduction_writes_plots_tables_and_summary(tmp_path):
     assert {'V_model_dimensionless_duty_0.3', 'V_model_dimensionless_duty_0.7'} <= set(fig3[0])
     model_row = float(row['V_model_dimensionless_omegaT_0.66x2pi'])
     assert math.isfinite(model_row) and model_row != float(row['V_dimensionless_omegaT_0.66x2pi'])
-    assert '## Overlay: prototype' in summary and '| 1.10 |' in summary and '+0.104' in summary
-    assert '| 0.3 |' in summary and '| 0.82 |' in summary
+    assert "## prototype beside the prototype's measurements" in summary and '| 1.10 |' in summary
+    assert '+0.104' in summary and '| 0.3 |' in summary and '| 0.82 |' in summary
+    # summary.json: each of the paper's numbers beside the model's, with the error and the tolerances.
+    record = json.loads((out / 'summary.json').read_text())
+    assert record['reproduction']['paper_matches'][0]['paper_2pi'] == 1.0
+    prototype = record['prototype']
+    assert prototype['model']['force_gradient'] == 30.0 and prototype['label'] == 'prototype'
+    table2 = {(row['omega_T_2pi'], row['extreme']): row for row in prototype['table2']}
+    assert table2[(1.1, 'max')]['paper'] == 0.104 and 0.0 < table2[(1.1, 'max')]['model_duty'] < 0.5
+    row = table2[(0.66, 'min')]
+    assert row['relative_error'] == pytest.approx((row['model'] - row['paper']) / abs(row['paper']))
+    assert [row['paper'] for row in prototype['tau_c']] == [0.53453, 0.51141]
+    assert all(0.3 < row['model'] < 0.7 for row in prototype['tau_c'])
+    assert [(row['duty'], row['paper_2pi']) for row in prototype['sign_changes']] == [(0.3, 0.82), (0.7, 0.77)]
+    for row in prototype['sign_changes']:
+        assert row['error_2pi'] == pytest.approx(row['model_2pi'] - row['paper_2pi'])
+        assert row['model_2pi'] in row['all_model_2pi']
+    criteria = prototype['criteria']
+    assert criteria['table2_relative_tolerance'] == 0.15 and criteria['sign_change_tolerance_2pi'] == 0.03
+    assert criteria['table2_met'] == (criteria['worst_table2_relative_error'] <= 0.15)
