@@ -57,7 +57,7 @@ LAYERS = {
 }
 """The workspace's layers: a package imports only packages of lower layers (the interfaces lowest)."""
 
-TEST_HELPERS = {'support', 'controller_maps', 'reference_comparisons', 'fixed_step'}
+TEST_HELPERS = {'support', 'controller_maps', 'reference_comparisons', 'fixed_step', 'lab_sweeps'}
 """Modules of the tests themselves (pytest.ini's pythonpath), not dependencies."""
 
 RUNTIME_TAGS = ('depend', 'exec_depend')
