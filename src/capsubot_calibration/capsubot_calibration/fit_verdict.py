@@ -10,11 +10,12 @@
 2. only for a fit that explains them: which parameters the data do not
    determine, from the Jacobian in the internal coordinates (fit_space): a
    direction of its column-normalised SVD below RANK_TOLERANCE of the
-   largest (the combination is named), a correlation above MAX_CORRELATION,
-   a 95 % interval too wide (log coordinates: spanning more than a factor
-   MAX_INTERVAL_FACTOR; shares: more than MAX_SHARE_WIDTH of (0, 1); the
-   force gradient: a half-width above max(|value|, 10 1/m)), or a value at
-   its bound;
+   largest (the combination is named), a 95 % interval too wide (log
+   coordinates: spanning more than a factor MAX_INTERVAL_FACTOR; shares:
+   more than MAX_SHARE_WIDTH of (0, 1); the force gradient: a half-width
+   above max(|value|, 10 1/m)), or a value at its bound. A correlation above
+   MAX_CORRELATION is listed, not held against the parameter: its interval
+   already carries it;
 3. otherwise identified.
 
 Intervals: Student t (n - p dof) on the linearised covariance in the
