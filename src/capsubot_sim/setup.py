@@ -1,4 +1,6 @@
 """Build script of capsubot_sim (ament_python)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = 'capsubot_sim'
@@ -10,6 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
