@@ -126,21 +126,13 @@ def velocity_map(data: dict) -> Section:
 
 def model_family(data: dict) -> Section:
     steady = field(data, 'steady_state')
-    identification = field(data, 'identification')
     model = field(data, 'model')
-    errors = identification['relative_errors']
-    worst = max(abs(value) for value in errors.values())
     rows = [
         (f"steady state of the electromechanical model against solve_ivp, "
          f"{len(steady['points'])} points",
          f"{steady['mean_model_time_s'] * 1e3:.3g} ms against "
          f"{steady['mean_baseline_time_s']:.3g} s "
          f"per point (mean): {steady['speedup']:,.0f}x", '', ''),
-        (f"identification of {len(identification['parameters'])} parameters "
-         f"({', '.join(identification['parameters'])}) from {identification['points']} points",
-         f"**{identification['wall_s']:.3g} s**, {identification['model_evaluations']} model "
-         f"evaluations, every parameter within {worst:.2%} of the hidden value",
-         f"<= {identification['goal_s']:g} s", met(identification['meets_goal'])),
     ]
     model_text = ', '.join(f'{name} = {value:g}' for name, value in model.items())
     detail = '\n\n'.join([
@@ -152,14 +144,38 @@ def model_family(data: dict) -> Section:
                 f"{p['baseline_time_s']:.3g}", f"{p['speedup']:,.0f}x",
                 f"{p['rel_error_model_vs_fine']:.2g}", f"{p['rel_error_baseline_vs_fine']:.2g}",
                 f"{p['rel_error_model_vs_4x_steps']:.2g}"] for p in steady['points']]),
-        '(errors relative to V)',
-        table(['parameter', 'relative error', '95 % interval'],
-              [[name, f'{errors[name]:+.2%}',
-                f"[{identification['ci95'][name][0]:.4g}, {identification['ci95'][name][1]:.4g}]"]
-               for name in identification['parameters']]),
-        f"chi2/dof {identification['chi2_reduced']:.3g}; {identification['jobs']} jobs, "
-        f"{identification['cpu_s']:.3g} s CPU in this process."])
+        '(errors relative to V)'])
     return rows, detail
+
+
+def identification(data: dict) -> Section:
+    given, auto = field(data, 'given'), field(data, 'auto')
+    one = field(data, 'one_evaluation_from_rest_s')
+    rows = [
+        (f"identification with the global stage: {len(given['fit'])} parameters "
+         f"({', '.join(given['fit'])}) from {field(data, 'points')} points, {field(data, 'jobs')} jobs",
+         f"**{given['wall_s']:.3g} s** ({given['cpu_s']:.3g} s CPU), {given['evaluations']} model evaluations "
+         f"({given['design_points']} in the design); verdict {given['verdict']}",
+         f"<= {field(data, 'goal_s'):g} s", met(field(data, 'meets_goal'))),
+        ("`--fit auto` on the same points",
+         f"{auto['wall_s']:.3g} s ({auto['cpu_s']:.3g} s CPU), {auto['evaluations']} evaluations; chose "
+         f"{', '.join(auto['fitted'])}; verdict {auto['verdict']}", '', ''),
+    ]
+    parts = [f"Data: `{field(data, 'data')}` (an independent fixed-step integrator, 1 % noise), start "
+             f"{field(data, 'start')}. Baseline of the same run: one evaluation of the model at all "
+             f"{field(data, 'points')} points from rest, {one:.3g} s (the unit of the fit's work, most of "
+             'which it does warm-started).']
+    for label, record in (('given', given), ('auto', auto)):
+        load = record['load_average_1min_before_after']
+        parts.append(f"`--fit {'auto' if label == 'auto' else ','.join(record['fit'])}`: chi2/dof "
+                     f"{record['chi2_reduced']:.3g}, {record['local_fits']} local fit(s); 1-minute load "
+                     f"average {load[0]:.2g} before, {load[1]:.2g} after (a shared machine).")
+        parts.append(table(['parameter', 'fitted', 'truth', 'relative error', '95 % interval', 'truth inside'],
+                           [[name, f"{p['value']:.5g}", f"{p['truth']:g}",
+                             '-' if p['relative_error'] is None else f"{p['relative_error']:+.2%}",
+                             f"[{p['ci95'][0]:.4g}, {p['ci95'][1]:.4g}]", 'yes' if p['truth_in_ci95'] else '**no**']
+                            for name, p in record['parameters'].items()]))
+    return rows, '\n\n'.join(parts)
 
 
 def cold_start(data: dict) -> Section:
@@ -328,8 +344,8 @@ SECTIONS: dict[str, tuple[str, str, Callable[[dict], Section]]] = {
     'steady_state': ('Steady state of the exact model', 'bench/bench_steady_state.py',
                      steady_state),
     'map': ('Velocity map', 'bench/bench_map.py', velocity_map),
-    'model_family': ('Model family and identification', 'bench/bench_model_family.py',
-                     model_family),
+    'model_family': ('Model family', 'bench/bench_model_family.py', model_family),
+    'identify': ('Identification', 'bench/bench_identify.py', identification),
     'cold_start': ('Start-up', 'bench/bench_cold_start.py', cold_start),
     'sim': ('Simulator', 'bench/bench_sim.py', simulator),
     'driver_latency': ('Driver latency', 'bench/bench_driver_latency.py', driver_latency),
