@@ -13,7 +13,8 @@ drawn as the ratio of friction to force there (design_box).
 Local stage: scipy.optimize.least_squares (trust-region reflective within
 the coordinates' bounds, forward-difference Jacobian in parallel columns,
 warm starts from the previous evaluation's orbits), first from the start
-model, then from the design's candidates of lowest chi2, skipping one
+model (with half of the budget left), then from the design's candidates of lowest
+chi2 (sharing the rest), skipping one
 within MIN_START_DISTANCE (as a share of the search box) of one already
 chosen, and those where the robot hardly moves (no slope to follow). It
 stops when a fit is as good as the scatter allows (fit_verdict.explains_well),
@@ -228,7 +229,10 @@ def search(objective: Objective, start_u: np.ndarray, settings: SearchSettings) 
     exhausted = False
     for index, first_u in enumerate([start.u] + others):
         left = len(others) + 1 - index
-        limit = max((objective.remaining - reserve) // left, 0)
+        # The start model's fit gets half of what is left (a start near the truth, the usual
+        # case, then converges within it); the design's starts share the rest.
+        share = 2 if index == 0 and others else left
+        limit = max((objective.remaining - reserve) // share, 0)
         if limit < p + 3:
             exhausted = True
             break
