@@ -94,6 +94,21 @@ def steady_state(data: dict) -> Section:
     return rows, detail
 
 
+def _unknown(case: dict) -> int:
+    return sum(n for status, n in case.get('statuses', {}).items() if status.startswith('unknown'))
+
+
+def _map_statuses(case: dict) -> str:
+    """Known points (the long-run averages among them) and the unknown ones by reason."""
+    statuses = case.get('statuses')
+    if not statuses:
+        return f"{case['converged']:,} converged"
+    reasons = ', '.join(f"{n:,} {status.removeprefix('unknown_').replace('_', ' ')}"
+                        for status, n in statuses.items() if status.startswith('unknown') and n)
+    return (f"{statuses['known']:,} known ({statuses['averaged']:,} long-run averages)"
+            + (f", unknown: {reasons}" if reasons else ', none unknown'))
+
+
 def velocity_map(data: dict) -> Section:
     grid = field(data, 'grid')
     extended = field(data, 'electromechanical')
@@ -109,11 +124,21 @@ def velocity_map(data: dict) -> Section:
         f"{model['coil_time_constant'] * 1e3:g} ms, force gradient {model['force_gradient']:g} "
         f"1/m), {extended['points']:,} points",
         f"**{extended['build_s']:.3g} s** on {extended['jobs']} jobs ({extended['cpu_s']:.3g} s "
-        f"CPU), {extended['converged']:,} converged (no steady orbit elsewhere: unknown); "
+        f"CPU), {_map_statuses(extended)}; "
         f"solve_ivp with events {extended['baseline_s_per_point']:.3g} s per point "
         f"({extended['speedup_over_baseline']:,.0f}x); largest \\|dV\\|/V at the sampled points "
         f"{extended['max_rel_dv_map_vs_baseline']:.2g}",
         f"<= {extended['goal_s']:g} s", met(extended['meets_goal'])))
+    stops = data.get('with_stops')
+    if stops:
+        rows.append((
+            f"the same with end stops ({stops['model']['stop_backward'] * 1e3:g} mm behind, "
+            f"{stops['model']['stop_forward'] * 1e3:g} mm ahead, restitution "
+            f"{stops['model']['restitution']:g}), {stops['points']:,} points",
+            f"**{stops['build_s']:.3g} s** on {stops['jobs']} jobs ({stops['cpu_s']:.3g} s CPU), "
+            f"{_map_statuses(stops)}; without the long-run averages "
+            f"{stops['without_averaging']['known']:,} known",
+            f"<= {stops['goal_s']:g} s, none unknown", met(stops['meets_goal'] and not _unknown(stops))))
     detail = '\n\n'.join([
         f"Map file {field(data, 'file_bytes'):,} bytes, saved in {field(data, 'save_s') * 1e3:.3g} "
         f"ms, loaded in {field(data, 'load_s') * 1e3:.3g} ms; choosing (T, tau) for a velocity "
