@@ -32,7 +32,14 @@ The handshake, and why:
    message arrived: the driver plans a schedule from its command's stamp, the controller
    ticks at exact multiples of its period and takes a `/cmd_vel` (which has no stamp) at
    the time its publisher's progress says it was sent (`ProgressBook.arrival_ns`).
-5. The simulator waits for the participants it is told of (`lockstep_participants`) from
+5. A participant also reports the topics it takes (`inputs`) and the upstream participants
+   it has heard from (`upstream`), and the simulator does not advance while one lacks a
+   participant the simulator knows to publish one of its inputs (`ProgressBook.unheard`).
+   DDS discovers each pair of processes on its own, seconds apart on a busy machine: a
+   driver that has not discovered the controller yet sees no upstream, would run on with
+   the clock, and the controller's commands (volatile: a reader not yet matched never gets
+   them) would be lost without a trace.
+6. The simulator waits for the participants it is told of (`lockstep_participants`) from
    the start and for every one that reports; one it waits for is named in its
    diagnostics, one that disappears without leaving pauses it with a diagnostic rather
    than running on without it, and one that leaves (`leaving`) is no longer waited for
@@ -66,6 +73,8 @@ class Progress:
     lookahead_ns: int = 0
     clock_owner: bool = False
     leaving: bool = False
+    inputs: tuple[str, ...] = ()
+    upstream: tuple[str, ...] = ()
 
     def lists_any(self, topics: Iterable[str]) -> bool:
         return any(topic in self.counts for topic in topics)
@@ -167,9 +176,20 @@ class ProgressBook:
         return {node: writer.latest for node, writer in self._writers.items()}
 
     def upstream(self) -> list[str]:
-        """The participants that publish one of its inputs."""
-        return [node for node, writer in self._writers.items()
-                if writer.latest.lists_any(self.inputs)]
+        """The participants that publish one of its inputs, sorted."""
+        return sorted(node for node, writer in self._writers.items()
+                      if writer.latest.lists_any(self.inputs))
+
+    def unheard(self, node: str) -> list[str]:
+        """The participants publishing one of `node`'s inputs that `node` does not list as
+        upstream (it has not heard from them yet; module docstring, point 5)."""
+        writer = self._writers.get(node)
+        if writer is None:
+            return []
+        progress = writer.latest
+        return sorted(other for other, publisher in self._writers.items()
+                      if other != node and other not in progress.upstream
+                      and not publisher.latest.leaving and publisher.latest.lists_any(progress.inputs))
 
     def done_until_ns(self, node: str) -> int | None:
         """How far `node` is done as far as this participant can tell: its newest progress
@@ -301,7 +321,7 @@ class ClockGate:
         return max([self.step_ns, *lookaheads])
 
     def allowance(self) -> Allowance:
-        """The simulated time (ns) it may advance to (module docstring, point 3)."""
+        """The simulated time (ns) it may advance to (module docstring, points 3 and 5)."""
         missing = self.missing()
         if missing:
             return Allowance(-1, missing[0], f'waiting for {missing[0]} to start')
@@ -309,6 +329,9 @@ class ClockGate:
         upstream = set(self.book.upstream())
         until, bound_by = FOREVER_NS, None
         for node, progress in sorted(self.book.participants.items()):
+            unheard = self.book.unheard(node)
+            if unheard:
+                return Allowance(-1, node, f'waiting for {node} to hear from {unheard[0]}')
             if node in upstream:
                 done = self.book.done_until_ns(node)
                 if done is None:

@@ -2,9 +2,10 @@
 counted outputs, counted inputs, and participants that disappear from the graph.
 
 `LockstepLink` is what a node needs to take part: its own progress out (with the counts of
-what it published through `count`), the others' in (into a `ProgressBook`, or a callback),
-and `taken` for each message it takes on an input (with rclpy's MessageInfo, whose
-publication sequence number is the count). A node in simulated time creates one and
+what it published through `count`, its inputs and the upstream participants it has heard
+from, reported again when it hears from one more), the others' in (into a `ProgressBook`,
+or a callback), and `taken` for each message it takes on an input (with rclpy's
+MessageInfo, whose publication sequence number is the count). A node in simulated time creates one and
 behaves as before until a lockstep clock owner reports (`running`); from then on
 `advance()` hands its `act(horizon)` the simulated time it may go to and reports the
 progress `act` returns. Nodes not in simulated time never create one.
@@ -30,7 +31,8 @@ def progress_from_message(message: LockstepProgress) -> Progress:
         done_until_ns=message.done_until.sec * NS_PER_S + message.done_until.nanosec,
         counts=dict(zip(message.topics, (int(c) for c in message.counts), strict=True)),
         lookahead_ns=message.lookahead.sec * NS_PER_S + message.lookahead.nanosec,
-        clock_owner=message.clock_owner, leaving=message.leaving)
+        clock_owner=message.clock_owner, leaving=message.leaving,
+        inputs=tuple(message.inputs), upstream=tuple(message.upstream))
 
 
 def progress_message(progress: Progress) -> LockstepProgress:
@@ -41,6 +43,8 @@ def progress_message(progress: Progress) -> LockstepProgress:
     message.lookahead.sec, message.lookahead.nanosec = divmod(progress.lookahead_ns, NS_PER_S)
     message.topics = list(progress.counts)
     message.counts = [int(count) for count in progress.counts.values()]
+    message.inputs = list(progress.inputs)
+    message.upstream = list(progress.upstream)
     return message
 
 
@@ -121,7 +125,10 @@ class LockstepLink:
             self.node.get_logger().error(f'lockstep: {node} disappeared without leaving; no '
                                          'longer waiting for it')
         horizon = book.horizon_ns()
-        if horizon is None or (self._last is not None and horizon <= self._last.done_until_ns):
+        last = self._last
+        if horizon is None or (last is not None and horizon <= last.done_until_ns):
+            if last is not None and last.upstream != tuple(book.upstream()):
+                self.report(last.done_until_ns)  # heard from a new upstream participant
             return
         done = self._act(horizon)
         while book.warnings:
@@ -160,8 +167,11 @@ class LockstepLink:
 
     def report(self, done_until_ns: int, leaving: bool = False) -> bool:
         """Publish this node's progress if it changed; True when published."""
+        book = self.book
         progress = Progress(self.name, int(done_until_ns), dict(self.counts), self.lookahead_ns,
-                            self.clock_owner, leaving)
+                            self.clock_owner, leaving,
+                            inputs=tuple(sorted(book.inputs)) if book is not None else (),
+                            upstream=tuple(book.upstream()) if book is not None else ())
         if progress == self._last:
             return False
         self._publisher.publish(progress_message(progress))

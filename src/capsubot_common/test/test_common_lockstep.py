@@ -173,3 +173,34 @@ def test_a_required_participant_that_leaves_is_no_longer_waited_for():
     clock.record(Progress(CONTROLLER, 70 * MS, {PWM: 2}, leaving=True))
     assert clock.book.left == [CONTROLLER] and clock.missing() == []
     assert clock.allowance().until_ns == FOREVER_NS
+
+
+def test_the_clock_waits_for_a_participant_to_hear_from_every_publisher_of_its_inputs():
+    # DDS discovers each pair of processes on its own: a driver that has not discovered the
+    # controller yet would run on with the clock and never get the commands sent meanwhile.
+    clock = gate(CONTROLLER, DRIVER)
+    clock.record(Progress(CONTROLLER, 0, {PWM: 0}, inputs=(SCHEDULE,), upstream=(DRIVER,)))
+    clock.record(Progress(DRIVER, 0, {SCHEDULE: 0}, 100 * MS, inputs=(PWM,)))
+    allowance = clock.allowance()
+    assert allowance.until_ns < 0 and allowance.bound_by == DRIVER
+    assert allowance.reason == f'waiting for {DRIVER} to hear from {CONTROLLER}'
+    clock.record(Progress(DRIVER, 0, {SCHEDULE: 0}, 100 * MS, inputs=(PWM,),
+                          upstream=(CONTROLLER,)))
+    assert clock.allowance().until_ns == 100 * MS
+
+
+def test_a_publisher_that_left_need_not_be_heard_from():
+    clock = gate()
+    clock.record(Progress(CONTROLLER, 0, {PWM: 0}, inputs=(CMD_VEL,)))
+    clock.record(Progress(DRIVE, 0, {CMD_VEL: 1}))
+    assert clock.book.unheard(CONTROLLER) == [DRIVE]
+    clock.record(Progress(DRIVE, 0, {CMD_VEL: 1}, leaving=True))
+    assert clock.book.unheard(CONTROLLER) == []
+
+
+def test_a_book_names_its_upstream_participants_sorted():
+    book = ProgressBook(RECORDER, [PWM, CMD_VEL])
+    book.record(Progress(DRIVE, 0, {CMD_VEL: 0}))
+    book.record(Progress(CONTROLLER, 0, {PWM: 0}))
+    book.record(Progress(DRIVER, 0, {SCHEDULE: 0}))
+    assert book.upstream() == [DRIVE, CONTROLLER]

@@ -22,6 +22,13 @@ builtin_interfaces/Duration lookahead
 string[] topics
 uint64[] counts
 
+# The topics it takes in lockstep (fully qualified), and the participants it has heard from
+# that publish one of them (its upstream). The simulator does not advance while a
+# participant's `upstream` lacks one it knows to publish one of its `inputs`: one that has
+# not discovered a publisher yet would otherwise run on without that publisher's messages.
+string[] inputs
+string[] upstream
+
 # True in the simulator's own progress: it owns the clock (the others recognise lockstep
 # by it).
 bool clock_owner
