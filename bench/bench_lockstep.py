@@ -111,9 +111,9 @@ def run_suite(folder: pathlib.Path, lockstep: bool) -> dict:
     from capsubot_bag.analysis.health import recorder_drops
     from capsubot_bag.analysis.loading import decoded_messages, stamp_seconds
     report = command_tracking_report(bag, folder / 'analysis', settle=SETTLE_S, plots=False)
-    stretches = [{'commanded_m_s': row['commanded_m_s'], 'measured_m_s': row['measured_m_s'],
+    stretches = [{'commanded_m_s': row['commanded_m_s'], 'measured_m_s': row['velocity_m_s'],
                   'start_s': row['start_s'], 'end_s': row['end_s']}
-                 for row in report.rows if row['commanded_m_s'] != 0.0]
+                 for row in report.rows if row['commanded_m_s'] not in (None, 0.0)]
     housing = {round(stamp_seconds(m.header.stamp), 9): m.housing
                for _, _, m in decoded_messages(bag, ['/capsubot/tracking'])}
     return {'wall_s': wall, 'load_average_1min_before': load, 'stretches': stretches,
@@ -130,10 +130,10 @@ def compare(idle: dict, loaded: dict) -> dict:
     """Largest differences between two lockstep runs: per stretch, and of the housing position
     at the stamps both have (relative to each run's first stretch start)."""
     pairs = list(zip(idle['stretches'], loaded['stretches'], strict=False))
-    velocity = max(abs(a['measured_m_s'] - b['measured_m_s']) for a, b in pairs)
-    starts = max(abs(a['start_s'] - b['start_s']) for a, b in pairs)
+    velocity = float(max(abs(a['measured_m_s'] - b['measured_m_s']) for a, b in pairs))
+    starts = float(max(abs(a['start_s'] - b['start_s']) for a, b in pairs))
     common = sorted(set(idle['_housing']) & set(loaded['_housing']))
-    position = max(abs(idle['_housing'][t] - loaded['_housing'][t]) for t in common)
+    position = float(max(abs(idle['_housing'][t] - loaded['_housing'][t]) for t in common))
     return {'stretches': len(pairs), 'same_count': len(idle['stretches']) == len(loaded['stretches']),
             'max_velocity_difference_m_s': velocity, 'max_stretch_start_difference_s': starts,
             'compared_positions': len(common), 'max_position_difference_m': position}
@@ -170,8 +170,8 @@ def main() -> int:
         'speedup_over_real_time': speedup,
         'real_time_wall_s': results.get('real_time', {}).get('wall_s'),
         'goals': {'same_within_m_s': GOAL_SAME_M_S, 'speedup': GOAL_SPEEDUP},
-        'met': {'same': same['same_count'] and same['max_velocity_difference_m_s'] <= GOAL_SAME_M_S,
-                'speedup': speedup >= GOAL_SPEEDUP},
+        'met': {'same': bool(same['same_count'] and same['max_velocity_difference_m_s'] <= GOAL_SAME_M_S),
+                'speedup': bool(speedup >= GOAL_SPEEDUP)},
     }
     path = write_results('lockstep', data)
     rows = [[case, result['wall_s'], PROFILE_S / result['wall_s'], result['load_average_1min_before']]
