@@ -6,6 +6,7 @@ import subprocess
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
@@ -27,8 +28,16 @@ def _recorder(tmp_path, **parameters) -> NodeProcess:
         'output': str(tmp_path / 'bag'), 'topics': [TOPIC], 'discovery_interval': 0.05, **parameters})
 
 
+def _received(ros_client) -> int:
+    """Messages on TOPIC the recorder says it received, by its latest /diagnostics status."""
+    counts = [int(kv.value) for m in ros_client.messages('/diagnostics') for s in m.status
+              if s.name == 'capsubot_bag: recorder' for kv in s.values if kv.key == f'{TOPIC} received']
+    return counts[-1] if counts else 0
+
+
 def test_sigterm_while_messages_flow_closes_the_bag_whole(tmp_path, ros_client):
     publisher = ros_client.publisher(String, TOPIC, 100)
+    ros_client.collect(DiagnosticArray, '/diagnostics', 50)
     stop = threading.Event()
     sent = []
 
@@ -43,7 +52,8 @@ def test_sigterm_while_messages_flow_closes_the_bag_whole(tmp_path, ros_client):
         thread = threading.Thread(target=publish)
         thread.start()
         try:
-            wait_for(lambda: len(sent) > 400, 30.0, what='messages published')
+            # The recorder's own count, not what was sent: a loaded machine delays its intake.
+            wait_for(lambda: _received(ros_client) > 300, 60.0, what='the recorder receiving 300 messages')
             recorder.send_signal(signal.SIGTERM)
             assert recorder.wait(30.0) == 0, recorder.output()
         finally:
