@@ -222,11 +222,7 @@ def drive_profile(stretches: list[Stretch], sim_time: bool, rate: float, out=sys
                 break
             velocity = stretches[number].velocity
             if number != current:
-                out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
-                out.flush()
-                current = number
-                if driver.verdict.latest is not None:
-                    driver.verdict.begin(stretch_label(stretches, number))
+                current = _begin_stretch(driver, stretches, number, elapsed, total, out)
             if driver.verdict.loss is not None:
                 _report_loss(driver, stretches, number, namespace, out)
                 return 1
@@ -260,16 +256,23 @@ def _drive_in_lockstep(driver: CmdVelPublisher, stretches: list[Stretch], rate: 
             break
         velocity = stretches[number].velocity
         if number != current:
-            out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {velocity:+.4f} m/s\n')
-            out.flush()
-            current = number
-            if driver.verdict.latest is not None:
-                driver.verdict.begin(stretch_label(stretches, number))
+            current = _begin_stretch(driver, stretches, number, elapsed, total, out)
         if driver.verdict.loss is not None:
             _report_loss(driver, stretches, number, namespace, out)
             return 1
         driver.send(velocity, at + interval)
     return 0
+
+
+def _begin_stretch(driver: CmdVelPublisher, stretches: list[Stretch], number: int, elapsed: float,
+                   total: float, out) -> int:
+    """Say that stretch `number` begins at `elapsed` s of `total`, and follow the driver's verdict
+    for it; returns `number`."""
+    out.write(f'drive: t = {elapsed:6.2f} s of {total:.2f} s: {stretches[number].velocity:+.4f} m/s\n')
+    out.flush()
+    if driver.verdict.latest is not None:
+        driver.verdict.begin(stretch_label(stretches, number))
+    return number
 
 
 def _wait_in_lockstep(driver: CmdVelPublisher, t_ns: int) -> bool:
