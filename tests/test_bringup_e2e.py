@@ -89,7 +89,10 @@ def test_killing_the_controller_stops_the_output_and_is_reported(suite, ros_clie
     last_command = messages['/capsubot/pwm'][-1][0] * 1e-9
     off = [(t * 1e-9, s) for t, s in messages['/capsubot/schedule']
            if t * 1e-9 >= last_command and not s.output_enabled]
-    assert off, 'no output-off schedule after the last command'
+    recorded = [(round(t * 1e-9, 3), s.sequence, s.reason, s.output_enabled)
+                for t, s in messages['/capsubot/schedule']]
+    assert off, (f'no output-off schedule after the last command at {last_command:.3f} s; schedules '
+                 f'(log time s, number, reason, enabled): {recorded}\n{up.output()[-4000:]}')
     # The clock waits for the controller that died (it is a lockstep participant), so the
     # output goes off within the driver's watchdog of simulated time, as `capsubot up` stops.
     assert off[0][0] - last_command <= LOCKSTEP_DRIVER_COMMAND_TIMEOUT + 0.1

@@ -87,6 +87,29 @@ def test_x_t_over_t_over_whole_periods_removes_the_oscillation():
     assert abs(naive - velocity) > 100 * abs(estimate.velocity - velocity)
 
 
+def test_a_camera_sparse_for_the_period_is_measured_from_every_frame():
+    # 60 frames a second of a 74 ms period with a sharp vibration (stuck, then a jerk), 10 %
+    # of the frames missing and three in a row gone at the window's end: the period
+    # boundaries interpolated between frames miss the vibration, the fit to every frame does not.
+    period, velocity = 0.074, 0.006
+    rng = np.random.default_rng(7)
+    time = np.arange(0.0, 4.0, 1.0 / 60.0)
+    phase = (time / period) % 1.0
+    position = velocity * time + 5e-4 * np.where(phase > 0.7, np.sin(np.pi * (phase - 0.7) / 0.3), 0.0)
+    keep = rng.random(len(time)) > 0.1
+    keep &= np.abs(time - (0.5 + 40 * period)) > 0.03
+    estimate = measure_velocity(time[keep], position[keep], 0.5, 3.5, period)
+    assert estimate.sparse and estimate.periods == 40
+    assert estimate.velocity == pytest.approx(velocity, rel=1e-3)
+    assert estimate.velocity_uncertainty < 1e-3 * velocity
+    boundaries = 0.5 + period * np.arange(41)
+    strobe = np.interp(boundaries, time[keep], position[keep])
+    interpolated = (strobe[-1] - strobe[0]) / (40 * period)
+    assert abs(interpolated / velocity - 1) > 0.005
+    dense = np.arange(0.0, 4.0, 0.001)
+    assert not measure_velocity(dense, velocity * dense, 0.5, 3.5, period).sparse
+
+
 def test_a_window_without_a_whole_period_is_not_measured():
     time = np.linspace(0.0, 1.0, 101)
     assert measure_velocity(time, time, 0.5, 0.55, period=0.1) is None

@@ -4,6 +4,14 @@ In each stretch, after a settling time, the average velocity is measured as the 
 does, V = x_t / t (housing displacement over the time, taken over whole PWM periods), and
 also as the least-squares slope of the housing position sampled once per period
 (stroboscopically, which removes the motion within a period), with its standard error.
+The positions at the period boundaries are interpolated between samples. Where the
+samples are sparse for the period (a camera: 60 frames a second film a 74 ms period
+4.4 times, and a frame without both markers is missing), that interpolation misses the
+vibration within a period by a fraction of its amplitude, and x_t / t, which rests on
+two of them, errs by up to a few per cent. There x_t / t is taken from a least-squares
+fit to every sample in the window of a line plus a motion of the PWM period
+(SPARSE_HARMONICS harmonics): the frames fall at every phase of the period over the
+window, so the fit sees the whole vibration and the line its drift.
 
 What a stretch is, the same for every table of a bag (`capsubot analyze`, the demo's):
 with velocity commands in the bag (the controller's status by its stamps, else cmd_vel),
@@ -43,7 +51,9 @@ class VelocityEstimate:
     uncertainty from the scatter of the once-per-period positions about their line
     (sqrt(2) s / t, m/s); slope and slope_stderr: least-squares slope of those
     positions and its standard error (m/s); periods: whole periods in the window
-    (0 for a stopped output, where the raw samples are used instead).
+    (0 for a stopped output, where the raw samples are used instead); sparse: the
+    samples were too sparse for the period (`sparse_for`), so velocity and its
+    uncertainty (standard error) come from the line-plus-periodic fit to every sample.
     """
 
     t_start: float
@@ -55,6 +65,15 @@ class VelocityEstimate:
     slope_stderr: float
     periods: int
     samples: int
+    sparse: bool = False
+
+
+def sparse_for(time: np.ndarray, period: float) -> bool:
+    """Whether samples at `time` (s) are too sparse to interpolate positions at the
+    boundaries of `period` (s): fewer than SPARSE_SAMPLES_PER_PERIOD per period."""
+    steps = np.diff(time)
+    steps = steps[steps > 0.0]
+    return bool(len(steps)) and float(np.median(steps)) * SPARSE_SAMPLES_PER_PERIOD > period
 
 
 def _line_fit(t: np.ndarray, x: np.ndarray) -> tuple[float, float, float]:
@@ -65,6 +84,32 @@ def _line_fit(t: np.ndarray, x: np.ndarray) -> tuple[float, float, float]:
     residual = x - (result.intercept + result.slope * t)
     residual_std = math.sqrt(float(residual @ residual) / (len(t) - 2))
     return float(result.slope), float(result.stderr), residual_std
+
+
+SPARSE_SAMPLES_PER_PERIOD = 8.0
+"""Below this many samples per PWM period (by the median interval), x_t / t comes from the
+line-plus-periodic fit instead of the interpolated period boundaries."""
+SPARSE_HARMONICS = 8
+"""Harmonics of the PWM period in that fit (fewer where the window has few samples)."""
+
+
+def _line_plus_periodic_fit(t: np.ndarray, x: np.ndarray, t_start: float, t_end: float,
+                            period: float) -> tuple[float, float]:
+    """(slope, its standard error) in m/s of x = a + V t + a motion of `period` (s), fitted
+    to every sample in [t_start, t_end] by linear least squares."""
+    harmonics = max(0, min(SPARSE_HARMONICS, (len(t) // 3 - 2) // 2))
+    phase = 2.0 * np.pi * (t - t_start) / period
+    columns = [np.ones_like(t), t - 0.5 * (t_start + t_end)]
+    for k in range(1, harmonics + 1):
+        columns += [np.cos(k * phase), np.sin(k * phase)]
+    design = np.stack(columns, axis=1)
+    coefficients, _, rank, _ = np.linalg.lstsq(design, x, rcond=None)
+    residual = x - design @ coefficients
+    dof = len(t) - rank
+    if dof < 1:
+        return float(coefficients[1]), math.nan
+    covariance = float(residual @ residual) / dof * np.linalg.pinv(design.T @ design)
+    return float(coefficients[1]), math.sqrt(max(float(covariance[1, 1]), 0.0))
 
 
 def measure_velocity(time: np.ndarray, position: np.ndarray, t_start: float, t_end: float,
@@ -88,6 +133,15 @@ def measure_velocity(time: np.ndarray, position: np.ndarray, t_start: float, t_e
         duration = boundaries[-1] - boundaries[0]
         displacement = float(strobe[-1] - strobe[0])
         slope, slope_stderr, residual_std = _line_fit(boundaries, strobe)
+        window = (time >= boundaries[0]) & (time <= boundaries[-1])
+        if sparse_for(time[window], period):
+            velocity, uncertainty = _line_plus_periodic_fit(
+                time[window], position[window], boundaries[0], boundaries[-1], period)
+            return VelocityEstimate(
+                t_start=float(boundaries[0]), t_end=float(boundaries[-1]),
+                displacement=velocity * duration, velocity=velocity,
+                velocity_uncertainty=uncertainty, slope=slope, slope_stderr=slope_stderr,
+                periods=periods, samples=int(np.count_nonzero(inside)), sparse=True)
     else:
         periods = 0
         t_window, x_window = time[inside], position[inside]
@@ -385,6 +439,9 @@ def split_stretches(recording: Recording, settle: float = 0.0) -> list[Stretch]:
             flags.append(gap_flag)
         estimate = None if span.damaged else measure_velocity(
             recording.time, recording.housing, window_start, end, period)
+        if estimate is not None and estimate.sparse and period:
+            flags.append(f'sparse tracking ({period / median:.1f} samples per period): x_t / t '
+                         'from a line-plus-periodic fit to every sample')
         stretches.append(Stretch(len(stretches), span.start, end, command, estimate, span.commanded,
                                  driving, ended_by, span.source, (span.first, span.last) if span.first else None,
                                  span.damaged, tuple(flags)))
