@@ -7,7 +7,7 @@
 # and the end-to-end tests run in lockstep, so sharing the machine changes
 # their duration, not their result.
 # Each run and each worker gets its own ROS_DOMAIN_ID (see conftest.py); DDS
-# stays on loopback.
+# stays on loopback. The 15 slowest tests are listed at the end (the suite aims at 10 min).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -15,4 +15,4 @@ cd "$root"
 source env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 bash scripts/lint.sh
-exec python -m pytest -n 2 --dist loadfile "$@"
+exec python -m pytest -n 2 --dist loadfile --durations=15 "$@"
