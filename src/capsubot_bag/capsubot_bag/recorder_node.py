@@ -197,6 +197,8 @@ class Recorder(Node):
         self._taken.append((subscription, counters))
         if self.lockstep is not None:
             self.lockstep.book.inputs.add(name)
+            if qos['durability'] == 'volatile':
+                self.lockstep.book.volatile_inputs.add(name)
         self._subscription_qos[name] = qos
         self.get_logger().info(f'subscribed to {name} [{type_name}] ({qos["reliability"]}, '
                                f'{qos["durability"]})')

@@ -39,7 +39,16 @@ The handshake, and why:
    driver that has not discovered the controller yet sees no upstream, would run on with
    the clock, and the controller's commands (volatile: a reader not yet matched never gets
    them) would be lost without a trace.
-6. The simulator waits for the participants it is told of (`lockstep_participants`) from
+6. A volatile message sent before a reader matched its writer never reaches that reader
+   (DDS discovers each pair of endpoints on its own, seconds late on a busy machine). The
+   recorder records every topic, statuses that no other participant takes included: the
+   controller's first status, sent as lockstep begins, could miss it, and with the clock
+   standing until the recorder took it, nothing would ever be sent again (seen once in a
+   loaded run: the simulator waited for the recorder for ever). So a book may name inputs
+   whose first messages may precede matching (`volatile_inputs`): until it has taken a
+   message on such a topic, a progress's count there does not hold the progress back.
+   From its first message on, the topic counts as any other (a gap is reported).
+7. The simulator waits for the participants it is told of (`lockstep_participants`) from
    the start and for every one that reports; one it waits for is named in its
    diagnostics, one that disappears without leaving pauses it with a diagnostic rather
    than running on without it, and one that leaves (`leaving`) is no longer waited for
@@ -96,11 +105,15 @@ class ProgressBook:
     inputs: the fully qualified topics it takes in lockstep.
     after_lookahead: it acts on what upstream participants publish only at the times that
         takes effect (the simulator, the controller), so it may run their lookahead ahead.
+    volatile_inputs: inputs whose first messages may have been sent before this reader
+        matched their writer (module docstring, point 6); the recorder's volatile topics.
     """
 
-    def __init__(self, own_node: str, inputs: Iterable[str], *, after_lookahead: bool = False):
+    def __init__(self, own_node: str, inputs: Iterable[str], *, after_lookahead: bool = False,
+                 volatile_inputs: Iterable[str] = ()):
         self.own_node = own_node
         self.inputs = set(inputs)  # a recorder adds the topics it finds
+        self.volatile_inputs = set(volatile_inputs)  # and, of those, the volatile ones
         self.after_lookahead = after_lookahead
         self.clock_owner: str | None = None
         self._writers: dict[str, _Writer] = {}
@@ -253,7 +266,8 @@ class ProgressBook:
     # -- bookkeeping -----------------------------------------------------------
     def _covers(self, progress: Progress) -> bool:
         return all(self._taken.get(topic, 0) >= count for topic, count in progress.counts.items()
-                   if topic in self.inputs and count > 0)
+                   if topic in self.inputs and count > 0
+                   and (topic in self._taken or topic not in self.volatile_inputs))
 
     def _settle(self, node: str) -> None:
         writer = self._writers[node]

@@ -204,3 +204,24 @@ def test_a_book_names_its_upstream_participants_sorted():
     book.record(Progress(CONTROLLER, 0, {PWM: 0}))
     book.record(Progress(DRIVER, 0, {SCHEDULE: 0}))
     assert book.upstream() == [DRIVE, CONTROLLER]
+
+
+def test_a_recorder_does_not_wait_for_a_volatile_message_sent_before_it_matched():
+    status = '/capsubot/controller_status'
+    controller = Progress(CONTROLLER, 0, {PWM: 0, status: 1})
+    strict = ProgressBook(RECORDER, [TRACKING, status])
+    strict.record(sim(0))
+    strict.record(controller)
+    assert strict.horizon_ns() is None  # the first status never comes: it would wait for ever
+    book = ProgressBook(RECORDER, [TRACKING, status, SCHEDULE], volatile_inputs=[TRACKING, status])
+    book.record(sim(0))
+    book.record(controller)
+    assert book.horizon_ns() == 0
+    book.taken(status, 2)  # its first message taken: from now on the topic counts
+    book.record(Progress(CONTROLLER, 50 * MS, {PWM: 0, status: 3}))
+    book.record(sim(50))
+    assert book.horizon_ns() == 0
+    book.taken(status, 3)
+    assert book.horizon_ns() == 50 * MS
+    book.record(driver(60, schedules=1))  # a transient-local input still waits for its message
+    assert book.horizon_ns() is None
