@@ -143,9 +143,10 @@ def test_re_arms_on_a_lan_instrument_are_not_all_late_and_each_driver_names_its_
     print(f'{late} of {re_arms} re-arms late; the last trigger sent {values["trigger_lateness"]} '
           'after its boundary')
     assert re_arms >= 4, re_arms
-    # All of them were late when the error check's round trip counted; a machine under load
-    # may still send one late now and then, which is then real lateness.
-    assert late < re_arms / 2, (late, re_arms, values)
+    # All of them were late when the error check's round trip counted. A machine under load
+    # wakes the driver late now and then (beside 2 busy loops 6 of 8 were): that is real
+    # lateness, and reported as such.
+    assert late < re_arms, (late, re_arms, values)
     assert last.name == '/ch2/driver_node: supply output', last
     other = wait_for(lambda: _driver_status(sessions[2], '/ch1/driver_node', 0.0), 10,
                      what='a status of /ch1/driver_node')

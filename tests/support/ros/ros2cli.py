@@ -44,8 +44,11 @@ def _install() -> None:
         if installed():
             return
         key = _source_key()
+        # The script's own pip installs (osrf-pycommon, importlib-metadata, ...) take the
+        # workspace's pins, as everything else in the venv does.
         result = subprocess.run(['bash', str(SHARED / 'install.sh'), str(VENV), str(PREFIX)],
-                                capture_output=True, text=True, timeout=900)
+                                capture_output=True, text=True, timeout=900,
+                                env={**os.environ, 'PIP_CONSTRAINT': str(ROOT / 'constraints.txt')})
         if result.returncode != 0:
             raise RuntimeError(f'{SHARED / "install.sh"} failed:\n{result.stdout}\n{result.stderr}')
         STAMP.write_text(key)
