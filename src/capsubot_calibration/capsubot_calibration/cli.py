@@ -153,9 +153,9 @@ def _add_identify(subparsers) -> None:
     parser.add_argument('--design-points', type=non_negative_int, default=None, metavar='N',
                         help='points of the global stage\'s design (default 16 per fitted parameter, rounded '
                              'up to a power of 2; 0: a local fit from the start only)')
-    parser.add_argument('--starts', type=positive_int, default=4, metavar='N',
+    parser.add_argument('--starts', type=positive_int, default=None, metavar='N',
                         help='local fits at most: from the start model, then from the best distinct design '
-                             'points (default %(default)s)')
+                             'points, until one explains the data (default 12)')
     parser.add_argument('--seed', type=non_negative_int, default=0, metavar='N',
                         help='seed of the design (default %(default)s)')
     parser.add_argument('--excursion-limit', type=bounded_float(0.0, unit='m'), default=1.0, metavar='M',
@@ -179,7 +179,7 @@ def run_identify(args: argparse.Namespace) -> int:
     from capsubot_calibration import fit_verdict
     from capsubot_calibration import identify as ident
     from capsubot_calibration.fit_objective import EvaluationOptions
-    from capsubot_calibration.fit_search import SearchSettings
+    from capsubot_calibration.fit_search import DEFAULT_STARTS, SearchSettings
     from capsubot_calibration.fit_space import parse_range
     from capsubot_calibration.identification_plot import plot_identification
     from capsubot_sim.model import save_model_file
@@ -221,7 +221,8 @@ def run_identify(args: argparse.Namespace) -> int:
             points, fit, start, jobs=available_cores() if args.jobs is None else args.jobs,
             max_evaluations=args.max_evaluations or ident.DEFAULT_MAX_EVALUATIONS, progress=progress,
             ranges=ranges, candidates=candidates,
-            settings=SearchSettings(design_points=args.design_points, starts=args.starts, seed=args.seed),
+            settings=SearchSettings(design_points=args.design_points, seed=args.seed,
+                                    starts=DEFAULT_STARTS if args.starts is None else args.starts),
             options=EvaluationOptions(excursion_limit=args.excursion_limit))
     except ValueError as error:
         return fail(str(error))

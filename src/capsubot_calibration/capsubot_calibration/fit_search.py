@@ -18,7 +18,7 @@ chi2 (sharing the rest), skipping one
 within MIN_START_DISTANCE (as a share of the search box) of one already
 chosen, and those where the robot hardly moves (no slope to follow). It
 stops when a fit is as good as the scatter allows (fit_verdict.explains_well),
-when `starts` fits have run, or when the budget is spent; the best is then
+when `starts` fits have run (DEFAULT_STARTS), or when the budget is spent; the best is then
 restarted from where it stopped (a fresh trust region: the map's kinks stall
 trust-region steps) while that lowers chi2 by RESTART_GAIN. The best trial of
 all is the result. Every
@@ -48,14 +48,22 @@ FRICTION_RATIO = (0.15, 1.5)
 TOLERANCE = 1e-10  # least_squares' ftol, xtol and gtol
 
 
+DEFAULT_STARTS = 12
+"""Local fits at most. They stop at the first that explains the data, so a good start costs one;
+a fit that does not explain them goes on to the next distinct design point. With 4, the end-stops
+truth of the acceptance matrix (7 parameters from Table 1) ended at chi2/dof 38 with a backward stop
+the core never reached (no gradient to follow back) and a third of the budget spent; the sixth
+start found chi2/dof 1.04."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SearchSettings:
     """design_points: of the global stage (None: automatic, 16 per parameter rounded up to a power
     of 2 and at most a third of the budget; 0: none, a local fit from the start only); starts:
-    local fits at most; seed: of the Sobol design."""
+    local fits at most (DEFAULT_STARTS); seed: of the Sobol design."""
 
     design_points: int | None = None
-    starts: int = 4
+    starts: int = DEFAULT_STARTS
     seed: int = 0
 
 

@@ -41,3 +41,13 @@ def test_build_rejects_bad_numbers_at_parse_time(tmp_path):
         run('map', 'build', '--out', str(tmp_path / 'x.npz'), '--step', '-1')
     with pytest.raises(SystemExit):
         run('map', 'build', '--out', str(tmp_path / 'x.npz'), '--jobs', '0')
+
+
+def test_identify_help_states_the_search_defaults_the_fit_uses(capsys):
+    from capsubot_calibration.fit_search import DEFAULT_STARTS
+    from capsubot_calibration.identify import DEFAULT_MAX_EVALUATIONS
+    with pytest.raises(SystemExit):
+        run('identify', '--help')
+    text = ' '.join(capsys.readouterr().out.split())
+    assert f'until one explains the data (default {DEFAULT_STARTS})' in text
+    assert f'(default {DEFAULT_MAX_EVALUATIONS})' in text
