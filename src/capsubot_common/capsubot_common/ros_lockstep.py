@@ -229,6 +229,11 @@ JOIN_MARGIN_NS = 1_000_000_000
 """Simulated ns between the time a tool joins lockstep and its first send instant."""
 CATCH_UP_S = 10.0
 """Longest wall wait (s) for the clock owner's newest progress when a tool joins."""
+AT_ZERO_SETTLE_S = 0.5
+"""Wall seconds a joining tool sees the clock owner at 0 with no /clock before it takes the clock
+for one that waits for it at 0: the progress topic's history arrives oldest first, and its
+first entry says 0 also of a clock that runs (a drive that took it began 13 s in the past and
+sent 10 s of its profile at once)."""
 
 
 class LockstepCommander:
@@ -294,11 +299,19 @@ class LockstepCommander:
         first, while /clock, published with each progress, carries the newest."""
         clock = self.link.node.get_clock()
         deadline = time.monotonic() + timeout_s
+        at_zero_since: float | None = None
         while not self._stop.is_set() and time.monotonic() < deadline:
             clock_ns = clock.now().nanoseconds
             known_ns = self.now_ns()
-            if (clock_ns == 0 and known_ns == 0) or (clock_ns > 0 and known_ns >= clock_ns):
+            if clock_ns > 0 and known_ns >= clock_ns:
                 return
+            if clock_ns == 0 and known_ns == 0:  # waited for at 0, or the history's oldest entry
+                now = time.monotonic()
+                at_zero_since = now if at_zero_since is None else at_zero_since
+                if now - at_zero_since >= AT_ZERO_SETTLE_S:
+                    return
+            else:
+                at_zero_since = None
             self._spin(0.01)
 
     def wait_until(self, t_ns: int) -> bool:
