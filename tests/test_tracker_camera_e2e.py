@@ -30,9 +30,12 @@ pytestmark = pytest.mark.e2e
 
 # Simulated seconds per wall second, and the camera's frame rate: the simulated camera and the
 # tracker cost about 5 ms of CPU per frame between them, beside the simulator, the recorder and
-# the rest; a shared 2-core machine keeps up with 60 frames a second at half speed. (The video
-# tests film at 60-240 fps.)
-RTF = 0.5
+# the rest. The camera path is paced by the wall clock (it takes no part in lockstep), so the
+# factor is the margin against a busy machine: at a quarter of real time the driver's watchdog
+# (1 s of wall time, at least 0.5 simulated s) gives the controller 2 s of wall time; at half
+# speed a full run once starved it for 1 s, beside the identification's two processes on the
+# other worker, and the driver latched off. (The video tests film at 60-240 fps.)
+RTF = 0.25
 FPS = 60.0
 MM = 1e-3
 CORE_MARKER_AHEAD = 0.035  # m: the core marker's centre ahead of x + xi, in the simulator's truth too
