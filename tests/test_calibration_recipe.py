@@ -11,31 +11,25 @@ import subprocess
 
 import pytest
 
+from support.processes import NodeProcess
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RECIPE_TIMEOUT_S = 280.0  # under pytest's 300 s, so a run that hangs fails with its own output
 
 
-def _run_recipe(out: pathlib.Path) -> subprocess.CompletedProcess:
-    """The recipe in a session of its own; whatever ends the test (a timeout included), its
-    suite is stopped (SIGTERM: the script's trap stops `capsubot up`), then its group killed."""
-    command = [str(ROOT / 'scripts' / 'calibration_recipe.sh'), str(out)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True)
+def _run_recipe(out: pathlib.Path) -> tuple[int | None, str]:
+    """The recipe's exit code (None when it ran past RECIPE_TIMEOUT_S) and its output. Whatever
+    ends the test, its suite is stopped (SIGTERM: the script's trap stops `capsubot up`), then its
+    process group, a session of its own, killed."""
+    recipe = NodeProcess([ROOT / 'scripts' / 'calibration_recipe.sh', out], out.parent / 'recipe.log').start()
     try:
-        stdout, stderr = process.communicate(timeout=RECIPE_TIMEOUT_S)
-        return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
+        return recipe.wait(timeout=RECIPE_TIMEOUT_S), recipe.output()
     except subprocess.TimeoutExpired:
-        process.terminate()
-        try:
-            stdout, stderr = process.communicate(timeout=15)
-        except subprocess.TimeoutExpired:  # bash runs its trap after the command it waits on
-            os.killpg(process.pid, signal.SIGKILL)
-            stdout, stderr = process.communicate()
-        return subprocess.CompletedProcess(command, -1, stdout + f'\n(timed out after {RECIPE_TIMEOUT_S:g} s)',
-                                           stderr)
+        return None, recipe.output() + f'\n(timed out after {RECIPE_TIMEOUT_S:g} s)'
     finally:
+        recipe.stop(signal.SIGTERM, timeout=15)
         try:
-            os.killpg(process.pid, signal.SIGKILL)
+            os.killpg(recipe.process.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
 
@@ -66,8 +60,8 @@ def test_the_page_shows_the_scripts_commands_and_the_stored_run():
 
 @pytest.mark.e2e
 def test_the_recipe_identifies_the_prototype_and_drives_it_as_the_page_says(tmp_path):
-    run = _run_recipe(tmp_path / 'run')
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    code, output = _run_recipe(tmp_path / 'run')
+    assert code == 0, output[-6000:]
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     documented = json.loads(_generator().RESULTS.read_text(encoding='utf-8'))
     assert summary['damaged_stretches'] == []

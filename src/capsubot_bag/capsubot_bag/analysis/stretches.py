@@ -124,6 +124,7 @@ def measure_velocity(time: np.ndarray, position: np.ndarray, t_start: float, t_e
     if np.count_nonzero(inside) < 2:
         return None
     t_start = max(t_start, float(time[inside][0])) if period is None else t_start
+    sparse = False
     if period is not None and period > 0.0:
         periods = int(math.floor((t_end - t_start) / period + 1e-9))
         if periods < 1 or t_start < time[0]:
@@ -131,32 +132,29 @@ def measure_velocity(time: np.ndarray, position: np.ndarray, t_start: float, t_e
         boundaries = t_start + period * np.arange(periods + 1)
         strobe = np.interp(boundaries, time, position)
         duration = boundaries[-1] - boundaries[0]
-        displacement = float(strobe[-1] - strobe[0])
         slope, slope_stderr, residual_std = _line_fit(boundaries, strobe)
         window = (time >= boundaries[0]) & (time <= boundaries[-1])
-        if sparse_for(time[window], period):
+        sparse = sparse_for(time[window], period)
+        if sparse:
             velocity, uncertainty = _line_plus_periodic_fit(
                 time[window], position[window], boundaries[0], boundaries[-1], period)
-            return VelocityEstimate(
-                t_start=float(boundaries[0]), t_end=float(boundaries[-1]),
-                displacement=velocity * duration, velocity=velocity,
-                velocity_uncertainty=uncertainty, slope=slope, slope_stderr=slope_stderr,
-                periods=periods, samples=int(np.count_nonzero(inside)), sparse=True)
+        else:
+            velocity = float(strobe[-1] - strobe[0]) / duration
+            uncertainty = math.sqrt(2.0) * residual_std / duration
     else:
         periods = 0
         t_window, x_window = time[inside], position[inside]
         duration = float(t_window[-1] - t_window[0])
         if duration <= 0.0:
             return None
-        displacement = float(x_window[-1] - x_window[0])
         slope, slope_stderr, residual_std = _line_fit(t_window, x_window)
+        velocity = float(x_window[-1] - x_window[0]) / duration
+        uncertainty = math.sqrt(2.0) * residual_std / duration
         boundaries = t_window
-    velocity = displacement / duration
     return VelocityEstimate(
-        t_start=float(boundaries[0]), t_end=float(boundaries[-1]), displacement=displacement,
-        velocity=velocity, velocity_uncertainty=math.sqrt(2.0) * residual_std / duration,
-        slope=slope, slope_stderr=slope_stderr, periods=periods,
-        samples=int(np.count_nonzero(inside)))
+        t_start=float(boundaries[0]), t_end=float(boundaries[-1]), displacement=velocity * duration,
+        velocity=velocity, velocity_uncertainty=uncertainty, slope=slope, slope_stderr=slope_stderr,
+        periods=periods, samples=int(np.count_nonzero(inside)), sparse=sparse)
 
 
 TRACKING_GAP_FACTOR = 1.5
